@@ -133,17 +133,21 @@ def _check_bounds(lower, upper, names) -> tuple[NDArray[np.float64], NDArray[np.
     return lower, upper
 
 
-def _new_strategy(n: int, settings: CMAESSettings, rng: np.random.Generator, popsize: int, sigma0: float):
+def _new_strategy(n: int, settings: CMAESSettings, rng: np.random.Generator, popsize: int, sigma0: float,
+                  start: NDArray[np.float64] | None = None):
     import cma
 
-    x0 = rng.random(n) if settings.x0 == "random" else np.full(n, 0.5)
+    if start is not None:  # a given start (normalised), e.g. a known genome to refine
+        x0 = np.asarray(start, dtype=float)
+    else:
+        x0 = rng.random(n) if settings.x0 == "random" else np.full(n, 0.5)
     seed = int(rng.integers(0, 2**63 - 1))
     opts = {"bounds": [0.0, 1.0], "popsize": int(popsize), "randn": GeneratorRandn(seed), "seed": np.nan,
             "verbose": -9, "verb_disp": 0, "verb_log": 0, "maxfevals": np.inf, "maxiter": np.inf}
     return cma.CMAEvolutionStrategy(x0, float(sigma0), opts)
 
 
-def _next_restart(state: CMAESState, settings: CMAESSettings, n: int, rng: np.random.Generator):
+def _next_restart(state: CMAESState, settings: CMAESSettings, n: int, rng: np.random.Generator, start=None):
     """The strategy of the next restart (or None when restarts are off or used up)."""
     if settings.restarts == "none" or len(state.runs) > settings.max_restarts:
         return None
@@ -163,22 +167,29 @@ def _next_restart(state: CMAESState, settings: CMAESSettings, n: int, rng: np.ra
         else:
             regime, popsize, sigma0 = "large", int(round(lam_large * settings.popsize_factor)), settings.sigma0
     state.runs.append({"regime": regime, "population": popsize, "sigma0": float(sigma0), "evaluations": 0})
-    return _new_strategy(n, settings, rng, popsize, sigma0)
+    return _new_strategy(n, settings, rng, popsize, sigma0, start)
 
 
 def run_cmaes(evaluate: Evaluate, lower: ArrayLike, upper: ArrayLike, settings: CMAESSettings,
               rng: np.random.Generator, *, state: CMAESState | None = None,
               on_generation: Callable[[CMAESState], None] | None = None,
-              names: tuple[str, ...] | None = None) -> CMAESState:
+              names: tuple[str, ...] | None = None, start: ArrayLike | None = None) -> CMAESState:
     """Minimise ``evaluate`` (gene values ``(P, n)`` -> ``(P,)``) within ``[lower, upper]`` for at
     most ``settings.evaluations`` evaluations; continues from ``state`` if given.
 
     Each generation is one ``ask()`` evaluated as one batch; a generation that would overrun the
     budget is not started. ``on_generation`` is called after every generation (it may raise to stop).
+    ``start``: gene values of the first mean (default: ``settings.x0``); restarts begin there too.
     """
     lower, upper = _check_bounds(lower, upper, names)
+    unit = None
+    if start is not None:
+        start = np.asarray(start, dtype=float).reshape(-1)
+        if start.shape != lower.shape or not np.all(np.isfinite(start)):
+            raise ValueError(f"start must be {lower.size} finite gene values, got shape {start.shape}")
+        unit = to_unit(start, lower, upper)
     with _single_threaded_blas():
-        return _run(evaluate, lower, upper, settings, rng, state, on_generation)
+        return _run(evaluate, lower, upper, settings, rng, state, on_generation, unit)
 
 
 def _single_threaded_blas():
@@ -193,7 +204,7 @@ def _single_threaded_blas():
     return threadpool_limits(limits=1, user_api="blas")
 
 
-def _run(evaluate, lower, upper, settings, rng, state, on_generation) -> CMAESState:
+def _run(evaluate, lower, upper, settings, rng, state, on_generation, start=None) -> CMAESState:
     n = lower.size
     if state is None:
         popsize = settings.population or default_population(n)
@@ -202,7 +213,7 @@ def _run(evaluate, lower, upper, settings, rng, state, on_generation) -> CMAESSt
                              f"{popsize} ({n} genes): raise the budget or lower the population")
         state = CMAESState(es=None)
         state.runs.append({"regime": "first", "population": popsize, "sigma0": settings.sigma0, "evaluations": 0})
-        state.es = _new_strategy(n, settings, rng, popsize, settings.sigma0)
+        state.es = _new_strategy(n, settings, rng, popsize, settings.sigma0, start)
     while not state.done:
         es = state.es
         if es is None or settings.evaluations - state.evaluations < es.popsize:
@@ -223,7 +234,7 @@ def _run(evaluate, lower, upper, settings, rng, state, on_generation) -> CMAESSt
         state.history.append(state.best_objective)
         state.history_evaluations.append(state.evaluations)
         if es.stop():
-            state.es = _next_restart(state, settings, n, rng)
+            state.es = _next_restart(state, settings, n, rng, start)
         if on_generation is not None:
             on_generation(state)
     return state
@@ -268,8 +279,10 @@ class CMAESStageOptimiser:
             return self.backend.map_rows(objective, values)
 
         try:
+            # an objective may name a known genome to start from (as the GA seeds its population there)
             final = run_cmaes(evaluate, lower, upper, self.settings, rng, state=state,
-                              on_generation=on_generation, names=objective.gene_names)
+                              on_generation=on_generation, names=objective.gene_names,
+                              start=getattr(objective, "seed_values", None))
         finally:
             if bar is not None:
                 bar.close()

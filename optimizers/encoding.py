@@ -1,9 +1,10 @@
 """Binary genes: each real parameter a fixed number of binary digits decoded onto its bounds.
 
-As the Sheffield GA toolbox's ``bs2rv`` with plain (not Gray) binary coding: a gene
-of ``b`` bits holding the unsigned integer ``k`` (most significant bit first) decodes
-to ``lower + (upper - lower) * k / (2**b - 1)``, so all-zeros is ``lower`` and
-all-ones is ``upper``.
+As the Sheffield GA toolbox's ``bs2rv``: a gene of ``b`` bits holding the unsigned
+integer ``k`` (most significant bit first) decodes to ``lower + (upper - lower) * k /
+(2**b - 1)``, so all-zeros is ``lower`` and all-ones is ``upper``. With ``coding="gray"``
+(the toolbox's other code) the bits are the reflected Gray code of ``k``: neighbouring
+levels differ in one bit, so a single bit flip can always move a gene one level.
 """
 
 from __future__ import annotations
@@ -14,6 +15,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 
+#: Gene codes of the Sheffield toolbox.
+CODINGS: tuple[str, ...] = ("binary", "gray")
+
+
 @dataclass(frozen=True)
 class BinaryCodec:
     """Maps ``(P, n_genes * bits)`` bit arrays to ``(P, n_genes)`` real values and back."""
@@ -22,6 +27,8 @@ class BinaryCodec:
     upper: NDArray[np.float64]
     bits: int = 10
     names: tuple[str, ...] | None = None
+    #: "binary" (plain, the paper's default reading) or "gray" (reflected Gray code).
+    coding: str = "binary"
     _weights: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -38,6 +45,8 @@ class BinaryCodec:
         if bad.size:
             i = int(bad[0])
             raise ValueError(f"gene {names[i]!r}: bounds [{lower[i]}, {upper[i]}] are not finite with upper >= lower")
+        if self.coding not in CODINGS:
+            raise ValueError(f"coding must be one of {CODINGS}, got {self.coding!r}")
         object.__setattr__(self, "lower", lower)
         object.__setattr__(self, "upper", upper)
         object.__setattr__(self, "bits", int(self.bits))
@@ -63,7 +72,10 @@ class BinaryCodec:
         chrom = np.asarray(chromosomes)
         if chrom.shape[-1] != self.n_bits:
             raise ValueError(f"chromosomes have {chrom.shape[-1]} bits, expected {self.n_genes} genes x {self.bits} = {self.n_bits}")
-        ints = chrom.reshape(*chrom.shape[:-1], self.n_genes, self.bits).astype(float) @ self._weights
+        genes = chrom.reshape(*chrom.shape[:-1], self.n_genes, self.bits)
+        if self.coding == "gray":  # binary digit i = XOR of the Gray digits 0..i
+            genes = np.bitwise_xor.accumulate(genes.astype(np.uint8), axis=-1)
+        ints = genes.astype(float) @ self._weights
         return self.lower + (self.upper - self.lower) * ints / self.levels
 
     def encode(self, values: ArrayLike) -> NDArray[np.uint8]:
@@ -74,5 +86,7 @@ class BinaryCodec:
         span = np.where(self.upper > self.lower, self.upper - self.lower, 1.0)
         ints = np.rint(np.clip((vals - self.lower) / span, 0.0, 1.0) * self.levels).astype(np.int64)
         shifts = np.arange(self.bits - 1, -1, -1)
+        if self.coding == "gray":
+            ints = ints ^ (ints >> 1)
         bits = (ints[..., None] >> shifts) & 1
         return bits.reshape(*vals.shape[:-1], self.n_bits).astype(np.uint8)

@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from nao_cpg_env import paper
 
-from .encoding import BinaryCodec
+from .encoding import CODINGS, BinaryCodec
 from .operators import (
     MUTATION_MODES,
     bit_flip_mutation,
@@ -54,6 +54,8 @@ class GASettings:
     #: "per-gene" (0.5 expected bit flips per 10-bit gene) halved the straight-gait error of
     #: "per-chromosome" (0.5 flips per chromosome) over 5 seeds; "per-bit" is random search.
     mutation_mode: str = "per-gene"
+    #: Gene code: "binary" (plain, as the paper's "binary digits") or "gray" (the Sheffield toolbox's other code).
+    coding: str = "binary"
     selective_pressure: float = 2.0
     #: Stop a stage early after this many generations without improvement (None: never, as the paper).
     stall_generations: int | None = None
@@ -67,6 +69,8 @@ class GASettings:
             raise ValueError(f"generation gap must be in (0, 1], got {self.generation_gap}")
         if self.mutation_mode not in MUTATION_MODES:
             raise ValueError(f"mutation mode must be one of {MUTATION_MODES}, got {self.mutation_mode!r}")
+        if self.coding not in CODINGS:
+            raise ValueError(f"coding must be one of {CODINGS}, got {self.coding!r}")
         if self.stall_generations is not None and self.stall_generations < 1:
             raise ValueError(f"stall generations must be >= 1, got {self.stall_generations}")
 
@@ -259,7 +263,8 @@ class GAStageOptimiser:
         self.settings, self.backend, self.progress, self.dedup = settings, backend, progress, dedup
 
     def __call__(self, objective, rng, state, on_step):
-        codec = BinaryCodec(objective.lower, objective.upper, self.settings.bits_per_gene, objective.gene_names)
+        codec = BinaryCodec(objective.lower, objective.upper, self.settings.bits_per_gene, objective.gene_names,
+                            coding=self.settings.coding)
         bar = None
         if self.progress:
             from tqdm.auto import tqdm

@@ -21,7 +21,7 @@ from nao_cpg_env.metrics import overall
 
 from . import results as out
 from .backends import make_backend
-from .checkpoint import CHECKPOINT_NAME
+from .checkpoint import CHECKPOINT_NAME, StopOnSignal, load_checkpoint, save_checkpoint
 from .fitness import FitWindow, PeriodicReference, load_periodic_reference
 from .ga import GASettings, GAStageOptimiser
 from .staging import StagedRun, stage_plans
@@ -139,7 +139,8 @@ def run_protocol(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, b
         genome, stage_results = run.run(resume=resume)
     walk_stage = None
     if cfg.fitness != "fit":
-        genome, walk_stage = optimise_walk(cfg, net, genome, frozen, backend, workers, address, progress)
+        genome, walk_stage = optimise_walk(cfg, net, genome, frozen, backend, workers, address, progress,
+                                           checkpoint_path=out_dir / WALK_CHECKPOINT_NAME, resume=resume)
     seconds = time.perf_counter() - t0
     shift = stage_results[0].shift if stage_results else 0.0
     _, y, target = out.full_fit(net, window, genome, shift)
@@ -273,9 +274,15 @@ class WalkObjective:
         return -np.array([r["reward"] for r in results], dtype=float)
 
 
-def optimise_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, address, progress: bool):
+WALK_CHECKPOINT_NAME: str = "walk_checkpoint.pkl"
+
+
+def optimise_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, address, progress: bool,
+                  checkpoint_path: Path | None = None, resume: bool = False):
     """The optional physics stage after the five fit stages: a small GA over every free gene,
-    started around the fit optimum, minimising :class:`WalkObjective`. Not checkpointed."""
+    started around the fit optimum, minimising :class:`WalkObjective`. Checkpointed after every
+    generation to ``checkpoint_path`` (with the fit genome it started from); ``resume`` continues
+    from there to the result an uninterrupted run gives."""
     physics_available()
     genes = np.array([g for g in range(net.n_genes) if g not in set(frozen.tolist())], dtype=np.intp)
     objective = WalkObjective(net, cfg.gait, genes, genome, fit_weight=1.0 if cfg.fitness == "fit+walk" else 0.0,
@@ -284,12 +291,30 @@ def optimise_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, ad
     settings = GASettings(population=WALK_POPULATION, generations=WALK_GENERATIONS, bits_per_gene=fit_ga.bits_per_gene,
                           mutation_rate=fit_ga.mutation_rate, mutation_mode=fit_ga.mutation_mode)
     rng = np.random.Generator(np.random.PCG64([cfg.seed, 6]))
+    identity = {"fit_genome_sha": array_digest(genome), "settings": settings.to_dict(), "fitness": cfg.fitness,
+                "n_cycles": WALK_CYCLES, "gait": cfg.gait}
+    state, spent = None, 0.0
+    if resume and checkpoint_path is not None and Path(checkpoint_path).is_file():
+        ck = load_checkpoint(checkpoint_path)
+        if ck.get("config") != identity:
+            raise ValueError(f"walk checkpoint {checkpoint_path} was made for another fit genome or settings; "
+                             "start afresh without --resume")
+        rng.bit_generator.state = ck["rng"]
+        state, spent = ck["state"], float(ck["seconds"])
     start_cost = float(objective(genome[genes][None, :])[0])
     t0 = time.perf_counter()
+
+    def on_step(ga_state) -> None:
+        if checkpoint_path is not None:
+            save_checkpoint(checkpoint_path, {"config": identity, "rng": rng.bit_generator.state, "state": ga_state,
+                                              "seconds": spent + time.perf_counter() - t0})
+        stop.check()
+
     optimiser = GAStageOptimiser(settings, make_backend("serial"), progress=progress)
-    values, evaluations, history = optimiser(objective, rng, None, lambda state: None)
+    with StopOnSignal() as stop:
+        values, evaluations, history = optimiser(objective, rng, state, on_step)
     new = genome.copy()
     new[genes] = values
     return new, {"fitness": cfg.fitness, "population": settings.population, "generations": settings.generations,
                  "n_cycles": WALK_CYCLES, "cost_of_fit_optimum": start_cost, "best_cost": float(min(history)),
-                 "history": history, "evaluations": evaluations, "seconds": time.perf_counter() - t0}
+                 "history": history, "evaluations": evaluations, "seconds": spent + time.perf_counter() - t0}

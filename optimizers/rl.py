@@ -31,7 +31,7 @@ import gymnasium
 import numpy as np
 import torch
 import yaml
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback, EvalCallback
 from stable_baselines3.common.logger import configure as configure_logger
@@ -140,17 +140,41 @@ def algorithm_class(algo: str):
 
 
 # ------------------------------------------------------------------------- envs
+class AnchoredGenomeAction(gymnasium.ActionWrapper):
+    """For ``NaoCPG-v0``: the policy's action is an offset from an anchor genome's action,
+    ``clip(anchor + action, -1, 1)``, so a fresh policy (mean action ~0) searches around a known
+    genome (e.g. the GA's fit optimum) instead of around the middle of the bounds."""
+
+    def __init__(self, env: gymnasium.Env, anchor_genome: ArrayLike):
+        super().__init__(env)
+        net_env = env.unwrapped
+        genome = np.asarray(anchor_genome, dtype=float).reshape(-1)
+        if genome.shape != net_env.action_space.shape:
+            raise ValueError(f"anchor genome has {genome.size} genes, the env's genome {net_env.action_space.shape[0]}")
+        self.anchor = np.asarray(net_env.genome_to_action(genome), dtype=np.float64)
+
+    def action(self, action):
+        return np.clip(self.anchor + np.asarray(action, dtype=np.float64), -1.0, 1.0).astype(np.float32)
+
+
 class GenomeInInfo(gymnasium.Wrapper):
     """For ``NaoCPG-v0``: ``info["genome"]`` is the genome the step evaluated."""
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
+        if isinstance(self.env, AnchoredGenomeAction):
+            action = self.env.action(action)
         info["genome"] = self.env.unwrapped.action_to_genome(np.clip(np.asarray(action, dtype=float), -1.0, 1.0))
         return obs, reward, terminated, truncated, info
 
 
-def _make_env(env_id: str, env_kwargs: Mapping[str, Any], record_genome: bool = False) -> gymnasium.Env:
+def _make_env(env_id: str, env_kwargs: Mapping[str, Any], record_genome: bool = False,
+              anchor_genome: Sequence[float] | None = None) -> gymnasium.Env:
     env = gymnasium.make(env_id, **dict(env_kwargs))
+    if anchor_genome is not None:
+        if env_id != GENOME_ENV:
+            raise ValueError(f"an anchor genome applies to {GENOME_ENV} only, not {env_id}")
+        env = AnchoredGenomeAction(env, anchor_genome)
     if record_genome:
         env = GenomeInInfo(env)
     return Monitor(env)
@@ -158,7 +182,7 @@ def _make_env(env_id: str, env_kwargs: Mapping[str, Any], record_genome: bool = 
 
 def make_vec_env(env_id: str, n_envs: int = 1, seed: int = 0, env_kwargs: Mapping[str, Any] | None = None,
                  *, env_overrides: Sequence[Mapping[str, Any]] | None = None, record_genome: bool = False,
-                 subprocess: bool | None = None):
+                 subprocess: bool | None = None, anchor_genome: Sequence[float] | None = None):
     """``n_envs`` monitored copies of ``env_id``; ``SubprocVecEnv`` when ``n_envs > 1`` (unless
     ``subprocess=False``), else ``DummyVecEnv``. Copy ``i`` is seeded ``seed + i`` on its first reset and
     made with ``{**env_kwargs, **env_overrides[i % len(env_overrides)]}`` (e.g. pushes in some copies only)."""
@@ -166,7 +190,7 @@ def make_vec_env(env_id: str, n_envs: int = 1, seed: int = 0, env_kwargs: Mappin
         raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
     overrides = list(env_overrides or [{}])
     fns = [functools.partial(_make_env, env_id, {**dict(env_kwargs or {}), **dict(overrides[i % len(overrides)])},
-                             record_genome) for i in range(int(n_envs))]
+                             record_genome, anchor_genome) for i in range(int(n_envs))]
     use_sub = n_envs > 1 if subprocess is None else subprocess
     venv = SubprocVecEnv(fns) if use_sub else DummyVecEnv(fns)
     venv.seed(int(seed))
@@ -206,7 +230,8 @@ def train(algo: str, env_id: str, hyperparams: Mapping[str, Any], out_dir: str |
           checkpoint_freq: int | None = None, tensorboard: bool = True, callbacks: Sequence[Any] = (),
           record_genome: bool = False, progress_bar: bool = False, verbose: int = 0,
           env_overrides: Sequence[Mapping[str, Any]] | None = None,
-          extra_config: Mapping[str, Any] | None = None) -> TrainResult:
+          extra_config: Mapping[str, Any] | None = None,
+          anchor_genome: Sequence[float] | None = None) -> TrainResult:
     """Train ``algo`` on ``env_id`` and save ``model.zip``, ``vecnormalize.pkl`` (if normalising) and
     ``config.json`` into ``out_dir``; TensorBoard logs and ``progress.csv`` in ``out_dir/tb``, evaluations in ``out_dir/eval``
     (best model in ``out_dir/best``), checkpoints in ``out_dir/checkpoints``.
@@ -214,7 +239,8 @@ def train(algo: str, env_id: str, hyperparams: Mapping[str, Any], out_dir: str |
     Arguments left ``None`` come from the hyperparameter block (``n_timesteps``, ``n_envs``,
     ``eval_freq``, ``n_eval_episodes``, ``checkpoint_freq``); frequencies count total env steps,
     0 switches evaluation / checkpoints off. ``env_overrides``: per-copy env keywords (see
-    :func:`make_vec_env`); the evaluation env takes the first.
+    :func:`make_vec_env`); the evaluation env takes the first. ``anchor_genome``: for ``NaoCPG-v0``,
+    actions are offsets from this genome (:class:`AnchoredGenomeAction`; recorded in ``config.json``).
     """
     torch.set_num_threads(1)
     cls = algorithm_class(algo)
@@ -240,14 +266,17 @@ def train(algo: str, env_id: str, hyperparams: Mapping[str, Any], out_dir: str |
     out.mkdir(parents=True, exist_ok=True)
     digest = code_digest()  # of the code the env workers load now
     overrides = [dict(o) for o in (env_overrides or [{}])]
-    venv = make_vec_env(env_id, n_envs, seed, env_kwargs, env_overrides=overrides, record_genome=record_genome)
+    anchor = None if anchor_genome is None else [float(v) for v in anchor_genome]
+    venv = make_vec_env(env_id, n_envs, seed, env_kwargs, env_overrides=overrides, record_genome=record_genome,
+                        anchor_genome=anchor)
     eval_env = None
     try:
         if norm_kwargs is not None:
             venv = VecNormalize(venv, **norm_kwargs)
         cbs = list(callbacks)
         if eval_freq > 0:
-            eval_env = make_vec_env(env_id, 1, seed + 10_000, env_kwargs, env_overrides=overrides[:1], subprocess=False)
+            eval_env = make_vec_env(env_id, 1, seed + 10_000, env_kwargs, env_overrides=overrides[:1], subprocess=False,
+                                    anchor_genome=anchor)
             if norm_kwargs is not None:  # statistics are synced from the training env at each evaluation
                 eval_env = VecNormalize(eval_env, training=False, **{**norm_kwargs, "norm_reward": False})
             (out / "best").mkdir(exist_ok=True)
@@ -277,7 +306,7 @@ def train(algo: str, env_id: str, hyperparams: Mapping[str, Any], out_dir: str |
             "seconds": seconds, "steps_per_second": model.num_timesteps / seconds if seconds > 0 else float("nan"),
             "torch_threads": torch.get_num_threads(), "tensorboard": bool(tb),
             "eval_freq": eval_freq, "checkpoint_freq": checkpoint_freq, "versions": _versions(),
-            "code_digest": digest,
+            "code_digest": digest, "anchor_genome": anchor,
             **dict(extra_config or {}),
         }
         if env_id == RESIDUAL_ENV:

@@ -124,12 +124,13 @@ class StagedRun:
                 spent = pending["seconds"] if pending else 0.0
                 pending = None
                 start = time.perf_counter()
+                finished = [r.to_dict() for r in results]  # fixed during the stage: serialised once
 
-                def on_step(opt_state, _index=index, _start=start, _spent=spent):
+                def on_step(opt_state, _index=index, _start=start, _spent=spent, _finished=finished):
                     if self.checkpoint_path is not None:
                         save_checkpoint(self.checkpoint_path, {
                             "config": self.config, "rng": rng.bit_generator.state, "genome": genome,
-                            "shift": shift, "results": [r.to_dict() for r in results],
+                            "shift": shift, "results": _finished,
                             "current": {"index": _index, "state": opt_state, "seconds": _spent + time.perf_counter() - _start},
                         })
                     stop.check()

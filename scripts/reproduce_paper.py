@@ -46,7 +46,7 @@ def harmonic_floor(ref, window, ks=(1, 2, 3)) -> dict[int, list[float]]:
     return out
 
 
-COMPARISONS: tuple[str, ...] = ("joint", "joint-per-chromosome", "per-chromosome", "per-gene", "per-bit", "fixed-phase")
+COMPARISONS: tuple[str, ...] = ("joint", "joint-per-chromosome", "per-chromosome", "per-gene", "per-bit", "gray", "fixed-phase")
 
 
 def comparison_config(name: str, seed: int, settings):
@@ -54,7 +54,8 @@ def comparison_config(name: str, seed: int, settings):
 
     ``joint``: one GA over all genes with the staged run's total evaluations; ``joint-per-chromosome``:
     the same with the per-chromosome mutation reading; ``per-chromosome`` / ``per-gene`` / ``per-bit``:
-    the staged GA with that reading of the mutation rate; ``fixed-phase``: no time shift of the reference."""
+    the staged GA with that reading of the mutation rate; ``gray``: Gray-coded genes; ``fixed-phase``: no time
+    shift of the reference."""
     from dataclasses import replace
 
     from optimizers.ga import GASettings
@@ -68,6 +69,8 @@ def comparison_config(name: str, seed: int, settings):
         if name == settings.mutation_mode:
             return None
         return RunConfig(gait="straight", seed=seed, settings=replace(settings, mutation_mode=name))
+    if name == "gray":
+        return None if settings.coding == "gray" else RunConfig(gait="straight", seed=seed, settings=replace(settings, coding="gray"))
     if name == "fixed-phase":
         return RunConfig(gait="straight", seed=seed, phase="fixed", settings=settings)
     raise ValueError(f"unknown comparison {name!r}; choose from {COMPARISONS}")
@@ -95,6 +98,23 @@ def stage_errors(result: dict, net) -> list[float]:
     """Mean relative error of each stage's joints, from the whole-network simulation of the final genome."""
     per = result["relative_error_full_network"]
     return [float(np.mean([per[net.joint_names[j]] for j in net.stage_joints(k)])) for k in range(1, 6)]
+
+
+def same_settings(old: dict | None, new: dict) -> bool:
+    """Whether a finished run's settings are ``new``'s; a GA setting the old run's file lacks (added
+    since, e.g. ``coding``) counts as equal when ``new`` holds its default."""
+    from dataclasses import fields
+
+    from optimizers.ga import GASettings
+
+    if not isinstance(old, dict):
+        return False
+    defaults = {f.name: f.default for f in fields(GASettings)}
+    old_ga = dict(old.get("settings") or {})
+    for key, value in (new.get("settings") or {}).items():
+        if key not in old_ga and key in defaults and defaults[key] == value:
+            old_ga[key] = value
+    return {**old, "settings": old_ga} == new
 
 
 def main() -> int:
@@ -145,7 +165,7 @@ def main() -> int:
         if args.reuse and done.is_file():
             old = json.loads(done.read_text())
             ref = load_periodic_reference(cfg.reference or cfg.gait)
-            if old.get("settings") == json.loads(json.dumps(cfg.to_dict())) and \
+            if same_settings(old.get("settings"), json.loads(json.dumps(cfg.to_dict()))) and \
                     old.get("reference", {}).get("cycle_sha1") == array_digest(ref.cycle):
                 print(f"reusing {done}", flush=True)
                 return old
@@ -243,7 +263,7 @@ def render(summary: dict, paper) -> str:
     fc = summary["harmonic_floor_circular"]
     labels = {"per-chromosome": "mutation per-chromosome", "per-gene": "mutation per-gene", "per-bit": "mutation per-bit",
               "joint": "joint GA, same evaluations", "joint-per-chromosome": "joint GA per-chromosome, same evaluations",
-              "fixed-phase": "phase fixed"}
+              "gray": "Gray-coded genes", "fixed-phase": "phase fixed"}
     extra = [n for n in labels if n in v]
     lines = [f"Budget: {summary['budget']}. Relative error per stage (mean ± sd over seeds {summary['seeds']}, %), "
              "measured on the whole network's outputs of the final genome over the fit window 10-15 s.", "",

@@ -28,6 +28,7 @@ if str(ROOT) not in sys.path:  # run from a source checkout without installing
 def build_parser() -> argparse.ArgumentParser:
     from nao_cpg_env import paper
     from optimizers.cli import add_run_arguments
+    from optimizers.encoding import CODINGS
     from optimizers.operators import MUTATION_MODES
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -41,6 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--mutation-mode", choices=MUTATION_MODES, default="per-gene",
                     help="per-chromosome: rate = expected flipped bits per offspring (p_bit = rate/L); "
                          "per-gene: rate = expected flips per gene (p_bit = rate/bits); per-bit: p_bit = rate")
+    ap.add_argument("--coding", choices=CODINGS, default="binary",
+                    help="gene code: plain binary (the paper's 'binary digits') or Gray (the Sheffield toolbox's other code)")
     ap.add_argument("--stall", type=int, default=None, help="end a stage after this many generations without improvement")
     ap.add_argument("--walk", action="store_true", help="walk the best genome in MuJoCo (walk.json)")
     ap.add_argument("--walk-cycles", type=int, default=10)
@@ -56,7 +59,7 @@ def config_from_args(args):
     settings = GASettings(population=args.population, generations=args.generations, bits_per_gene=args.bits,
                           generation_gap=args.generation_gap, crossover_rate=args.crossover_rate,
                           mutation_rate=args.mutation_rate, mutation_mode=args.mutation_mode,
-                          stall_generations=args.stall)
+                          coding=args.coding, stall_generations=args.stall)
     return RunConfig(gait=args.gait, reference=args.reference, period=args.period, seed=args.seed, plan=args.plan,
                      phase=args.phase, fitness=args.fitness, straight_genome=args.straight_genome, settings=settings)
 

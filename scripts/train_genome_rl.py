@@ -38,6 +38,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--config", type=Path, default=None, help="hyperparameter YAML (default: configs/<algo>.yaml)")
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="overrides of the YAML")
     p.add_argument("--history-every", type=int, default=50, help="evaluations between history rows")
+    p.add_argument("--anchor", default=None, metavar="GENOME",
+                   help="search around this genome (a genome JSON, or 'shipped' for assets/genomes/<gait>.json): "
+                        "actions are offsets from its action; default: absolute genomes around the middle of the bounds")
     p.add_argument("--no-tensorboard", action="store_true")
     return p.parse_args(argv)
 
@@ -58,9 +61,15 @@ def main(argv=None) -> dict:
     hp["env_kwargs"] = env_kwargs
     best = rl.BestGenome(every=args.history_every)
     command = " ".join([Path(sys.argv[0]).name] + (argv if argv is not None else sys.argv[1:]))
+    anchor = None
+    if args.anchor is not None:
+        from nao_cpg_env.envs.residual import default_genome, read_genome
+
+        anchor = default_genome(args.gait) if args.anchor == "shipped" else read_genome(args.anchor, args.gait)
     result = rl.train(args.algo, rl.GENOME_ENV, hp, args.out, timesteps=args.timesteps, seed=args.seed,
                       n_envs=args.n_envs, tensorboard=not args.no_tensorboard, callbacks=[best], record_genome=True,
-                      extra_config={"hyperparams_file": str(config), "command": command})
+                      extra_config={"hyperparams_file": str(config), "command": command, "anchor": args.anchor},
+                      anchor_genome=anchor)
     if best.best_genome is None:
         raise RuntimeError("training evaluated no genome (timesteps too small?)")
 
@@ -69,6 +78,8 @@ def main(argv=None) -> dict:
     net = paper_network(args.gait)
     obs = net_context(args.gait)
     mean_action = np.clip(policy(obs), -1.0, 1.0)
+    if anchor is not None:  # the policy's action is an offset from the anchor's
+        mean_action = np.clip(np.asarray(net_genome_action(net, anchor)) + mean_action, -1.0, 1.0)
     mean_genome = np.clip(action_to_genome(mean_action, np.asarray(net.lower), np.asarray(net.upper)), net.lower, net.upper)
     env_only = {k: v for k, v in env_kwargs.items() if k != "gait"}
     mean_result = evaluate_population(mean_genome[None, :], gait=args.gait, **env_only)[0]
@@ -88,6 +99,7 @@ def main(argv=None) -> dict:
         history=[{"evaluations": e, "best_reward": b, "mean_reward": m} for e, b, m in best.history],
         seconds=float(result.seconds), evaluations_per_second=float(result.steps_per_second),
         n_envs=int(result.config["n_envs"]), env_kwargs=env_only, cpu_count=os.cpu_count(), command=command,
+        anchor=args.anchor,
     )
     write_json(Path(args.out) / "result.json", out)
     summary = {k: out[k] for k in ("optimiser", "seed", "chosen", "reward", "best_sampled_reward", "mean_genome_reward",
@@ -96,6 +108,15 @@ def main(argv=None) -> dict:
     summary["result"] = str(Path(args.out) / "result.json")
     print(json.dumps(summary, indent=2))
     return out
+
+
+def net_genome_action(net, genome):
+    """The ``NaoCPG-v0`` action of ``genome``."""
+    import numpy as np
+
+    from nao_cpg_env.envs.nao_cpg import genome_to_action
+
+    return genome_to_action(np.asarray(genome, dtype=float), np.asarray(net.lower), np.asarray(net.upper))
 
 
 def net_context(gait: str):

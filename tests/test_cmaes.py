@@ -242,3 +242,26 @@ def test_killed_staged_run_resumes_to_the_same_genome(tmp_path):
     resumed = _run(tmp_path / "killed", evaluations=150, resume=True)
     assert resumed["genome"] == full["genome"]
     assert [s["history"] for s in resumed["stages"]] == [s["history"] for s in full["stages"]]
+
+
+# ------------------------------------------------------------ starting from a known genome
+def test_cmaes_started_at_a_genome_samples_its_first_generation_around_it():
+    start = np.array([4.0, 0.5, 1.9, -1.1])
+    f = Sphere(start)
+    run_cmaes(f, LOWER, UPPER, CMAESSettings(evaluations=8, population=8, sigma0=0.01), np.random.default_rng(0), start=start)
+    first = f.seen[0]
+    assert np.abs(first - start).max() < 0.1 * (UPPER - LOWER).max()
+    with pytest.raises(ValueError, match="start must be 4"):
+        run_cmaes(f, LOWER, UPPER, CMAESSettings(evaluations=8), np.random.default_rng(0), start=start[:3])
+
+
+def test_random_search_around_a_start_stays_near_it_and_in_bounds():
+    start = np.array([4.9, 0.1, 1.5, -1.5])
+    f = Sphere(start)
+    state = run_random_search(f, LOWER, UPPER, RandomSearchSettings(evaluations=400, batch=100, spread=0.05),
+                              np.random.default_rng(0), start=start)
+    seen = np.concatenate(f.seen)
+    assert seen.shape == (400, 4) and np.all(seen >= LOWER) and np.all(seen <= UPPER)
+    sd = (seen - start).std(axis=0) / (UPPER - LOWER)
+    assert np.all(sd < 0.06)  # clipping at the box only narrows the spread
+    assert state.best_objective == pytest.approx(f(state.best_values[None, :])[0])

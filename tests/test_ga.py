@@ -396,3 +396,52 @@ def test_walk_objective_fit_term_is_the_capped_fit_error(net):
     fit_error = evaluate_population(genome[None, :], "straight", n_cycles=1)[0]["fit_error"]
     diff = both(genome[None, :])[0] - walk(genome[None, :])[0]
     assert diff == pytest.approx(min(fit_error, 10.0), rel=1e-9)
+
+
+def test_physics_stage_resumed_from_its_checkpoint_equals_an_uninterrupted_run(net, tmp_path, monkeypatch):
+    pytest.importorskip("mujoco")
+    from optimizers import protocol
+    from optimizers.protocol import RunConfig, base_genome, optimise_walk
+
+    monkeypatch.setattr(protocol, "WALK_POPULATION", 4)
+    monkeypatch.setattr(protocol, "WALK_GENERATIONS", 3)
+    cfg = RunConfig(fitness="walk", seed=3)
+    genome, frozen, _ = base_genome(cfg, net)
+    whole, whole_info = optimise_walk(cfg, net, genome, frozen, "serial", 1, None, False)
+
+    real_save, saves = protocol.save_checkpoint, []
+
+    def save_then_stop(path, payload):
+        real_save(path, payload)
+        saves.append(path)
+        if len(saves) == 2:  # killed after generation 1's checkpoint
+            raise Interrupted(signal.SIGTERM)
+
+    ck = tmp_path / protocol.WALK_CHECKPOINT_NAME
+    monkeypatch.setattr(protocol, "save_checkpoint", save_then_stop)
+    with pytest.raises(Interrupted):
+        optimise_walk(cfg, net, genome, frozen, "serial", 1, None, False, checkpoint_path=ck)
+    monkeypatch.setattr(protocol, "save_checkpoint", real_save)
+    assert load_checkpoint(ck)["state"].generation == 1
+    resumed, info = optimise_walk(cfg, net, genome, frozen, "serial", 1, None, False, checkpoint_path=ck, resume=True)
+    np.testing.assert_array_equal(resumed, whole)
+    assert info["history"] == whole_info["history"] and info["evaluations"] == whole_info["evaluations"]
+    other = genome.copy()
+    other[0] += 1e-6
+    with pytest.raises(ValueError, match="another fit genome"):
+        optimise_walk(cfg, net, other, frozen, "serial", 1, None, False, checkpoint_path=ck, resume=True)
+
+
+def test_gray_code_neighbouring_levels_differ_in_one_bit_and_round_trip():
+    codec = BinaryCodec(np.zeros(1), np.full(1, 1023.0), bits=10, coding="gray")
+    levels = np.arange(1024.0)[:, None]
+    bits = codec.encode(levels)
+    assert np.all(np.abs(np.diff(bits.astype(int), axis=0)).sum(axis=1) == 1)
+    np.testing.assert_array_equal(codec.decode(bits), levels)
+    # the same bit strings mean other values in plain binary (3 = 0b11 is Gray for 2)
+    plain = BinaryCodec(np.zeros(1), np.full(1, 1023.0), bits=10)
+    assert plain.decode(codec.encode(np.array([[2.0]])))[0, 0] == 3.0
+    with pytest.raises(ValueError, match="coding"):
+        BinaryCodec(np.zeros(1), np.ones(1), coding="excess-3")
+    with pytest.raises(ValueError, match="coding"):
+        GASettings(coding="grey")

@@ -1,0 +1,109 @@
+"""GA, CMA-ES, random search and PPO over the genome on the NaoCPG-v0 reward, at equal budgets.
+
+    python scripts/compare_reward.py --evaluations 1024 --seeds 0 1 2 --starts fit scratch \
+        --out results/compare_reward [--walk-table --residual results/residual_shipped/runs/ppo_s*/model.zip]
+
+Every run maximises the environment's reward (4-cycle MuJoCo walk + fit error) for the same
+number of walks; see ``optimizers.reward_search`` for how each optimiser starts. Runs whose
+``DIR/runs/<start>_<optimiser>_s<seed>/result.json`` exists are kept with ``--resume`` (a run is
+the unit of checkpointing: about a minute each). Writes ``DIR/summary.json``, ``DIR/table.md``,
+``DIR/convergence.png``; with ``--walk-table`` the best genome of each optimiser (and any
+``--residual`` policies, on their own CPG) is walked 10 cycles with and without pushes, same
+seeds, into ``DIR/walking_table.{md,json}``. Prints the tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    from optimizers.reward_search import REWARD_OPTIMIZERS, STARTS
+
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--gait", choices=("straight", "circular"), default="straight")
+    p.add_argument("--evaluations", type=int, default=1024, help="walks per run (every optimiser the same)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--optimizers", nargs="+", choices=REWARD_OPTIMIZERS, default=list(REWARD_OPTIMIZERS))
+    p.add_argument("--starts", nargs="+", choices=STARTS, default=["fit"])
+    p.add_argument("--start-genome", type=Path, default=None, help="genome JSON a 'fit' start searches around (default: the shipped one)")
+    p.add_argument("--workers", type=int, default=2, help="physics threads of GA / CMA-ES / random search")
+    p.add_argument("--resume", action="store_true", help="keep finished runs")
+    p.add_argument("--walk-table", action="store_true", help="walk each optimiser's best genome 10 cycles, with and without pushes")
+    p.add_argument("--residual", nargs="*", type=Path, default=[], help="residual policies (model.zip) for the walking table")
+    p.add_argument("--walk-episodes", type=int, default=5)
+    p.add_argument("--out", type=Path, default=ROOT / "results" / "compare_reward")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> dict:
+    args = parse_args(argv)
+    from nao_cpg_env.envs.evaluation import N_CYCLES
+    from optimizers import reward_search as rs
+    from optimizers.results import write_json
+
+    if args.evaluations < 1:
+        raise SystemExit(f"--evaluations must be >= 1, got {args.evaluations}")
+    if args.start_genome is not None and not args.start_genome.is_file():
+        raise SystemExit(f"--start-genome: no genome file at {args.start_genome}")
+    for model in args.residual:
+        if not model.is_file():
+            raise SystemExit(f"--residual: no model at {model}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    for start in args.starts:
+        for seed in args.seeds:
+            for name in args.optimizers:
+                run_dir = args.out / "runs" / f"{start}_{name}_s{seed}"
+                if args.resume and (run_dir / "result.json").is_file():
+                    continue
+                r = rs.run_search(name, start=start, budget=args.evaluations, seed=seed, gait=args.gait, out_dir=run_dir,
+                                  start_path=args.start_genome, workers=args.workers)
+                print(f"{start:8s} {rs.LABELS[name]:20s} seed {seed}: reward {r['reward']:.2f} after {r['evaluations']} walks "
+                      f"({r['seconds']:.0f} s), fell {r['figures'].get('fell')}, forward {r['figures'].get('forward_distance', float('nan')):.3f} m",
+                      flush=True)
+    records = [r for r in rs.load_records(args.out) if r["start"] in args.starts and r["optimiser"] in args.optimizers
+               and r["seed"] in args.seeds and r["budget"] == args.evaluations and r["gait"] == args.gait]
+    summary = rs.summarise(records)
+    summary.update({"gait": args.gait, "budget": args.evaluations, "seeds": args.seeds, "n_cycles": N_CYCLES,
+                    "start_spread": rs.START_SPREAD, "cpu_count": os.cpu_count(),
+                    "command": " ".join(["compare_reward.py"] + (argv if argv is not None else sys.argv[1:]))})
+    table = rs.summary_table(summary, N_CYCLES)
+    title = f"{args.gait} gait: best NaoCPG-v0 reward, {args.evaluations} walks per run, seeds {args.seeds}"
+    (args.out / "table.md").write_text(f"{title}\n\n{table}")
+    rs.plot_convergence(args.out / "convergence.png", records, title)
+    print(table)
+
+    if args.walk_table:
+        from optimizers import walking_table as wt
+
+        entries = {}
+        for row in summary["rows"]:
+            best = args.out / "runs" / f"{row['start']}_{row['optimiser']}_s{row['best_run_seed']}" / "result.json"
+            entries[f"{row['label']} ({row['start']}, seed {row['best_run_seed']})"] = wt.genome_entry(best, args.gait)
+        if "fit" in args.starts:
+            entries["start genome (fit optimum)"] = wt.WalkEntry(genome=rs.start_genome(args.gait, args.start_genome),
+                                                                 source=str(args.start_genome or "shipped"))
+        for model in args.residual:
+            entries[f"CPG + residual ({model.parent.name})"] = wt.residual_entry(model)
+        walk = wt.walking_table(entries, episodes=args.walk_episodes, gait=args.gait, progress=lambda m: print(m, flush=True))
+        write_json(args.out / "walking_table.json", walk)
+        md = wt.table_markdown(walk)
+        (args.out / "walking_table.md").write_text(md)
+        summary["walking_table"] = str(args.out / "walking_table.md")
+        print(md)
+    write_json(args.out / "summary.json", {**summary, "runs": [{k: r[k] for k in ("start", "optimiser", "seed", "reward", "evaluations", "seconds", "figures")} for r in records]})
+    print(f"wrote {args.out / 'summary.json'}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()

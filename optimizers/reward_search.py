@@ -15,6 +15,7 @@ Two starts, the same for all: ``fit`` searches around a genome (default the ship
 fit optimum), whose walk is every run's first evaluation — the GA's population is that genome plus bit-flipped copies, CMA-ES's first
 mean is it with ``sigma0 = START_SPREAD``, random search samples ``N(it, START_SPREAD)``, PPO
 acts in offsets from it with an initial std of ``START_SPREAD`` of each gene's range;
+PPO's learning rate is scaled down by as much as its std is;
 ``scratch`` searches the whole box (uniform population / samples, CMA-ES from a random
 point with sigma0 0.25, PPO around the middle of the bounds).
 """
@@ -98,7 +99,8 @@ def stage_optimiser(name: str, budget: int, start: str):
             raise ValueError(f"a budget of {budget} evaluations is below one GA generation after the first {GA_POPULATION}")
         return GAStageOptimiser(settings, _Direct(), progress=False, dedup=True), settings.to_dict()
     if name == "cmaes":
-        settings = CMAESSettings(evaluations=budget, sigma0=START_SPREAD if start == "fit" else 0.25)
+        # IPOP restarts: a flat start (every walk fails) stops pycma at once and would leave the budget unspent
+        settings = CMAESSettings(evaluations=budget, sigma0=START_SPREAD if start == "fit" else 0.25, restarts="ipop")
         return CMAESStageOptimiser(settings, _Direct(), progress=False, checkpoint_every=10**9), settings.to_dict()
     if name == "random":
         settings = RandomSearchSettings(evaluations=budget, batch=50, spread=START_SPREAD)
@@ -181,9 +183,16 @@ def _run_ppo(out: Path, *, budget: int, seed: int, gait: str, start: str, anchor
     argv = ["--algo", "ppo", "--timesteps", str(max(budget - 1, 1)), "--seed", str(seed), "--n-envs", str(PPO_N_ENVS),
             "--gait", gait, "--out", str(out / "ppo"), "--no-tensorboard", "--history-every", "16"]
     if start == "fit":
-        # offsets from the start genome, initial std START_SPREAD of each gene's range (2 START_SPREAD in [-1, 1] units)
+        # offsets from the start genome, initial std START_SPREAD of each gene's range (2 START_SPREAD in [-1, 1]
+        # units); the learning rate scaled down by as much as the std, or the first update's Adam steps move
+        # the mean genome by many stds (measured: every walk after the first update then failed)
+        from . import rl
+
+        hp = rl.load_hyperparams(script.parent.parent / "configs" / "ppo.yaml", rl.GENOME_ENV)
+        std0 = math.exp(float(hp["policy_kwargs"]["log_std_init"]))
+        lr = float(hp["learning_rate"]) * (2 * START_SPREAD) / std0
         argv += ["--anchor", str(anchor_path) if anchor_path else "shipped",
-                 "--hyperparams", f"policy_kwargs.log_std_init={math.log(2 * START_SPREAD):.6f}"]
+                 "--hyperparams", f"policy_kwargs.log_std_init={math.log(2 * START_SPREAD):.6f}", f"learning_rate={lr:.3e}"]
     result = module.main(argv)
     history = [(h["evaluations"], h["best_reward"]) for h in result["history"]]
     final = max(float(result["best_sampled_reward"]), float(result["mean_genome_reward"]))
@@ -218,7 +227,7 @@ def summarise(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 def summary_table(summary: dict[str, Any], n_cycles: int) -> str:
     """The summary as markdown, one row per start and optimiser."""
-    head = ["start", "optimiser", "best reward (mean ± sd)", "[min, max]", f"walk {n_cycles} cycles", "forward (m)",
+    head = ["start", "optimiser", "best reward (mean ± sd)", "[min, max]", f"no fall in {n_cycles} cycles", "forward (m)",
             "fit error (%)", "evaluations", "s per run"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in summary["rows"]:

@@ -11,8 +11,14 @@ Heun's step: ``k1 = f(s)``, ``k2 = f(s + dt k1)``, ``s <- s + dt (k1 + k2) / 2``
 weights. Sources with index ``>= N`` are *driven* neurons whose output is read
 from ``drive[t, substep, d]`` instead of being integrated (the upstream hip
 pitches of a stage simulation). One row of the population is integrated by
-exactly the same arithmetic whatever the population size or thread count, so
+exactly the same arithmetic whatever the population size, layout or thread count, so
 batched, step-by-step and stage-wise results are bit-identical.
+
+Two layouts: :func:`integrate_rows` integrates one row after the other (the state of a
+row in registers / L1); :func:`integrate_lanes` is population-major, the state held as
+``[neuron, row]`` so that the innermost loops run across the population and vectorise.
+:func:`integrate` picks one by population size (``MIN_LANES_ROWS``, ``MIN_LANES_WORK``).
+Neither uses fast-math (no reassociation, no FMA contraction).
 """
 
 from __future__ import annotations
@@ -98,24 +104,320 @@ def _integrate_parallel(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices,
                        c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged)
 
 
-def integrate(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2,
-              dt: float, n_steps: int, bound: float, rec_idx=None, parallel: bool | None = None):
-    """Run the kernel; returns ``(out (P,T,M), x_end, v_end, diverged (P,), rec (P,T,2,R))``.
+# --------------------------------------------------------------------------- population-major
+#: Sources per neuron summed in the last (fused) lane pass; shorter source lists are
+#: front-padded with zero terms (see :func:`_pad_sources`).
+_FUSED = 4
+#: Steps of outputs a chunk buffers before writing them out row by row.
+_OUT_BLOCK = 32
+#: Lanes (rows) per chunk at most; inner chunk boundaries are multiples of 4 (one AVX2 vector).
+_LANES = 128
+#: Fields of the per-neuron lane state ``st[neuron, field, lane]``.
+_X, _V, _IT1, _IT2, _B, _R, _K1X, _K1V = range(8)
+_N_FIELDS = 8
+#: :func:`integrate` uses the population-major kernel for at least this many rows and
+#: ``MIN_LANES_WORK`` row-steps (below, its set-up costs more than it saves).
+MIN_LANES_ROWS = 4
+MIN_LANES_WORK = 64
 
-    Rows that diverge stop early; their remaining outputs are left as NaN.
-    ``parallel=None`` uses threads when the population has more than one row and numba has
-    more than one thread (``numba.set_num_threads``).
-    """
-    n_pop = x0.shape[0]
+
+@njit(cache=True)
+def _pad_sources(indptr, indices, zero_row):
+    """Source lists front-padded to ``>= _FUSED`` entries: ``(ptr, src, wk)``; a padding entry reads
+    the all-zero row ``zero_row`` with weight 0 (``wk = -1``). Exact: it adds +0.0 * +0.0 to the
+    sum while the sum is still its start value +0.0."""
+    n = indptr.shape[0] - 1
+    total = 0
+    for i in range(n):
+        total += max(indptr[i + 1] - indptr[i], _FUSED)
+    ptr = np.empty(n + 1, dtype=np.intp)
+    src = np.empty(total, dtype=np.intp)
+    wk = np.empty(total, dtype=np.intp)
+    ptr[0] = 0
+    e = 0
+    for i in range(n):
+        for _ in range(_FUSED - (indptr[i + 1] - indptr[i])):
+            src[e] = zero_row
+            wk[e] = -1
+            e += 1
+        for k in range(indptr[i], indptr[i + 1]):
+            src[e] = indices[k]
+            wk[e] = k
+            e += 1
+        ptr[i + 1] = e
+    return ptr, src, wk
+
+
+@njit(cache=True, fastmath=False)
+def _integrate_lanes(p0, p1, x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, wk, drive,
+                     c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged):
+    """Rows ``p0 .. p1-1`` (at most ``_LANES``) as lanes: every array is ``[neuron (or term), lane]``
+    and the innermost loops run over the live lanes, which stay packed in ``0 .. na-1`` (a
+    diverged lane is replaced by the last live one). Same IEEE operations per row as
+    :func:`_integrate_row`. The fixed lane width lets the compiler address fields by constant offsets."""
+    n = x0.shape[1]
+    n_drive = drive.shape[2]
+    n_out = c1.shape[1]
+    n_rec = rec_idx.shape[0]
+    n_terms = wk.shape[0]
+    L = p1 - p0
+    st = np.empty((n, _N_FIELDS, _LANES))  # per neuron: x, v, 1/tau1, 1/tau2, beta, r, k1x, k1v
+    wl = np.empty((n_terms, _LANES))
+    g1 = np.empty((n_out, _LANES))
+    g2 = np.empty((n_out, _LANES))
+    y1 = np.zeros((n + n_drive + 1, _LANES))  # outputs at the step's start; the last row stays 0
+    y2 = np.zeros((n + n_drive + 1, _LANES))  # outputs at the Euler predictor
+    s = np.zeros(_LANES)
+    bad = np.zeros(_LANES, dtype=np.bool_)
+    row = np.empty(_LANES, dtype=np.intp)
+    ob = np.empty((_OUT_BLOCK, n_out, _LANES))  # outputs of steps t0 .. t, written out per row
+    for l in range(L):
+        row[l] = p0 + l
+    for i in range(n):
+        for l in range(L):
+            p = p0 + l
+            xi = x0[p, i]
+            st[i, _X, l] = xi
+            st[i, _V, l] = v0[p, i]
+            st[i, _IT1, l] = inv_tau1[p, i]
+            st[i, _IT2, l] = inv_tau2[p, i]
+            st[i, _B, l] = beta[p, i]
+            st[i, _R, l] = r[p, i]
+            y1[i, l] = xi if xi > 0.0 else 0.0
+    for e in range(n_terms):
+        k = wk[e]
+        for l in range(L):
+            wl[e, l] = w[p0 + l, k] if k >= 0 else 0.0
+    for m in range(n_out):
+        for l in range(L):
+            g1[m, l] = c1[p0 + l, m]
+            g2[m, l] = c2[p0 + l, m]
+    half_dt = 0.5 * dt
+    na = L
+    t0 = 0
+    for t in range(n_steps):
+        if na == 0:
+            break
+        for d in range(n_drive):
+            d1 = drive[t, 0, d]
+            d2 = drive[t, 1, d]
+            for l in range(na):
+                y1[n + d, l] = d1
+                y2[n + d, l] = d2
+        for q in range(n_rec):
+            j = rec_idx[q]
+            for l in range(na):
+                rec[row[l], t, 0, q] = y1[j, l]
+        # k1 and the predictor's outputs y2 (the predictor itself is recomputed below)
+        for i in range(n):
+            ka = ptr[i]
+            kf = ptr[i + 1] - _FUSED
+            many = kf > ka
+            if many:
+                j = src[ka]
+                for l in range(na):
+                    s[l] = 0.0 + wl[ka, l] * y1[j, l]
+                for e in range(ka + 1, kf):
+                    j = src[e]
+                    for l in range(na):
+                        s[l] += wl[e, l] * y1[j, l]
+            j0, j1, j2, j3 = src[kf], src[kf + 1], src[kf + 2], src[kf + 3]
+            for l in range(na):
+                acc = s[l] if many else 0.0
+                sm = (acc + wl[kf, l] * y1[j0, l] + wl[kf + 1, l] * y1[j1, l] + wl[kf + 2, l] * y1[j2, l]
+                      + wl[kf + 3, l] * y1[j3, l])
+                xi = st[i, _X, l]
+                vi = st[i, _V, l]
+                ax = (-xi - st[i, _B, l] * vi - sm + st[i, _R, l]) * st[i, _IT1, l]
+                av = (-vi + y1[i, l]) * st[i, _IT2, l]
+                st[i, _K1X, l] = ax
+                st[i, _K1V, l] = av
+                xq = xi + dt * ax
+                y2[i, l] = xq if xq > 0.0 else 0.0
+        for q in range(n_rec):
+            j = rec_idx[q]
+            for l in range(na):
+                rec[row[l], t, 1, q] = y2[j, l]
+        # k2, the corrected state and its outputs y1
+        for i in range(n):
+            ka = ptr[i]
+            kf = ptr[i + 1] - _FUSED
+            many = kf > ka
+            if many:
+                j = src[ka]
+                for l in range(na):
+                    s[l] = 0.0 + wl[ka, l] * y2[j, l]
+                for e in range(ka + 1, kf):
+                    j = src[e]
+                    for l in range(na):
+                        s[l] += wl[e, l] * y2[j, l]
+            j0, j1, j2, j3 = src[kf], src[kf + 1], src[kf + 2], src[kf + 3]
+            for l in range(na):
+                acc = s[l] if many else 0.0
+                sm = (acc + wl[kf, l] * y2[j0, l] + wl[kf + 1, l] * y2[j1, l] + wl[kf + 2, l] * y2[j2, l]
+                      + wl[kf + 3, l] * y2[j3, l])
+                xi = st[i, _X, l]
+                vi = st[i, _V, l]
+                ax = st[i, _K1X, l]
+                av = st[i, _K1V, l]
+                xq = xi + dt * ax
+                vq = vi + dt * av
+                bx = (-xq - st[i, _B, l] * vq - sm + st[i, _R, l]) * st[i, _IT1, l]
+                bv = (-vq + y2[i, l]) * st[i, _IT2, l]
+                xn = xi + half_dt * (ax + bx)
+                vn = vi + half_dt * (av + bv)
+                st[i, _X, l] = xn
+                st[i, _V, l] = vn
+                y1[i, l] = xn if xn > 0.0 else 0.0
+                bad[l] |= not ((abs(xn) <= bound) & (abs(vn) <= bound))  # also catches NaN
+        n_bad = 0
+        for l in range(na):
+            n_bad += bad[l]
+        tb = t - t0
+        if n_bad:
+            l = 0
+            while l < na:
+                if not bad[l]:
+                    l += 1
+                    continue
+                p = row[l]
+                diverged[p] = True
+                for i in range(n):
+                    x_end[p, i] = st[i, _X, l]
+                    v_end[p, i] = st[i, _V, l]
+                for u in range(tb):
+                    for m in range(n_out):
+                        out[p, t0 + u, m] = ob[u, m, l]
+                for u in range(t, n_steps):
+                    for m in range(n_out):
+                        out[p, u, m] = np.nan
+                na -= 1
+                bad[l] = bad[na]  # move the last live lane into slot l and look at it again
+                bad[na] = False
+                if l < na:
+                    row[l] = row[na]
+                    for i in range(n):
+                        st[i, _X, l] = st[i, _X, na]
+                        st[i, _V, l] = st[i, _V, na]
+                        y1[i, l] = y1[i, na]
+                        st[i, _IT1, l] = st[i, _IT1, na]
+                        st[i, _IT2, l] = st[i, _IT2, na]
+                        st[i, _B, l] = st[i, _B, na]
+                        st[i, _R, l] = st[i, _R, na]
+                    for e in range(n_terms):
+                        wl[e, l] = wl[e, na]
+                    for m in range(n_out):
+                        g1[m, l] = g1[m, na]
+                        g2[m, l] = g2[m, na]
+                        for u in range(tb):
+                            ob[u, m, l] = ob[u, m, na]
+        for m in range(n_out):
+            for l in range(na):
+                ob[tb, m, l] = g1[m, l] * y1[2 * m, l] - g2[m, l] * y1[2 * m + 1, l]
+        if tb == _OUT_BLOCK - 1 or t == n_steps - 1:
+            for l in range(na):
+                p = row[l]
+                for u in range(tb + 1):
+                    for m in range(n_out):
+                        out[p, t0 + u, m] = ob[u, m, l]
+            t0 = t + 1
+    for l in range(na):
+        p = row[l]
+        for i in range(n):
+            x_end[p, i] = st[i, _X, l]
+            v_end[p, i] = st[i, _V, l]
+
+
+@njit(cache=True)
+def _lanes_serial(bounds, x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, wk, drive,
+                  c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged):
+    for c in range(bounds.shape[0] - 1):
+        _integrate_lanes(bounds[c], bounds[c + 1], x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, wk, drive,
+                         c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged)
+
+
+@njit(cache=True, parallel=True)
+def _lanes_parallel(bounds, x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, wk, drive,
+                    c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged):
+    for c in prange(bounds.shape[0] - 1):
+        _integrate_lanes(bounds[c], bounds[c + 1], x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, wk, drive,
+                         c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged)
+
+
+def _prepare(x0: np.ndarray, n_steps: int, rec_idx):
+    """``(rec_idx, rec, x_end, v_end, diverged)`` buffers for one call."""
     rec_idx = np.zeros(0, dtype=np.intp) if rec_idx is None else np.ascontiguousarray(rec_idx, dtype=np.intp)
-    out = np.full((n_pop, n_steps, c1.shape[1]), np.nan)
+    n_pop = x0.shape[0]
     rec = np.full((n_pop, n_steps, 2, rec_idx.shape[0]), np.nan)
-    x_end = np.empty_like(x0)
-    v_end = np.empty_like(v0)
-    diverged = np.zeros(n_pop, dtype=np.bool_)
-    use_threads = (n_pop > 1 and get_num_threads() > 1) if parallel is None else parallel
-    kernel = _integrate_parallel if use_threads else _integrate_serial
+    return rec_idx, rec, np.empty(x0.shape), np.empty(x0.shape), np.zeros(n_pop, dtype=np.bool_)
+
+
+def _use_threads(n_pop: int, parallel: bool | None) -> bool:
+    return (n_pop > 1 and get_num_threads() > 1) if parallel is None else bool(parallel)
+
+
+def integrate_rows(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2,
+                   dt: float, n_steps: int, bound: float, rec_idx=None,
+                   parallel: bool | None = None) -> tuple[np.ndarray, ...]:
+    """:func:`integrate` with the row-by-row kernel."""
     c = np.ascontiguousarray
-    kernel(c(x0), c(v0), c(inv_tau1), c(inv_tau2), c(beta), c(r), c(w), c(indptr), c(indices), c(drive),
+    x0 = c(x0, dtype=np.float64)
+    rec_idx, rec, x_end, v_end, diverged = _prepare(x0, n_steps, rec_idx)
+    out = np.full((x0.shape[0], n_steps, c1.shape[1]), np.nan)
+    kernel = _integrate_parallel if _use_threads(x0.shape[0], parallel) else _integrate_serial
+    kernel(x0, c(v0), c(inv_tau1), c(inv_tau2), c(beta), c(r), c(w), c(indptr), c(indices), c(drive),
            c(c1), c(c2), float(dt), int(n_steps), float(bound), out, rec_idx, rec, x_end, v_end, diverged)
     return out, x_end, v_end, diverged, rec
+
+
+def _chunk_bounds(n_pop: int, n_threads: int) -> np.ndarray:
+    """Row boundaries of near-equal chunks: a multiple of ``n_threads`` chunks of at most
+    ``_LANES`` rows (fewer for tiny populations), inner boundaries multiples of 4."""
+    n_chunks = -(-max(n_threads, -(-n_pop // _LANES)) // n_threads) * n_threads
+    b = [0]
+    for k in range(1, n_chunks):
+        edge = min(n_pop, -(-(k * n_pop // n_chunks) // 4) * 4)
+        if edge > b[-1]:
+            b.append(edge)
+    if b[-1] < n_pop:
+        b.append(n_pop)
+    return np.array(b, dtype=np.intp)
+
+
+def integrate_lanes(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2,
+                    dt: float, n_steps: int, bound: float, rec_idx=None,
+                    parallel: bool | None = None) -> tuple[np.ndarray, ...]:
+    """:func:`integrate` with the population-major kernel: rows split into chunks of at most
+    ``_LANES`` (as many per thread), each integrated as lanes by :func:`_integrate_lanes`."""
+    c = np.ascontiguousarray
+    x0 = c(x0, dtype=np.float64)
+    drive = c(drive)
+    rec_idx, rec, x_end, v_end, diverged = _prepare(x0, n_steps, rec_idx)
+    n_pop = x0.shape[0]
+    out = np.empty((n_pop, n_steps, c1.shape[1]))  # every element is written (NaN after divergence)
+    threads = _use_threads(n_pop, parallel)
+    bounds = _chunk_bounds(n_pop, get_num_threads() if threads else 1)
+    ptr, src, wk = _pad_sources(c(indptr, dtype=np.intp), c(indices, dtype=np.intp), x0.shape[1] + drive.shape[2])
+    kernel = _lanes_parallel if threads and bounds.size > 2 else _lanes_serial
+    kernel(bounds, x0, c(v0), c(inv_tau1), c(inv_tau2), c(beta), c(r), c(w), ptr, src, wk, drive,
+           c(c1), c(c2), float(dt), int(n_steps), float(bound), out, rec_idx, rec, x_end, v_end, diverged)
+    return out, x_end, v_end, diverged, rec
+
+
+def integrate(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2,
+              dt: float, n_steps: int, bound: float, rec_idx=None,
+              parallel: bool | None = None) -> tuple[np.ndarray, ...]:
+    """Run the kernel; returns ``(out (P,T,M), x_end, v_end, diverged (P,), rec (P,T,2,R))``.
+
+    Rows that diverge stop early; their remaining outputs are left as NaN (``x_end``,
+    ``v_end``: the first state out of bounds). ``parallel=None`` uses threads when the
+    population has more than one row and numba has more than one thread
+    (``numba.set_num_threads``). Populations of ``MIN_LANES_ROWS`` rows and ``MIN_LANES_WORK``
+    row-steps or more go to :func:`integrate_lanes`, others to :func:`integrate_rows`; the
+    results are the same bit for bit.
+    """
+    n_pop = x0.shape[0]
+    lanes = n_pop >= MIN_LANES_ROWS and n_pop * int(n_steps) >= MIN_LANES_WORK
+    run = integrate_lanes if lanes else integrate_rows
+    return run(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2, dt, n_steps, bound,
+               rec_idx=rec_idx, parallel=parallel)

@@ -445,3 +445,17 @@ def test_gray_code_neighbouring_levels_differ_in_one_bit_and_round_trip():
         BinaryCodec(np.zeros(1), np.ones(1), coding="excess-3")
     with pytest.raises(ValueError, match="coding"):
         GASettings(coding="grey")
+
+
+def test_stage_spread_variants_name_ga_settings_and_reject_unknown_ones():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("stage_spread", Path(__file__).parent.parent / "scripts" / "stage_spread.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    kw = module.parse_variant("gray,pressure=1.5,generations=100,per-chromosome")
+    assert kw == {"coding": "gray", "selective_pressure": 1.5, "generations": 100, "mutation_mode": "per-chromosome"}
+    assert isinstance(kw["generations"], int)
+    GASettings(**kw)
+    with pytest.raises(SystemExit, match="'elitism' is not a GA setting"):
+        module.parse_variant("elitism=2")

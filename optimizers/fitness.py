@@ -153,6 +153,12 @@ class FitWindow:
     times: NDArray[np.float64]
     reference: PeriodicReference
 
+    @property
+    def rows(self) -> slice:
+        """The window's samples as a slice of the time grid (the mask is one contiguous run)."""
+        idx = np.flatnonzero(self.mask)
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+
     @classmethod
     def build(cls, net, reference: PeriodicReference, window: tuple[float, float] = paper.FIT_WINDOW, dt: float = 0.01) -> "FitWindow":
         t0, t1 = map(float, window)
@@ -271,8 +277,7 @@ class CPGObjective:
             stage_vals = np.tile(self.base_genome[self._stage_genes], (vals.shape[0], 1))
             stage_vals[:, self._free_in_stage] = vals
             y, _ = sim(stage_vals, return_status=True)
-        y = np.asarray(y, dtype=float)[:, self.window.mask][:, :, self._columns]
-        return y
+        return np.asarray(y, dtype=float)[:, self.window.rows, self._columns]
 
     def per_joint(self, values: ArrayLike, shift: float | None = None) -> NDArray[np.float64]:
         """Relative error per scored joint ``(P, J)`` at ``shift`` (default: the objective's)."""

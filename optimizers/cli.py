@@ -35,6 +35,15 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
     ap.add_argument("--no-figures", action="store_true")
 
 
+def run_config(args: argparse.Namespace, settings):
+    """The :class:`optimizers.protocol.RunConfig` of the shared run arguments, with ``settings``
+    (the optimiser's); raises ``ValueError`` naming a bad value."""
+    from optimizers.protocol import RunConfig
+
+    return RunConfig(gait=args.gait, reference=args.reference, period=args.period, seed=args.seed, plan=args.plan,
+                     phase=args.phase, fitness=args.fitness, straight_genome=args.straight_genome, settings=settings)
+
+
 def command_line(script: str, argv: list[str] | None) -> str:
     """The command that reproduces this run, as recorded in result.json."""
     return f"python scripts/{script} " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))

@@ -47,13 +47,12 @@ def build_parser() -> argparse.ArgumentParser:
 def config_from_args(args):
     from optimizers.cmaes import CMAESSettings
     from optimizers.comparison import stage_budget
-    from optimizers.protocol import RunConfig
+    from optimizers.cli import run_config
 
     settings = CMAESSettings(evaluations=stage_budget(args.evaluations, args.plan), population=args.population,
                              sigma0=args.sigma0, restarts=args.restarts, max_restarts=args.max_restarts,
                              popsize_factor=args.popsize_factor, x0=args.x0)
-    return RunConfig(gait=args.gait, reference=args.reference, period=args.period, seed=args.seed, plan=args.plan,
-                     phase=args.phase, fitness=args.fitness, straight_genome=args.straight_genome, settings=settings)
+    return run_config(args, settings)
 
 
 def main(argv: list[str] | None = None) -> int:

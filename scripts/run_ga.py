@@ -54,14 +54,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def config_from_args(args):
     from optimizers.ga import GASettings
-    from optimizers.protocol import RunConfig
+    from optimizers.cli import run_config
 
     settings = GASettings(population=args.population, generations=args.generations, bits_per_gene=args.bits,
                           generation_gap=args.generation_gap, crossover_rate=args.crossover_rate,
                           mutation_rate=args.mutation_rate, mutation_mode=args.mutation_mode,
                           coding=args.coding, stall_generations=args.stall)
-    return RunConfig(gait=args.gait, reference=args.reference, period=args.period, seed=args.seed, plan=args.plan,
-                     phase=args.phase, fitness=args.fitness, straight_genome=args.straight_genome, settings=settings)
+    return run_config(args, settings)
 
 
 def main(argv: list[str] | None = None) -> int:

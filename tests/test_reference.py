@@ -371,3 +371,23 @@ def test_feedforward_makes_the_sensors_follow_the_plan(walks):
         assert not result.fell
         rms[label] = np.sqrt(np.mean((phase_average(result.measured, n, 1) - planned)[:, CPG_COLS] ** 2))
     assert rms["feedforward"] < 0.005 < 0.01 < rms["plain"]
+
+
+def test_harmonic_reference_csv_holds_only_k_harmonics_and_fits_through_the_loader(tmp_path):
+    import importlib.util
+
+    from nao_cpg_env.reference import load_reference
+
+    spec = importlib.util.spec_from_file_location("harmonic_reference", Path(__file__).parent.parent / "scripts" / "harmonic_reference.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = module.main(["--gait", "straight", "--k", "2", "--out", str(tmp_path / "k2.csv")])
+    ref = load_reference(out, period=3.0)
+    n = int(round(3.0 / ref.dt))
+    x = ref.angles[:n]
+    spec_x = np.fft.rfft(x, axis=0)
+    # nothing above the 2nd harmonic, and every cycle the same
+    assert np.abs(spec_x[3:]).max() < 1e-3 * np.abs(spec_x[1:3]).max()
+    np.testing.assert_allclose(ref.angles[n:2 * n], x, atol=1e-6)
+    with pytest.raises(SystemExit, match="--k must be >= 1"):
+        module.main(["--gait", "straight", "--k", "0", "--out", str(tmp_path / "k0.csv")])

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import pickle
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import numpy as np
@@ -153,7 +154,7 @@ class FitWindow:
     times: NDArray[np.float64]
     reference: PeriodicReference
 
-    @property
+    @cached_property
     def rows(self) -> slice:
         """The window's samples as a slice of the time grid (the mask is one contiguous run)."""
         idx = np.flatnonzero(self.mask)

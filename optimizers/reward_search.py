@@ -75,20 +75,9 @@ class RecordingObjective:
         return cost
 
 
-class _Direct:
-    """A backend that calls the objective in this process (the objective threads its own physics)."""
-
-    workers = 1
-
-    def map_rows(self, objective, rows):
-        return objective(rows)
-
-    def close(self) -> None:
-        pass
-
-
-def stage_optimiser(name: str, budget: int, start: str):
-    """The GA / CMA-ES / random-search stage optimiser of ``name`` for a ``budget`` of evaluations."""
+def stage_optimiser(name: str, budget: int, start: str, backend):
+    """The GA / CMA-ES / random-search stage optimiser of ``name`` for a ``budget`` of evaluations through
+    ``backend`` (serial for the walks: the objective threads its own physics)."""
     from .cmaes import CMAESSettings, CMAESStageOptimiser
     from .ga import GASettings, GAStageOptimiser
     from .random_search import RandomSearchSettings, RandomSearchStageOptimiser
@@ -97,22 +86,15 @@ def stage_optimiser(name: str, budget: int, start: str):
         settings = GASettings.with_evaluations(budget, population=GA_POPULATION)
         if settings.generations < 1:
             raise ValueError(f"a budget of {budget} evaluations is below one GA generation after the first {GA_POPULATION}")
-        return GAStageOptimiser(settings, _Direct(), progress=False, dedup=True), settings.to_dict()
+        return GAStageOptimiser(settings, backend, progress=False, dedup=True), settings.to_dict()
     if name == "cmaes":
         # IPOP restarts: a flat start (every walk fails) stops pycma at once and would leave the budget unspent
         settings = CMAESSettings(evaluations=budget, sigma0=START_SPREAD if start == "fit" else 0.25, restarts="ipop")
-        return CMAESStageOptimiser(settings, _Direct(), progress=False, checkpoint_every=10**9), settings.to_dict()
+        return CMAESStageOptimiser(settings, backend, progress=False, checkpoint_every=10**9), settings.to_dict()
     if name == "random":
         settings = RandomSearchSettings(evaluations=budget, batch=50, spread=START_SPREAD)
-        return RandomSearchStageOptimiser(settings, _Direct()), settings.to_dict()
+        return RandomSearchStageOptimiser(settings, backend), settings.to_dict()
     raise ValueError(f"optimizer must be one of {REWARD_OPTIMIZERS}, got {name!r}")
-
-
-def start_genome(gait: str, path: str | Path | None = None) -> NDArray[np.float64]:
-    """The genome a ``fit`` start searches around: ``path`` or the shipped genome of ``gait``."""
-    from nao_cpg_env.envs.residual import default_genome, read_genome
-
-    return default_genome(gait) if path is None else read_genome(path, gait)
 
 
 def run_search(name: str, *, start: str, budget: int, seed: int, gait: str, out_dir: str | Path,
@@ -122,7 +104,9 @@ def run_search(name: str, *, start: str, budget: int, seed: int, gait: str, out_
     the best-reward-so-far history, evaluations and seconds)."""
     from nao_cpg_env import evaluate_population
     from nao_cpg_env.cpg import paper_network
+    from nao_cpg_env.envs.residual import resolve_genome
 
+    from .backends import SerialBackend
     from .protocol import WalkObjective
     from .results import genome_record, write_json
 
@@ -133,7 +117,7 @@ def run_search(name: str, *, start: str, budget: int, seed: int, gait: str, out_
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     net = paper_network(gait)
-    anchor = start_genome(gait, start_path)
+    anchor = resolve_genome(start_path, gait)  # the genome a fit start searches around (default: shipped)
     t0 = time.perf_counter()
     if name == "ppo":
         start_reward = None
@@ -144,7 +128,7 @@ def run_search(name: str, *, start: str, budget: int, seed: int, gait: str, out_
         if start_reward is not None:
             history = [(1, start_reward)] + [(e + 1, max(r, start_reward)) for e, r in history]
             evaluations += 1
-            if start_reward >= history[-1][1] - 1e-12 and start_reward > extra["policy_reward"]:
+            if start_reward > extra["policy_reward"]:
                 genome = anchor
     else:
         genes = np.arange(net.n_genes)
@@ -152,7 +136,7 @@ def run_search(name: str, *, start: str, budget: int, seed: int, gait: str, out_
         objective = RecordingObjective(walk, anchor.copy() if start == "fit" else None)
         if start == "fit":  # the start genome is known: every optimiser's best begins at its reward
             objective(anchor[None, :])
-        optimiser, settings = stage_optimiser(name, budget - objective.evaluations, start)
+        optimiser, settings = stage_optimiser(name, budget - objective.evaluations, start, SerialBackend())
         rng = np.random.Generator(np.random.PCG64([seed, 11]))
         optimiser(objective, rng, None, lambda state: None)
         genome = objective.best_values if objective.best_values is not None else anchor

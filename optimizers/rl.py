@@ -40,7 +40,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNorm
 
 import nao_cpg_env  # noqa: F401  (registers the env ids, also in a fresh worker process)
 from nao_cpg_env.cpg import paper_network
-from nao_cpg_env.envs.residual import default_genome, read_genome
+from nao_cpg_env.envs.residual import resolve_genome
 
 #: Algorithms by command-line name.
 ALGOS: tuple[str, ...] = ("ppo", "sac")
@@ -202,13 +202,7 @@ def resolve_env_kwargs(env_id: str, env_kwargs: Mapping[str, Any]) -> dict[str, 
     so the trained policy and its record name the CPG it was trained on."""
     kw = dict(env_kwargs)
     if env_id == RESIDUAL_ENV:
-        gait = kw.get("gait", "straight")
-        genome = kw.get("genome")
-        if genome is None:
-            genome = default_genome(gait)
-        elif isinstance(genome, (str, Path)):
-            genome = read_genome(genome, gait)
-        kw["genome"] = [float(v) for v in paper_network(gait).validate(np.asarray(genome, dtype=float), check_bounds=True)[0]]
+        kw["genome"] = [float(v) for v in resolve_genome(kw.get("genome"), kw.get("gait", "straight"))]
     return kw
 
 

@@ -15,7 +15,6 @@ seeds, into ``DIR/walking_table.{md,json}``. Prints the tables.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from pathlib import Path
@@ -90,7 +89,9 @@ def main(argv=None) -> dict:
             best = args.out / "runs" / f"{row['start']}_{row['optimiser']}_s{row['best_run_seed']}" / "result.json"
             entries[f"{row['label']} ({row['start']}, seed {row['best_run_seed']})"] = wt.genome_entry(best, args.gait)
         if "fit" in args.starts:
-            entries["start genome (fit optimum)"] = wt.WalkEntry(genome=rs.start_genome(args.gait, args.start_genome),
+            from nao_cpg_env.envs.residual import resolve_genome
+
+            entries["start genome (fit optimum)"] = wt.WalkEntry(genome=resolve_genome(args.start_genome, args.gait),
                                                                  source=str(args.start_genome or "shipped"))
         for model in args.residual:
             entries[f"CPG + residual ({model.parent.name})"] = wt.residual_entry(model)

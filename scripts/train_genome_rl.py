@@ -51,7 +51,7 @@ def main(argv=None) -> dict:
 
     from nao_cpg_env import evaluate_population
     from nao_cpg_env.cpg import paper_network
-    from nao_cpg_env.envs.nao_cpg import action_to_genome
+    from nao_cpg_env.envs.nao_cpg import action_to_genome, genome_to_action
     from optimizers import rl
     from optimizers.results import genome_record, write_json
 
@@ -63,9 +63,9 @@ def main(argv=None) -> dict:
     command = " ".join([Path(sys.argv[0]).name] + (argv if argv is not None else sys.argv[1:]))
     anchor = None
     if args.anchor is not None:
-        from nao_cpg_env.envs.residual import default_genome, read_genome
+        from nao_cpg_env.envs.residual import resolve_genome
 
-        anchor = default_genome(args.gait) if args.anchor == "shipped" else read_genome(args.anchor, args.gait)
+        anchor = resolve_genome(None if args.anchor == "shipped" else args.anchor, args.gait)
     result = rl.train(args.algo, rl.GENOME_ENV, hp, args.out, timesteps=args.timesteps, seed=args.seed,
                       n_envs=args.n_envs, tensorboard=not args.no_tensorboard, callbacks=[best], record_genome=True,
                       extra_config={"hyperparams_file": str(config), "command": command, "anchor": args.anchor},
@@ -78,8 +78,9 @@ def main(argv=None) -> dict:
     net = paper_network(args.gait)
     obs = net_context(args.gait)
     mean_action = np.clip(policy(obs), -1.0, 1.0)
-    if anchor is not None:  # the policy's action is an offset from the anchor's
-        mean_action = np.clip(np.asarray(net_genome_action(net, anchor)) + mean_action, -1.0, 1.0)
+    if anchor is not None:  # the policy's action is an offset from the anchor's (as rl.AnchoredGenomeAction)
+        anchor_action = genome_to_action(anchor, np.asarray(net.lower), np.asarray(net.upper))
+        mean_action = np.clip(anchor_action + mean_action, -1.0, 1.0)
     mean_genome = np.clip(action_to_genome(mean_action, np.asarray(net.lower), np.asarray(net.upper)), net.lower, net.upper)
     env_only = {k: v for k, v in env_kwargs.items() if k != "gait"}
     mean_result = evaluate_population(mean_genome[None, :], gait=args.gait, **env_only)[0]
@@ -108,15 +109,6 @@ def main(argv=None) -> dict:
     summary["result"] = str(Path(args.out) / "result.json")
     print(json.dumps(summary, indent=2))
     return out
-
-
-def net_genome_action(net, genome):
-    """The ``NaoCPG-v0`` action of ``genome``."""
-    import numpy as np
-
-    from nao_cpg_env.envs.nao_cpg import genome_to_action
-
-    return genome_to_action(np.asarray(genome, dtype=float), np.asarray(net.lower), np.asarray(net.upper))
 
 
 def net_context(gait: str):

@@ -14,7 +14,9 @@ def test_search_from_the_fit_optimum_never_ends_below_it_and_spends_the_budget(t
     from nao_cpg_env import evaluate_population
     from optimizers import reward_search as rs
 
-    start = rs.start_genome("straight")
+    from nao_cpg_env.envs.residual import resolve_genome
+
+    start = resolve_genome(None, "straight")
     start_reward = evaluate_population(start[None, :], "straight")[0]["reward"]
     r = rs.run_search("random", start="fit", budget=4, seed=0, gait="straight", out_dir=tmp_path, workers=1)
     assert r["evaluations"] == 4
@@ -28,7 +30,7 @@ def test_search_from_the_fit_optimum_never_ends_below_it_and_spends_the_budget(t
     with pytest.raises(ValueError, match="start must be one of"):
         rs.run_search("random", start="middle", budget=4, seed=0, gait="straight", out_dir=tmp_path)
     with pytest.raises(ValueError, match="optimizer must be one of"):
-        rs.stage_optimiser("hill-climb", 10, "fit")
+        rs.stage_optimiser("hill-climb", 10, "fit", None)
 
 
 def test_summary_counts_only_walks_that_neither_fall_nor_fail():
@@ -48,9 +50,9 @@ def test_anchored_action_zero_is_the_anchor_genome_and_is_what_the_step_records(
     import gymnasium
 
     from optimizers.rl import AnchoredGenomeAction, GenomeInInfo
-    from optimizers.reward_search import start_genome
+    from nao_cpg_env.envs.residual import resolve_genome
 
-    anchor = start_genome("straight")
+    anchor = resolve_genome(None, "straight")
     env = GenomeInInfo(AnchoredGenomeAction(gymnasium.make("NaoCPG-v0", n_cycles=1), anchor))
     env.reset(seed=0)
     lower, upper = env.unwrapped.genome_lower, env.unwrapped.genome_upper

@@ -148,6 +148,22 @@ def _pad_sources(indptr, indices, zero_row):
     return ptr, src, wk
 
 
+@njit(inline="always")
+def _leading_sums(s, wl, src, y, ka, kf, na):
+    """``s[l]`` = the sum, in source order, of terms ``ka .. kf-1`` of one neuron for the live lanes
+    (the last ``_FUSED`` terms are added where the state is updated); False when there are none."""
+    if kf <= ka:
+        return False
+    j = src[ka]
+    for l in range(na):
+        s[l] = 0.0 + wl[ka, l] * y[j, l]
+    for e in range(ka + 1, kf):
+        j = src[e]
+        for l in range(na):
+            s[l] += wl[e, l] * y[j, l]
+    return True
+
+
 @njit(cache=True, fastmath=False)
 def _integrate_lanes(p0, p1, x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, wk, drive,
                      c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged):
@@ -212,15 +228,7 @@ def _integrate_lanes(p0, p1, x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, w
         for i in range(n):
             ka = ptr[i]
             kf = ptr[i + 1] - _FUSED
-            many = kf > ka
-            if many:
-                j = src[ka]
-                for l in range(na):
-                    s[l] = 0.0 + wl[ka, l] * y1[j, l]
-                for e in range(ka + 1, kf):
-                    j = src[e]
-                    for l in range(na):
-                        s[l] += wl[e, l] * y1[j, l]
+            many = _leading_sums(s, wl, src, y1, ka, kf, na)
             j0, j1, j2, j3 = src[kf], src[kf + 1], src[kf + 2], src[kf + 3]
             for l in range(na):
                 acc = s[l] if many else 0.0
@@ -242,15 +250,7 @@ def _integrate_lanes(p0, p1, x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, w
         for i in range(n):
             ka = ptr[i]
             kf = ptr[i + 1] - _FUSED
-            many = kf > ka
-            if many:
-                j = src[ka]
-                for l in range(na):
-                    s[l] = 0.0 + wl[ka, l] * y2[j, l]
-                for e in range(ka + 1, kf):
-                    j = src[e]
-                    for l in range(na):
-                        s[l] += wl[e, l] * y2[j, l]
+            many = _leading_sums(s, wl, src, y2, ka, kf, na)
             j0, j1, j2, j3 = src[kf], src[kf + 1], src[kf + 2], src[kf + 3]
             for l in range(na):
                 acc = s[l] if many else 0.0

@@ -65,6 +65,18 @@ def default_genome(gait: str) -> NDArray[np.float64]:
     return read_genome(path, gait)
 
 
+def resolve_genome(genome: str | Path | ArrayLike | None, gait: str) -> NDArray[np.float64]:
+    """A genome given as ``None`` (:func:`default_genome`), a genome file (:func:`read_genome`) or
+    gene values, checked against the network's bounds (``ValueError`` naming the gene)."""
+    if genome is None:
+        g = default_genome(gait)
+    elif isinstance(genome, (str, Path)):
+        g = read_genome(genome, gait)
+    else:
+        g = np.asarray(genome, dtype=float)
+    return paper_network(gait).validate(g, check_bounds=True)[0]
+
+
 def read_genome(path: str | Path, gait: str) -> NDArray[np.float64]:
     """A genome from a JSON file with ``gene_names`` and ``genome`` lists (the shipped format)."""
     path = Path(path)
@@ -239,13 +251,7 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
 
         # the fixed CPG, simulated online up to the start of the episode once
         self.net = paper_network(self.gait)
-        if genome is None:
-            g = default_genome(self.gait)
-        elif isinstance(genome, (str, Path)):
-            g = read_genome(genome, self.gait)
-        else:
-            g = np.asarray(genome, dtype=float)
-        self.genome = self.net.validate(g, check_bounds=True)[0]
+        self.genome = resolve_genome(genome, self.gait)
         self.params = self.net.decode(self.genome)
         self.rule = rule_for_gait(self.gait)
         state = self.net.initial_state(1)

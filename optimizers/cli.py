@@ -25,6 +25,8 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
                     help="free: best global time shift of the reference, chosen in stage 1 and kept; fixed: none")
     ap.add_argument("--fitness", choices=FITNESSES, default="fit",
                     help="fit: trajectory fit only (the paper); walk / fit+walk: add a MuJoCo walking stage")
+    ap.add_argument("--fit-window", type=float, nargs=2, metavar=("START", "END"), default=None,
+                    help="seconds of CPG simulation the fitness (and every reported error) covers; default 10 15 (Fig. 5)")
     ap.add_argument("--straight-genome", default=None,
                     help="circular gait: result.json or genome JSON whose inhibition genes stay frozen (default: assets/genomes/straight.json)")
     ap.add_argument("--workers", type=int, default=None)
@@ -38,10 +40,13 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
 def run_config(args: argparse.Namespace, settings):
     """The :class:`optimizers.protocol.RunConfig` of the shared run arguments, with ``settings``
     (the optimiser's); raises ``ValueError`` naming a bad value."""
+    from nao_cpg_env import paper
     from optimizers.protocol import RunConfig
 
+    window = paper.FIT_WINDOW if args.fit_window is None else tuple(args.fit_window)
     return RunConfig(gait=args.gait, reference=args.reference, period=args.period, seed=args.seed, plan=args.plan,
-                     phase=args.phase, fitness=args.fitness, straight_genome=args.straight_genome, settings=settings)
+                     phase=args.phase, fitness=args.fitness, window=window, straight_genome=args.straight_genome,
+                     settings=settings)
 
 
 def command_line(script: str, argv: list[str] | None) -> str:
@@ -79,3 +84,10 @@ def print_stage_table(result: dict, title: str) -> None:
         paper_err = f"{100 * STAGE_ERRORS[s['stage'] - 1]:.1f} %" if s["stage"] else ""
         print(f"| {s['stage'] or 'joint'} | {len(s['genes'])} | {100 * s['relative_error']:.2f} % | {paper_err} |")
     print(f"mean over the 8 joints (whole network): {100 * result['relative_error_mean']:.2f} %")
+    lc = result.get("limit_cycle")
+    if lc:
+        period = "not periodic" if lc["period"] is None else f"period {lc['period']:.3f} s"
+        late, own = lc["relative_error_late_mean"], lc.get("relative_error_late_best_shift_mean")
+        late = "-" if late is None else f"{100 * late:.2f} %" + ("" if own is None else f" ({100 * own:.2f} % at its own best shift)")
+        print(f"left running: {period} (reference {lc['reference_period']:.3f} s); mean error over "
+              f"{lc['late_window'][0]:.0f}-{lc['late_window'][1]:.0f} s {late}")

@@ -62,6 +62,8 @@ class RunConfig:
         if self.period is not None and not self.period > 0:
             raise ValueError(f"period must be > 0 s, got {self.period}")
         self.window = tuple(float(w) for w in self.window)
+        if len(self.window) != 2 or not 0.0 <= self.window[0] < self.window[1]:
+            raise ValueError(f"fit window must be (start, end) seconds with 0 <= start < end, got {self.window}")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -155,6 +157,8 @@ def run_protocol(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, b
         "relative_error_mean": float(overall(per_joint_full)),
         # the stricter figure (RMSE / reference range): a flat output the relative error calls ~10 % shows here
         "range_normalised_rmse_full_network": {n: float(e) for n, e in zip(net.joint_names, rmse_range)},
+        # the fit window holds under two cycles: what the fitted CPG does when left running
+        "limit_cycle": out.limit_cycle(net, window, genome, shift),
         "paper_stage_errors": list(paper.STAGE_ERRORS),
         "reference": {"source": cfg.reference or cfg.gait, "period": ref.period, "shift": shift,
                       "cycle_sha1": identity["reference_cycle_sha"]},
@@ -170,6 +174,8 @@ def run_protocol(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, b
     out.write_tables(out_dir, net, genome, title)
     if figures:
         out.plot_fit(out_dir / "fit.png", net, window, genome, shift, title + " (reference dashed, CPG solid)")
+        out.plot_limit_cycle(out_dir / "limit_cycle.png", net, window, genome, shift,
+                             title + ", left running (fit window shaded)")
         labels = [("joint" if r.stage is None else f"stage {r.stage}", r.history) for r in stage_results]
         out.plot_convergence(out_dir / "convergence.png", labels, title)
     return result

@@ -12,7 +12,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from nao_cpg_env.metrics import relative_error
+from nao_cpg_env.metrics import relative_error, relative_error_shifted
 
 #: Row order of the paper's Table 1 / Table 2.
 TABLE_ROWS: tuple[str, ...] = ("tau1", "tau2", "beta", "r", "c1", "c2")
@@ -107,25 +107,73 @@ def full_fit(net, window, genome: NDArray[np.float64], shift: float) -> tuple[ND
     return window.times, y[0][window.mask], window.target(shift)
 
 
-def plot_fit(path: Path, net, window, genome: NDArray[np.float64], shift: float, title: str) -> dict[str, float]:
-    """Fig. 5 / 6 style: 8 panels (rows hip pitch, knee, ankle pitch, hip roll; columns left, right),
-    reference dashed, CPG solid. Returns the relative error per joint of the plotted fit."""
+#: How long :func:`limit_cycle` runs the fitted CPG on (s): 20 cycles of the paper's 3 s gait.
+LIMIT_CYCLE_DURATION: float = 60.0
+
+
+def limit_cycle(net, window, genome: NDArray[np.float64], shift: float,
+                duration: float = LIMIT_CYCLE_DURATION) -> dict[str, Any]:
+    """The fitted CPG run on past its fit window, which holds under two gait cycles and so
+    barely constrains the period: the CPG's period (autocorrelation of the 8 outputs over the
+    second half of ``duration``) beside the reference's, the phase it loses per cycle, and the
+    relative error over a window as long as the fit window at the end of the run, with the
+    same reference shift. ``period`` is None (with ``error``) when the outputs are not periodic;
+    the late errors are None too when the CPG diverged. ``relative_error_late_best_shift_mean``
+    scores that window at its own best shift: the settled waveform, with the drift taken out."""
+    from .fitness import FitWindow, detect_period
+
+    duration = max(float(duration), 2.0 * window.duration)
+    length = float(window.times[-1] - window.times[0])
+    late = FitWindow.build(net, window.reference, (duration - length, duration), window.dt)
+    y, diverged = net.simulate(np.asarray(genome, dtype=float)[None, :], duration, dt=window.dt,
+                               return_status=True, check_bounds=False)
+    y = y[0]
+    t = np.asarray(net.times(duration, window.dt), dtype=float)
+    out: dict[str, Any] = {"duration": duration, "reference_period": float(window.reference.period),
+                           "late_window": [float(late.times[0]), float(late.times[-1])]}
+    if bool(np.any(diverged)) or not np.all(np.isfinite(y)):
+        return {**out, "period": None, "error": "the CPG diverged", "relative_error_late": None,
+                "relative_error_late_mean": None, "relative_error_late_best_shift_mean": None}
+    half = t >= duration / 2
+    try:
+        period = detect_period(t[half], y[half])
+    except ValueError as exc:
+        period, out["error"] = None, str(exc)
+    out["period"] = period
+    if period is not None:
+        # cycles the CPG gains on the reference per reference period (> 0: the CPG runs fast)
+        out["phase_drift_per_cycle"] = float(window.reference.period / period - 1.0)
+    per_joint = relative_error(y[late.mask], late.target(shift))
+    out["relative_error_late"] = {n: float(e) for n, e in zip(net.joint_names, per_joint)}
+    out["relative_error_late_mean"] = float(np.mean(per_joint))
+    # the same window at the best shift of its own: the waveform the CPG settled on, drift aside
+    shifts = late.shift_candidates()
+    errs = np.mean(relative_error_shifted(y[late.mask], np.stack([late.target(d) for d in shifts])), axis=-1)
+    out["relative_error_late_best_shift_mean"] = float(np.min(errs))
+    return out
+
+
+#: Panel layout of the joint figures: rows hip pitch, knee, ankle pitch, hip roll; columns left, right.
+_PANELS = [["LHipPitch", "RHipPitch"], ["LKneePitch", "RKneePitch"], ["LAnklePitch", "RAnklePitch"], ["LHipRoll", "RHipRoll"]]
+
+
+def _plot_joints(path: Path, names: Sequence[str], t, y, ref, titles: dict[str, str], title: str,
+                 span: tuple[float, float] | None = None, figsize=(10, 9)) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    t, y, ref = full_fit(net, window, genome, shift)
-    err = relative_error(y, ref)
-    names = list(net.joint_names)
-    layout = [["LHipPitch", "RHipPitch"], ["LKneePitch", "RKneePitch"], ["LAnklePitch", "RAnklePitch"], ["LHipRoll", "RHipRoll"]]
-    fig, axes = plt.subplots(4, 2, figsize=(10, 9), sharex=True)
-    for r, pair in enumerate(layout):
+    names = list(names)
+    fig, axes = plt.subplots(4, 2, figsize=figsize, sharex=True)
+    for r, pair in enumerate(_PANELS):
         for c, joint in enumerate(pair):
             ax, j = axes[r, c], names.index(joint)
-            ax.plot(t, ref[:, j], "k--", lw=1.2, label="reference")
-            ax.plot(t, y[:, j], "C0-", lw=1.2, label="CPG")
-            ax.set_title(f"{joint}  (relative error {100 * err[j]:.1f} %)", fontsize=9)
+            if span is not None:
+                ax.axvspan(*span, color="0.85", lw=0)
+            ax.plot(t, ref[:, j], "k--", lw=1.0, label="reference")
+            ax.plot(t, y[:, j], "C0-", lw=1.0, label="CPG")
+            ax.set_title(f"{joint}  ({titles[joint]})", fontsize=9)
             ax.set_ylabel("rad")
             ax.grid(alpha=0.3)
     for ax in axes[-1]:
@@ -135,7 +183,37 @@ def plot_fit(path: Path, net, window, genome: NDArray[np.float64], shift: float,
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-    return {n: float(e) for n, e in zip(names, err)}
+
+
+def plot_fit(path: Path, net, window, genome: NDArray[np.float64], shift: float, title: str) -> dict[str, float]:
+    """Fig. 5 / 6 style: 8 panels (rows hip pitch, knee, ankle pitch, hip roll; columns left, right),
+    reference dashed, CPG solid. Returns the relative error per joint of the plotted fit."""
+    t, y, ref = full_fit(net, window, genome, shift)
+    err = relative_error(y, ref)
+    _plot_joints(path, net.joint_names, t, y, ref,
+                 {n: f"relative error {100 * e:.1f} %" for n, e in zip(net.joint_names, err)}, title)
+    return {n: float(e) for n, e in zip(net.joint_names, err)}
+
+
+def plot_limit_cycle(path: Path, net, window, genome: NDArray[np.float64], shift: float, title: str,
+                     duration: float = LIMIT_CYCLE_DURATION) -> None:
+    """The fitted CPG from t = 0 to ``duration`` beside the reference, the fit window shaded:
+    whether the fit is the CPG's limit cycle or a passing transient."""
+    duration = max(float(duration), 2.0 * window.duration)
+    y, diverged = net.simulate(np.asarray(genome, dtype=float)[None, :], duration, dt=window.dt,
+                               return_status=True, check_bounds=False)
+    y = np.asarray(y[0], dtype=float)  # all NaN (nothing drawn) where the CPG diverged
+    t = np.asarray(net.times(duration, window.dt), dtype=float)
+    ref = window.reference.at(t - shift)
+    length = float(window.times[-1] - window.times[0])
+    if bool(np.any(diverged)) or not np.all(np.isfinite(y)):
+        titles = {n: "the CPG diverged" for n in net.joint_names}
+    else:
+        late = t >= duration - length - 1e-9
+        err = relative_error(y[late], ref[late])
+        titles = {n: f"error over the last {length:.0f} s {100 * e:.0f} %" for n, e in zip(net.joint_names, err)}
+    _plot_joints(path, net.joint_names, t, y, ref, titles, title,
+                 span=(float(window.times[0]), float(window.times[-1])), figsize=(13, 9))
 
 
 def plot_convergence(path: Path, histories: Sequence[tuple[str, Sequence[float]]], title: str) -> None:

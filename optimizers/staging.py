@@ -142,6 +142,10 @@ class StagedRun:
                 genome = objective.full_genomes(values[None, :])[0]
                 scored = self.objective(plan, genome, shift, False)
                 per_joint = scored.per_joint(values[None, :])[0]
+                if not np.all(np.isfinite(per_joint)):
+                    label = "the joint run" if plan.stage is None else f"stage {plan.stage}"
+                    raise ValueError(f"{label}: the best of the {evaluations} genomes evaluated makes the CPG diverge, "
+                                     "so nothing can build on it; give it a larger budget (population, generations or evaluations)")
                 results.append(StageResult(
                     plan.stage, list(objective.gene_names), float(overall(per_joint)),
                     {name: float(e) for name, e in zip(scored.joint_names, per_joint)},

@@ -10,7 +10,9 @@ frozen at that seed's straight result, 48 genes in five stages); as comparisons,
 side-by-side table: stage, the paper's error, ours (mean +- sd over seeds), the reference's
 harmonic error floor; and the best genomes walked in MuJoCo for 10 cycles beside the paper's
 0.04 m per 3 s cycle and 0.349 rad per step. Per-run outputs lie in DIR/<variant>/seed_<S>/,
-the best runs' figures are copied to DIR/<gait>_fit.png and DIR/<gait>_convergence.png.
+the best runs' figures are copied to DIR/<gait>_fit.png, DIR/<gait>_convergence.png and
+DIR/<gait>_limit_cycle.png (the fitted CPG left running for 60 s: the fit window holds under two
+cycles, so the table also gives each CPG's own period and its error over the last 5 s).
 """
 
 from __future__ import annotations
@@ -79,7 +81,7 @@ def comparison_config(name: str, seed: int, settings):
 def draw_figures(result: dict, net, folder: Path) -> None:
     """fit.png and convergence.png of a finished run from its result.json."""
     from optimizers.fitness import FitWindow, load_periodic_reference
-    from optimizers.results import plot_convergence, plot_fit
+    from optimizers.results import plot_convergence, plot_fit, plot_limit_cycle
 
     ref = load_periodic_reference(result["reference"]["source"], period=result["settings"]["period"])
     window = FitWindow.build(net, ref, tuple(result["settings"]["window"]), result["settings"]["dt"])
@@ -87,6 +89,18 @@ def draw_figures(result: dict, net, folder: Path) -> None:
     plot_fit(folder / "fit.png", net, window, np.array(result["genome"]), result["reference"]["shift"],
              title + " (reference dashed, CPG solid)")
     plot_convergence(folder / "convergence.png", [(f"stage {r['stage']}", r["history"]) for r in result["stages"]], title)
+    draw_limit_cycle(result, net, folder)
+
+
+def draw_limit_cycle(result: dict, net, folder: Path) -> None:
+    """limit_cycle.png of a finished run from its result.json (the fitted CPG left running)."""
+    from optimizers.fitness import FitWindow, load_periodic_reference
+    from optimizers.results import plot_limit_cycle
+
+    ref = load_periodic_reference(result["reference"]["source"], period=result["settings"]["period"])
+    window = FitWindow.build(net, ref, tuple(result["settings"]["window"]), result["settings"]["dt"])
+    title = f"{result['gait']} gait, {result['plan']} GA, seed {result['seed']}, left running (fit window shaded)"
+    plot_limit_cycle(folder / "limit_cycle.png", net, window, np.array(result["genome"]), result["reference"]["shift"], title)
 
 
 def mean_sd(values) -> tuple[float, float]:
@@ -98,6 +112,24 @@ def stage_errors(result: dict, net) -> list[float]:
     """Mean relative error of each stage's joints, from the whole-network simulation of the final genome."""
     per = result["relative_error_full_network"]
     return [float(np.mean([per[net.joint_names[j]] for j in net.stage_joints(k)])) for k in range(1, 6)]
+
+
+def limit_cycles(runs: dict, net) -> dict:
+    """Per seed, the fitted CPG left running (``result.json``'s ``limit_cycle``, recomputed for
+    runs written before it was recorded): its period and its mean error late in the run."""
+    from optimizers.fitness import FitWindow, load_periodic_reference
+    from optimizers.results import limit_cycle
+
+    per_seed = {}
+    for seed, r in runs.items():
+        lc = r.get("limit_cycle")
+        if lc is None or "relative_error_late_best_shift_mean" not in lc:
+            ref = load_periodic_reference(r["reference"]["source"], period=r["settings"]["period"])
+            window = FitWindow.build(net, ref, tuple(r["settings"]["window"]), r["settings"]["dt"])
+            lc = limit_cycle(net, window, np.array(r["genome"]), r["reference"]["shift"])
+        per_seed[seed] = {k: lc[k] for k in ("period", "relative_error_late_mean", "relative_error_late_best_shift_mean",
+                                             "late_window", "reference_period")}
+    return per_seed
 
 
 def same_settings(old: dict | None, new: dict) -> bool:
@@ -208,6 +240,7 @@ def main() -> int:
             "overall_mean_sd": mean_sd([r["relative_error_mean"] for r in runs.values()]),
             "seconds_mean": float(np.mean([r["seconds"] for r in runs.values()])),
             "stages_at_or_below_paper_all_seeds": [bool(np.all(errs[:, k] <= paper.STAGE_ERRORS[k])) for k in range(5)],
+            "limit_cycle": limit_cycles(runs, nets[gait]),
         }
     for gait in ("straight", "circular"):
         floors_stage = {k: [float(np.mean([v[j] for j in nets[gait].stage_joints(s)])) for s in range(1, 6)] for k, v in floors[gait].items()}
@@ -221,7 +254,10 @@ def main() -> int:
         best_dir = out_dir / gait / f"seed_{best_seed}"
         if not (best_dir / "fit.png").is_file():  # a run made without figures (e.g. first run as a comparison)
             draw_figures(runs[best_seed], nets[gait], best_dir)
-        for fig in ("fit.png", "convergence.png"):
+        for seed, r in runs.items():  # runs made before limit_cycle.png was drawn
+            if not (out_dir / gait / f"seed_{seed}" / "limit_cycle.png").is_file():
+                draw_limit_cycle(r, nets[gait], out_dir / gait / f"seed_{seed}")
+        for fig in ("fit.png", "convergence.png", "limit_cycle.png"):
             if (best_dir / fig).is_file():
                 shutil.copy(best_dir / fig, out_dir / f"{gait}_{fig}")
         entry = {"seed": best_seed, "relative_error_mean": runs[best_seed]["relative_error_mean"], "dir": str(best_dir)}
@@ -276,6 +312,22 @@ def render(summary: dict, paper) -> str:
                      + f"{cell('circular', k)} | {100 * fc[1][k]:.1f} / {100 * fc[3][k]:.1f} |")
     overall = " | ".join(f"{name}: {100 * d['overall_mean_sd'][0]:.1f} ± {100 * d['overall_mean_sd'][1]:.1f} %" for name, d in v.items())
     lines += ["", f"Mean over the 8 joints: {overall}.", ""]
+    for name in ("straight", "circular"):
+        lc = v.get(name, {}).get("limit_cycle")
+        if not lc:
+            continue
+        periods = [e["period"] for e in lc.values() if e["period"] is not None]
+        late = 100 * np.array([e["relative_error_late_mean"] for e in lc.values() if e["relative_error_late_mean"] is not None])
+        own = 100 * np.array([e["relative_error_late_best_shift_mean"] for e in lc.values()
+                              if e["relative_error_late_best_shift_mean"] is not None])
+        first = next(iter(lc.values()))
+        span = f"{min(periods):.3f}-{max(periods):.3f} s" if periods else "none periodic"
+        lines.append(f"Left running ({name}; the fit window holds under two cycles): CPG period {span} "
+                     f"(reference {first['reference_period']:.3f} s; {len(periods)}/{len(lc)} periodic), mean error over "
+                     f"{first['late_window'][0]:.0f}-{first['late_window'][1]:.0f} s "
+                     + (f"{late.mean():.1f} ± {late.std(ddof=1) if late.size > 1 else 0.0:.1f} %, at each one's own best "
+                        f"shift {own.mean():.1f} ± {own.std(ddof=1) if own.size > 1 else 0.0:.1f} %." if late.size else "- (diverged)."))
+    lines.append("")
     lines += ["| best genome | seed | mean error | fell in 10 cycles | forward per cycle (paper 0.04 m) | yaw per step (paper 0.349 rad circular) |",
               "|---|---|---|---|---|---|"]
     for gait, b in summary["best"].items():

@@ -17,7 +17,7 @@ from nao_cpg_env.metrics import relative_error, relative_error_shifted
 from optimizers.backends import make_backend
 from optimizers.checkpoint import Interrupted, load_checkpoint
 from optimizers.encoding import BinaryCodec
-from optimizers.fitness import CPGObjective, FitWindow, PeriodicReference, detect_period
+from optimizers.fitness import CPGObjective, FitWindow, PeriodicReference, detect_period, load_periodic_reference
 from optimizers.ga import DedupEvaluate, GASettings, GAStageOptimiser, best_individual, run_ga
 from optimizers.operators import (
     bit_flip_mutation, bit_flip_probability, linear_ranking, reinsert_over_worst,
@@ -369,10 +369,96 @@ def test_run_ga_cli_writes_the_result_files(tmp_path):
     assert [s["stage"] for s in result["stages"]] == [1, 2, 3, 4, 5]
     assert set(result["stages"][0]) >= {"stage", "genes", "relative_error", "relative_error_per_joint", "evaluations", "seconds"}
     assert result["stages"][0]["evaluations"] == 8 + 1 * 7
-    for name in ("table.md", "table.csv", "inhibition.csv", "fit.png", "convergence.png", "checkpoint.pkl"):
+    for name in ("table.md", "table.csv", "inhibition.csv", "fit.png", "convergence.png", "limit_cycle.png", "checkpoint.pkl"):
         assert (out / name).is_file(), name
+    assert set(result["limit_cycle"]) >= {"period", "reference_period", "late_window", "relative_error_late_mean"}
     rc = run_ga_cli.main(["--gait", "straight", "--reference", str(tmp_path / "missing.csv"), "--out", str(out), "--no-progress"])
     assert rc == 2
+
+
+def test_a_stage_whose_every_genome_diverges_is_a_clear_error(net, synthetic):
+    genome, ref = synthetic
+    plan = stage_plans(net)[0]
+
+    def diverging(objective, rng, state, on_step):
+        wild = np.asarray(objective.upper, dtype=float).copy()
+        wild[[i for i, n in enumerate(objective.gene_names) if n.startswith("W[")]] = -12.0  # all excitation
+        return wild, 1, [np.inf]
+
+    with pytest.raises(ValueError, match="stage 1: the best of the 1 genomes evaluated makes the CPG diverge"):
+        StagedRun(net, FitWindow.build(net, ref), genome, [plan], diverging, 0).run()
+
+
+def test_fit_window_option_sets_what_the_errors_cover(tmp_path, capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("run_ga", Path(__file__).parent.parent / "scripts" / "run_ga.py")
+    run_ga_cli = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(run_ga_cli)
+    out = tmp_path / "run"
+    args = ["--gait", "straight", "--population", "6", "--generations", "1", "--out", str(out), "--no-progress", "--no-figures"]
+    assert run_ga_cli.main(args + ["--fit-window", "4", "7"]) == 0
+    result = json.loads((out / "result.json").read_text())
+    assert result["settings"]["window"] == [4.0, 7.0]
+    # the reported whole-network error is the relative error over 4-7 s, recomputed here independently
+    net = paper_network("straight")
+    genome = np.array(result["genome"])
+    t = net.times(7.0)
+    inside = (t >= 4.0 - 1e-9) & (t <= 7.0 + 1e-9)
+    window = FitWindow.build(net, load_periodic_reference("straight"), (4.0, 7.0))
+    y = net.simulate(genome, 7.0)[0][inside]
+    err = relative_error(y, window.target(result["reference"]["shift"]))
+    assert result["relative_error_mean"] == pytest.approx(float(np.mean(err)), rel=1e-9)
+    assert run_ga_cli.main(args + ["--fit-window", "7", "4"]) == 2
+    assert "fit window" in capsys.readouterr().err
+
+
+def test_limit_cycle_of_a_cpg_fitted_to_its_own_output_has_its_period_and_no_drift(net, synthetic):
+    from optimizers.results import limit_cycle
+
+    genome, ref = synthetic
+    lc = limit_cycle(net, FitWindow.build(net, ref), genome, 0.0)
+    assert lc["period"] == pytest.approx(ref.period, rel=1e-3)
+    assert abs(lc["phase_drift_per_cycle"]) < 1e-3
+    assert lc["relative_error_late_mean"] < 0.02 and lc["relative_error_late_best_shift_mean"] < 0.02
+    # the reference delayed by a third of a cycle: the late error at the kept shift is large, at its own best shift not
+    delayed = PeriodicReference(ref.period, ref.phase_time + ref.period / 3, ref.cycle)
+    lc = limit_cycle(net, FitWindow.build(net, delayed), genome, 0.0)
+    assert lc["relative_error_late_mean"] > 0.3 and lc["relative_error_late_best_shift_mean"] < 0.02
+
+
+def test_limit_cycle_of_a_diverging_cpg_says_so(net, synthetic):
+    from optimizers.results import limit_cycle
+
+    genome, ref = synthetic
+    wild = genome.copy()
+    wild[[i for i, k in enumerate(net.gene_kinds) if k == "inhibition"]] = -12.0  # all excitation
+    lc = limit_cycle(net, FitWindow.build(net, ref), wild, 0.0)
+    assert lc["period"] is None and lc["relative_error_late_mean"] is None and "diverged" in lc["error"]
+    json.dumps(lc, allow_nan=False)  # no NaN or inf reaches result.json
+
+
+def test_limit_cycle_figure_of_a_diverging_cpg_is_drawn(net, synthetic, tmp_path):
+    from optimizers.results import plot_limit_cycle
+
+    genome, ref = synthetic
+    wild = genome.copy()
+    wild[[i for i, k in enumerate(net.gene_kinds) if k == "inhibition"]] = -12.0
+    plot_limit_cycle(tmp_path / "lc.png", net, FitWindow.build(net, ref), wild, 0.0, "diverging")
+    assert (tmp_path / "lc.png").stat().st_size > 0
+
+
+def test_limit_cycle_period_scales_with_the_time_constants_and_the_drift_shows_late(net, synthetic):
+    from optimizers.results import limit_cycle
+
+    genome, ref = synthetic
+    slow = genome.copy()
+    taus = [i for i, n in enumerate(net.gene_names) if n.endswith((".tau1", ".tau2"))]
+    slow[taus] *= 1.1  # the Matsuoka equations rescale in time: every period 10 % longer
+    lc = limit_cycle(net, FitWindow.build(net, ref), slow, 0.0)
+    assert lc["period"] == pytest.approx(1.1 * ref.period, rel=5e-3)
+    assert lc["phase_drift_per_cycle"] == pytest.approx(1 / 1.1 - 1, abs=5e-3)
+    assert lc["relative_error_late_mean"] > 0.2
 
 
 # ------------------------------------------------------------ physics stage
@@ -459,3 +545,65 @@ def test_stage_spread_variants_name_ga_settings_and_reject_unknown_ones():
     GASettings(**kw)
     with pytest.raises(SystemExit, match="'elitism' is not a GA setting"):
         module.parse_variant("elitism=2")
+    # the CMA-ES variants get the default GA's budget of evaluations per stage
+    optimiser, settings = module.stage_optimiser("cmaes-ipop", None)
+    assert optimiser.label == "CMA-ES" and settings["restarts"] == "ipop"
+    assert settings["evaluations"] == GASettings().population + GASettings().offspring * GASettings().generations
+
+
+def test_reproduce_paper_aggregates_the_per_seed_runs(tmp_path, monkeypatch):
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location("reproduce_paper", Path(__file__).parent.parent / "scripts" / "reproduce_paper.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = tmp_path / "repro"
+    monkeypatch.setattr(sys, "argv", ["reproduce_paper.py", "--population", "20", "--generations", "2", "--seeds", "0", "1",
+                                      "--compare", "--no-walk", "--out", str(out)])
+    assert module.main() == 0
+    summary = json.loads((out / "reproduction.json").read_text())
+    net = paper_network("straight")
+    runs = [json.loads((out / "straight" / f"seed_{s}" / "result.json").read_text()) for s in (0, 1)]
+    for k in range(5):
+        joints = [net.joint_names[j] for j in net.stage_joints(k + 1)]
+        per_seed = [np.mean([r["relative_error_full_network"][j] for j in joints]) for r in runs]
+        assert summary["variants"]["straight"]["stage_mean"][k] == pytest.approx(np.mean(per_seed), rel=1e-12)
+    lc = summary["variants"]["straight"]["limit_cycle"]
+    assert sorted(lc) == ["0", "1"] and lc["0"]["period"] == runs[0]["limit_cycle"]["period"]
+    md = (out / "reproduction.md").read_text()
+    assert "REDUCED BUDGET" in md and "Left running (straight" in md
+    # a run written before result.json held limit_cycle: --reuse recomputes it
+    path = out / "straight" / "seed_0" / "result.json"
+    old = json.loads(path.read_text())
+    recorded = old.pop("limit_cycle")
+    path.write_text(json.dumps(old))
+    monkeypatch.setattr(sys, "argv", sys.argv + ["--reuse"])
+    assert module.main() == 0
+    again = json.loads((out / "reproduction.json").read_text())["variants"]["straight"]["limit_cycle"]["0"]
+    assert again["period"] == recorded["period"] and again["relative_error_late_mean"] == recorded["relative_error_late_mean"]
+    assert (out / "straight_limit_cycle.png").is_file() and (out / "circular" / "seed_1" / "limit_cycle.png").is_file()
+
+
+def test_stage_spread_reruns_several_stages_and_counts_runs_at_or_below_the_paper(tmp_path):
+    import importlib.util
+
+    from nao_cpg_env.paper import STAGE_ERRORS
+
+    scripts = Path(__file__).parent.parent / "scripts"
+    spec = importlib.util.spec_from_file_location("run_ga", scripts / "run_ga.py")
+    run_ga_cli = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(run_ga_cli)
+    assert run_ga_cli.main(["--population", "20", "--generations", "2", "--out", str(tmp_path / "run"),
+                            "--no-progress", "--no-figures"]) == 0
+    spec = importlib.util.spec_from_file_location("stage_spread", scripts / "stage_spread.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    report = module.main(["--result", str(tmp_path / "run" / "result.json"), "--stage", "4", "5", "--seeds", "0", "1",
+                          "--variant", "population=12,generations=2", "--json", str(tmp_path / "spread.json")])
+    assert json.loads((tmp_path / "spread.json").read_text()) == json.loads(json.dumps(report))
+    for stage in ("4", "5"):
+        v = report["stages"][stage]["variants"]["population=12,generations=2"]
+        assert len(v["errors"]) == 2 and v["settings"]["population"] == 12
+        assert v["at_or_below_paper"] == sum(e <= STAGE_ERRORS[int(stage) - 1] for e in v["errors"])
+        assert v["min"] == min(v["errors"]) and all(0 < e < 10 for e in v["errors"])

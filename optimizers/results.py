@@ -122,16 +122,13 @@ def limit_cycle(net, window, genome: NDArray[np.float64], shift: float,
     scores that window at its own best shift: the settled waveform, with the drift taken out."""
     from .fitness import FitWindow, detect_period
 
-    duration = max(float(duration), 2.0 * window.duration)
+    t, y, ok = _run_on(net, window, genome, duration)
+    duration = float(t[-1])
     length = float(window.times[-1] - window.times[0])
     late = FitWindow.build(net, window.reference, (duration - length, duration), window.dt)
-    y, diverged = net.simulate(np.asarray(genome, dtype=float)[None, :], duration, dt=window.dt,
-                               return_status=True, check_bounds=False)
-    y = y[0]
-    t = np.asarray(net.times(duration, window.dt), dtype=float)
     out: dict[str, Any] = {"duration": duration, "reference_period": float(window.reference.period),
                            "late_window": [float(late.times[0]), float(late.times[-1])]}
-    if bool(np.any(diverged)) or not np.all(np.isfinite(y)):
+    if not ok:
         return {**out, "period": None, "error": "the CPG diverged", "relative_error_late": None,
                 "relative_error_late_mean": None, "relative_error_late_best_shift_mean": None}
     half = t >= duration / 2
@@ -151,6 +148,16 @@ def limit_cycle(net, window, genome: NDArray[np.float64], shift: float,
     errs = np.mean(relative_error_shifted(y[late.mask], np.stack([late.target(d) for d in shifts])), axis=-1)
     out["relative_error_late_best_shift_mean"] = float(np.min(errs))
     return out
+
+
+def _run_on(net, window, genome: NDArray[np.float64], duration: float) -> tuple[NDArray, NDArray, bool]:
+    """(times, outputs (T, 8), whether it stayed finite): the CPG from t = 0 to ``duration`` (at
+    least twice the fit window's end), on the fit window's time step."""
+    duration = max(float(duration), 2.0 * window.duration)
+    y, diverged = net.simulate(np.asarray(genome, dtype=float)[None, :], duration, dt=window.dt,
+                               return_status=True, check_bounds=False)
+    y = np.asarray(y[0], dtype=float)
+    return np.asarray(net.times(duration, window.dt), dtype=float), y, not bool(np.any(diverged)) and bool(np.all(np.isfinite(y)))
 
 
 #: Panel layout of the joint figures: rows hip pitch, knee, ankle pitch, hip roll; columns left, right.
@@ -199,14 +206,10 @@ def plot_limit_cycle(path: Path, net, window, genome: NDArray[np.float64], shift
                      duration: float = LIMIT_CYCLE_DURATION) -> None:
     """The fitted CPG from t = 0 to ``duration`` beside the reference, the fit window shaded:
     whether the fit is the CPG's limit cycle or a passing transient."""
-    duration = max(float(duration), 2.0 * window.duration)
-    y, diverged = net.simulate(np.asarray(genome, dtype=float)[None, :], duration, dt=window.dt,
-                               return_status=True, check_bounds=False)
-    y = np.asarray(y[0], dtype=float)  # all NaN (nothing drawn) where the CPG diverged
-    t = np.asarray(net.times(duration, window.dt), dtype=float)
+    t, y, ok = _run_on(net, window, genome, duration)  # y all NaN (nothing drawn) where the CPG diverged
     ref = window.reference.at(t - shift)
     length = float(window.times[-1] - window.times[0])
-    if bool(np.any(diverged)) or not np.all(np.isfinite(y)):
+    if not ok:
         titles = {n: "the CPG diverged" for n in net.joint_names}
     else:
         late = t >= duration - length - 1e-9
@@ -256,3 +259,11 @@ def load_genome(net, path: Path) -> NDArray[np.float64]:
     if len(data["gene_names"]) != len(data["genome"]):
         raise ValueError(f"{path}: {len(data['gene_names'])} gene names but {len(data['genome'])} values")
     return net.from_dict(values)
+
+
+def result_window(net, result: dict[str, Any]):
+    """The fit window (with its reference, period and dt) a finished run's ``result.json`` was made on."""
+    from .fitness import FitWindow, load_periodic_reference
+
+    ref = load_periodic_reference(result["reference"]["source"], period=result["settings"]["period"])
+    return FitWindow.build(net, ref, tuple(result["settings"]["window"]), result["settings"]["dt"])

@@ -80,11 +80,9 @@ def comparison_config(name: str, seed: int, settings):
 
 def draw_figures(result: dict, net, folder: Path) -> None:
     """fit.png and convergence.png of a finished run from its result.json."""
-    from optimizers.fitness import FitWindow, load_periodic_reference
-    from optimizers.results import plot_convergence, plot_fit, plot_limit_cycle
+    from optimizers.results import plot_convergence, plot_fit, result_window
 
-    ref = load_periodic_reference(result["reference"]["source"], period=result["settings"]["period"])
-    window = FitWindow.build(net, ref, tuple(result["settings"]["window"]), result["settings"]["dt"])
+    window = result_window(net, result)
     title = f"{result['gait']} gait, {result['plan']} GA, seed {result['seed']}"
     plot_fit(folder / "fit.png", net, window, np.array(result["genome"]), result["reference"]["shift"],
              title + " (reference dashed, CPG solid)")
@@ -94,11 +92,9 @@ def draw_figures(result: dict, net, folder: Path) -> None:
 
 def draw_limit_cycle(result: dict, net, folder: Path) -> None:
     """limit_cycle.png of a finished run from its result.json (the fitted CPG left running)."""
-    from optimizers.fitness import FitWindow, load_periodic_reference
-    from optimizers.results import plot_limit_cycle
+    from optimizers.results import plot_limit_cycle, result_window
 
-    ref = load_periodic_reference(result["reference"]["source"], period=result["settings"]["period"])
-    window = FitWindow.build(net, ref, tuple(result["settings"]["window"]), result["settings"]["dt"])
+    window = result_window(net, result)
     title = f"{result['gait']} gait, {result['plan']} GA, seed {result['seed']}, left running (fit window shaded)"
     plot_limit_cycle(folder / "limit_cycle.png", net, window, np.array(result["genome"]), result["reference"]["shift"], title)
 
@@ -117,16 +113,13 @@ def stage_errors(result: dict, net) -> list[float]:
 def limit_cycles(runs: dict, net) -> dict:
     """Per seed, the fitted CPG left running (``result.json``'s ``limit_cycle``, recomputed for
     runs written before it was recorded): its period and its mean error late in the run."""
-    from optimizers.fitness import FitWindow, load_periodic_reference
-    from optimizers.results import limit_cycle
+    from optimizers.results import limit_cycle, result_window
 
     per_seed = {}
     for seed, r in runs.items():
         lc = r.get("limit_cycle")
         if lc is None or "relative_error_late_best_shift_mean" not in lc:
-            ref = load_periodic_reference(r["reference"]["source"], period=r["settings"]["period"])
-            window = FitWindow.build(net, ref, tuple(r["settings"]["window"]), r["settings"]["dt"])
-            lc = limit_cycle(net, window, np.array(r["genome"]), r["reference"]["shift"])
+            lc = limit_cycle(net, result_window(net, r), np.array(r["genome"]), r["reference"]["shift"])
         per_seed[seed] = {k: lc[k] for k in ("period", "relative_error_late_mean", "relative_error_late_best_shift_mean",
                                              "late_window", "reference_period")}
     return per_seed

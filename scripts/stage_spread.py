@@ -80,8 +80,7 @@ def main(argv=None) -> dict:
     from nao_cpg_env import paper
     from nao_cpg_env.cpg import paper_network
     from optimizers.backends import make_backend
-    from optimizers.fitness import FitWindow, load_periodic_reference
-    from optimizers.results import load_genome
+    from optimizers.results import load_genome, result_window
     from optimizers.staging import StagedRun, stage_plans
 
     if not args.result.is_file():
@@ -96,8 +95,7 @@ def main(argv=None) -> dict:
     net = paper_network("straight")
     genome = load_genome(net, args.result)
     shift = float(run["stages"][0]["shift"])
-    ref = load_periodic_reference(run["reference"]["source"], period=run["settings"]["period"])
-    window = FitWindow.build(net, ref, tuple(run["settings"]["window"]), run["settings"]["dt"])  # the run's own
+    window = result_window(net, run)  # the run's own
     report = {"result": str(args.result), "seeds": args.seeds, "stages": {}}
     with make_backend("serial") as pool:
         for stage in args.stage:

@@ -87,7 +87,7 @@ def print_stage_table(result: dict, title: str) -> None:
     lc = result.get("limit_cycle")
     if lc:
         period = "not periodic" if lc["period"] is None else f"period {lc['period']:.3f} s"
-        late, own = lc["relative_error_late_mean"], lc.get("relative_error_late_best_shift_mean")
-        late = "-" if late is None else f"{100 * late:.2f} %" + ("" if own is None else f" ({100 * own:.2f} % at its own best shift)")
+        late, own = lc["relative_error_late_mean"], lc["relative_error_late_best_shift_mean"]
+        late = "-" if late is None else f"{100 * late:.2f} % ({100 * own:.2f} % at its own best shift)"
         print(f"left running: {period} (reference {lc['reference_period']:.3f} s); mean error over "
               f"{lc['late_window'][0]:.0f}-{lc['late_window'][1]:.0f} s {late}")

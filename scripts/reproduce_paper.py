@@ -118,7 +118,7 @@ def limit_cycles(runs: dict, net) -> dict:
     per_seed = {}
     for seed, r in runs.items():
         lc = r.get("limit_cycle")
-        if lc is None or "relative_error_late_best_shift_mean" not in lc:
+        if lc is None:
             lc = limit_cycle(net, result_window(net, r), np.array(r["genome"]), r["reference"]["shift"])
         per_seed[seed] = {k: lc[k] for k in ("period", "relative_error_late_mean", "relative_error_late_best_shift_mean",
                                              "late_window", "reference_period")}

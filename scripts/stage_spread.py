@@ -80,7 +80,7 @@ def main(argv=None) -> dict:
     from nao_cpg_env import paper
     from nao_cpg_env.cpg import paper_network
     from optimizers.backends import make_backend
-    from optimizers.results import load_genome, result_window
+    from optimizers.results import load_genome, result_window, write_json
     from optimizers.staging import StagedRun, stage_plans
 
     if not args.result.is_file():
@@ -97,9 +97,10 @@ def main(argv=None) -> dict:
     shift = float(run["stages"][0]["shift"])
     window = result_window(net, run)  # the run's own
     report = {"result": str(args.result), "seeds": args.seeds, "stages": {}}
+    plans = stage_plans(net)
     with make_backend("serial") as pool:
         for stage in args.stage:
-            plan = stage_plans(net)[stage - 1]
+            plan = plans[stage - 1]
             target = paper.STAGE_ERRORS[stage - 1]
             entry = report["stages"][str(stage)] = {
                 "paper": target, "original_error": float(run["stages"][stage - 1]["relative_error"]), "variants": {}}
@@ -131,18 +132,10 @@ def main(argv=None) -> dict:
                       + f" %  mean {100 * e.mean():.1f}, best {100 * e.min():.1f}; <= paper {100 * target:.1f} %: "
                       f"{hits}/{e.size}  ({time.perf_counter() - t0:.0f} s)", flush=True)
                 if args.json:  # after every variant: a long sweep keeps what it has measured
-                    write_report(args.json, report)
+                    write_json(args.json, report)
     if args.json:
-        write_report(args.json, report)
         print(f"wrote {args.json}")
     return report
-
-
-def write_report(path: Path, report: dict) -> None:
-    """The report as JSON (a failed run's error as null)."""
-    from optimizers.results import write_json
-
-    write_json(path, report)
 
 
 if __name__ == "__main__":

@@ -288,3 +288,13 @@ class CMAESStageOptimiser:
                 bar.close()
         best = final.best_unit if final.best_unit is not None else to_unit((lower + upper) / 2, lower, upper)
         return to_genes(best, lower, upper), final.evaluations, list(final.history)
+
+
+def budgeted_settings(evaluations_per_stage: int, **overrides) -> CMAESSettings:
+    """pycma's defaults with IPOP restarts (so the whole budget is spent) and ``evaluations_per_stage``."""
+    return CMAESSettings(**{"evaluations": evaluations_per_stage, "restarts": "ipop", **overrides})
+
+
+from . import registry  # noqa: E402
+
+registry.register("cmaes", CMAESSettings, CMAESStageOptimiser, label="CMA-ES", budgeted=budgeted_settings)

@@ -300,3 +300,20 @@ class _BackendEvaluate:
 
     def __call__(self, values):
         return self.backend.map_rows(self.objective, values)
+
+
+def budgeted_settings(evaluations_per_stage: int, **overrides) -> GASettings:
+    """The paper's settings with as many generations as ``evaluations_per_stage`` allows
+    (:meth:`GASettings.with_evaluations`); the generations follow from the budget."""
+    if "generations" in overrides:
+        raise ValueError("the GA's generations follow from the evaluation budget; set the budget instead")
+    settings = GASettings.with_evaluations(evaluations_per_stage, **overrides)
+    if settings.population > evaluations_per_stage:
+        raise ValueError(f"a budget of {evaluations_per_stage} evaluations per stage is below the GA's population of "
+                         f"{settings.population}: raise the budget or lower the GA population")
+    return settings
+
+
+from . import registry  # noqa: E402  (registered once the class exists)
+
+registry.register("ga", GASettings, GAStageOptimiser, label="GA", budgeted=budgeted_settings)

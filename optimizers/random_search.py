@@ -103,3 +103,8 @@ class RandomSearchStageOptimiser:
                                   start=getattr(objective, "seed_values", None))
         best = final.best_values if final.best_values is not None else (lower + upper) / 2
         return best, final.evaluations, list(final.history)
+
+
+from . import registry  # noqa: E402
+
+registry.register("random", RandomSearchSettings, RandomSearchStageOptimiser, label="random search")

@@ -7,10 +7,15 @@ from nao_cpg_env.registration import register_envs as _register_envs
 _register_envs()
 
 
-def __getattr__(name: str):
-    # lazy: evaluate_population pulls in MuJoCo and the CPG, which `import nao_cpg_env` need not
-    if name == "evaluate_population":
-        from nao_cpg_env.population import evaluate_population
+from nao_cpg_env.paths import asset_path
 
-        return evaluate_population
+__all__ = ["__version__", "asset_path", "evaluate_population", "evaluator_for"]
+
+
+def __getattr__(name: str):
+    # lazy: the population evaluator pulls in MuJoCo and the CPG, which `import nao_cpg_env` need not
+    if name in ("evaluate_population", "evaluator_for"):
+        from nao_cpg_env import population
+
+        return getattr(population, name)
     raise AttributeError(f"module 'nao_cpg_env' has no attribute {name!r}")

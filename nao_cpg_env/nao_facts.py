@@ -13,7 +13,7 @@ import json
 from functools import lru_cache
 from typing import Any
 
-from nao_cpg_env._assets import asset_path
+from nao_cpg_env.paths import asset_path
 
 
 @lru_cache(maxsize=None)

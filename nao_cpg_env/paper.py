@@ -6,6 +6,8 @@ NAO Humanoid Walking Control", IEEE ROBIO 2013, pp. 1486-1490.
 
 from __future__ import annotations
 
+#: The paper's two gaits (Sec. IV): the names every env, reference, fit and command accepts.
+GAITS: tuple[str, ...] = ("straight", "circular")
 #: Gait cycle (two steps) of both gaits, seconds (Sec. IV).
 GAIT_PERIOD: float = 3.0
 #: Straight walking: forward progress per gait cycle, metres (Sec. IV).

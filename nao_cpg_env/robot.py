@@ -37,7 +37,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from nao_cpg_env._assets import asset_path
+from nao_cpg_env.paths import asset_path
 from nao_cpg_env.joints import LEG_JOINTS
 
 #: The model's hinge joints, in qpos order after the free joint; all are driven

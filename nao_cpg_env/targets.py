@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from ._assets import asset_path
+from .paths import asset_path
 from .joints import CPG_JOINTS, LEG_JOINTS
 from .paper import GAIT_PERIOD
 from .reference.kinematics import sole_level_roll_closed_form

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env import paper
+from nao_cpg_env.cpg import DEFAULT_DT
 from nao_cpg_env.joints import CPG_JOINTS
 from nao_cpg_env.metrics import overall, relative_error, relative_error_shifted
 
@@ -130,10 +131,10 @@ def load_periodic_reference(reference: str, period: float | None = None) -> Peri
     a CSV such as a NAO log), folded onto ``period``: given, else the shipped gait's own (its
     parameter file), else detected from the recording (:func:`detect_period`)."""
     from nao_cpg_env.reference import load_reference
-    from nao_cpg_env.reference.loader import SHIPPED_GAITS
+    from nao_cpg_env.paper import GAITS
 
     text = str(reference)
-    shipped = text.split("_")[0] in SHIPPED_GAITS and "/" not in text and not text.endswith(".csv")
+    shipped = text.split("_")[0] in GAITS and "/" not in text and not text.endswith(".csv")
     ref = load_reference(reference, period=period)
     if period is None and not shipped:
         names = list(ref.joint_names)
@@ -161,7 +162,7 @@ class FitWindow:
         return slice(int(idx[0]), int(idx[-1]) + 1)
 
     @classmethod
-    def build(cls, net, reference: PeriodicReference, window: tuple[float, float] = paper.FIT_WINDOW, dt: float = 0.01) -> "FitWindow":
+    def build(cls, net, reference: PeriodicReference, window: tuple[float, float] = paper.FIT_WINDOW, dt: float = DEFAULT_DT) -> "FitWindow":
         t0, t1 = map(float, window)
         if not 0.0 <= t0 < t1:
             raise ValueError(f"fit window must satisfy 0 <= start < end, got {window}")

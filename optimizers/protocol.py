@@ -16,7 +16,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nao_cpg_env import paper
-from nao_cpg_env._assets import asset_path
+from nao_cpg_env import asset_path
+from nao_cpg_env.cpg import DEFAULT_DT
+from nao_cpg_env.genomes import read_genome
 from nao_cpg_env.metrics import overall
 
 from . import results as out
@@ -26,7 +28,7 @@ from .fitness import FitWindow, PeriodicReference, load_periodic_reference
 from .ga import GASettings, GAStageOptimiser
 from .staging import StagedRun, stage_plans
 
-GAITS: tuple[str, ...] = ("straight", "circular")
+GAITS = paper.GAITS
 PHASES: tuple[str, ...] = ("fixed", "free")
 FITNESSES: tuple[str, ...] = ("fit", "walk", "fit+walk")
 
@@ -45,7 +47,7 @@ class RunConfig:
     phase: str = "free"
     fitness: str = "fit"
     window: tuple[float, float] = paper.FIT_WINDOW
-    dt: float = 0.01
+    dt: float = DEFAULT_DT
     #: Circular gait: the genome whose inhibition genes stay frozen (default: the shipped straight genome).
     straight_genome: str | None = None
     settings: GASettings = field(default_factory=GASettings)
@@ -95,7 +97,7 @@ def base_genome(cfg: RunConfig, net) -> tuple[NDArray[np.float64], NDArray[np.in
         except FileNotFoundError:
             source = None
     straight_net = paper_network("straight")
-    straight = out.load_genome(straight_net, Path(source)) if source else paper_genome("straight")
+    straight = read_genome(Path(source), straight_net) if source else paper_genome("straight")
     frozen = np.array([i for i, k in enumerate(net.gene_kinds) if k == "inhibition"], dtype=np.intp)
     by_name = dict(zip(straight_net.gene_names, straight))
     missing = [net.gene_names[i] for i in frozen if net.gene_names[i] not in by_name]
@@ -230,7 +232,7 @@ def write_walk_video(gait: str, genome, path: str | Path, cycles: int = 10, fps:
     offscreen GL backend (``MUJOCO_GL=egl`` on a headless machine)."""
     import imageio.v2 as imageio
 
-    from nao_cpg_env.envs.nao_cpg import TrackingView
+    from nao_cpg_env.rendering import TrackingView
     from nao_cpg_env.population import evaluator_for
 
     evaluator = evaluator_for(gait, n_cycles=int(cycles))

@@ -1,7 +1,7 @@
 """Reproduce the paper's optimisation: staged GA on straight then circular walking, over seeds.
 
-    python scripts/reproduce_paper.py --quick --out results/reproduce_quick     # a few minutes, reduced budget
-    python scripts/reproduce_paper.py --seeds 0 1 2 3 4 --out results/reproduce  # the paper's budget
+    nao-cpg reproduce --quick --out results/reproduce_quick     # a few minutes, reduced budget
+    nao-cpg reproduce --seeds 0 1 2 3 4 --out results/reproduce  # the paper's budget
 
 For every seed: the straight gait (99 genes, five stages), then the circular gait (inhibition
 frozen at that seed's straight result, 48 genes in five stages); as comparisons, the joint
@@ -17,19 +17,13 @@ cycles, so the table also gives each CPG's own period and its error over the las
 
 from __future__ import annotations
 
-import argparse
 import json
-import shlex
 import shutil
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:  # run from a source checkout without installing
-    sys.path.insert(0, str(ROOT))
 QUICK = {"population": 100, "generations": 100, "seeds": [0, 1, 2]}
 
 
@@ -142,52 +136,42 @@ def same_settings(old: dict | None, new: dict) -> bool:
     return {**old, "settings": old_ga} == new
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help=f"reduced budget: {QUICK}")
-    ap.add_argument("--seeds", type=int, nargs="+", default=None)
-    ap.add_argument("--out", type=Path, default=ROOT / "results" / "reproduce")
-    ap.add_argument("--population", type=int, default=None)
-    ap.add_argument("--generations", type=int, default=None)
-    ap.add_argument("--compare", nargs="*", default=["joint", "per-bit"], choices=list(COMPARISONS),
-                    help="comparison variants on the straight gait (default: joint per-bit); per-gene: the "
-                         "mutation rate read per gene; fixed-phase: no time shift of the reference")
-    ap.add_argument("--existing-comparisons", action="store_true",
-                    help="with --reuse: take comparison runs only from existing results (seeds without one are left out)")
-    ap.add_argument("--no-walk", action="store_true", help="skip the MuJoCo walks of the best genomes")
-    ap.add_argument("--ship", action="store_true", help="write the best genomes to assets/genomes/<gait>.json")
-    ap.add_argument("--backend", default="serial")
-    ap.add_argument("--workers", type=int, default=None)
-    ap.add_argument("--progress", action="store_true", help="show the per-stage progress bars")
-    ap.add_argument("--reuse", action="store_true",
-                    help="reuse DIR/<variant>/seed_<S>/result.json where it was made with the same settings and reference")
-    args = ap.parse_args()
-
+def reproduce(out_dir: Path, *, quick: bool = False, seeds: list[int] | None = None, population: int | None = None,
+              generations: int | None = None, compare: tuple[str, ...] = ("joint", "per-bit"),
+              existing_comparisons: bool = False, walk: bool = True, ship: bool = False, backend: str = "serial",
+              workers: int | None = None, progress: bool = False, reuse: bool = False, command: str = "") -> dict:
+    """Run (or reuse) every seed's straight, circular and comparison runs under ``out_dir`` and write
+    ``reproduction.md`` / ``reproduction.json`` there; returns the summary. ``command`` is recorded
+    in every result.json and the summary."""
+    from nao_cpg_env.genomes import ship_genome
     from nao_cpg_env import paper
     from nao_cpg_env.cpg import paper_network
     from optimizers.fitness import FitWindow, load_periodic_reference
     from optimizers.ga import GASettings
     from optimizers.protocol import RunConfig, array_digest, run_protocol, walk_genome
-    from optimizers.results import genome_record, write_json
+    from nao_cpg_env.genomes import genome_record
+    from optimizers.results import write_json
 
-    population = args.population or (QUICK["population"] if args.quick else paper.GA_POPULATION)
-    generations = args.generations if args.generations is not None else (QUICK["generations"] if args.quick else paper.GA_GENERATIONS)
-    seeds = args.seeds or (QUICK["seeds"] if args.quick else [0, 1, 2, 3, 4])
+    for name in compare:
+        if name not in COMPARISONS:
+            raise ValueError(f"unknown comparison {name!r}; choose from {COMPARISONS}")
+    population = population or (QUICK["population"] if quick else paper.GA_POPULATION)
+    generations = generations if generations is not None else (QUICK["generations"] if quick else paper.GA_GENERATIONS)
+    seeds = list(seeds or (QUICK["seeds"] if quick else [0, 1, 2, 3, 4]))
     budget_note = (f"REDUCED BUDGET (--quick): population {population}, {generations} generations, seeds {seeds}; "
                    f"the paper's is population {paper.GA_POPULATION}, {paper.GA_GENERATIONS} generations"
                    if (population, generations) != (paper.GA_POPULATION, paper.GA_GENERATIONS)
                    else f"the paper's budget: population {population}, {generations} generations, seeds {seeds}")
     print(budget_note, flush=True)
-    command = "python scripts/reproduce_paper.py " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    out_dir = args.out
+    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     settings = GASettings(population=population, generations=generations)
-    run_kw = dict(backend=args.backend, workers=args.workers, progress=args.progress)
+    run_kw = dict(backend=backend, workers=workers, progress=progress)
 
-    def run(cfg, folder, figures=True):
+    def run_one(cfg, folder, figures=True):
         done = folder / "result.json"
-        if args.reuse and done.is_file():
+        if reuse and done.is_file():
             old = json.loads(done.read_text())
             ref = load_periodic_reference(cfg.reference or cfg.gait)
             if same_settings(old.get("settings"), json.loads(json.dumps(cfg.to_dict()))) and \
@@ -199,20 +183,20 @@ def main() -> int:
     variants: dict[str, dict[int, dict]] = {"straight": {}, "circular": {}}
     for seed in seeds:
         d = out_dir / "straight" / f"seed_{seed}"
-        variants["straight"][seed] = run(RunConfig(gait="straight", seed=seed, settings=settings), d)
+        variants["straight"][seed] = run_one(RunConfig(gait="straight", seed=seed, settings=settings), d)
         dc = out_dir / "circular" / f"seed_{seed}"
-        variants["circular"][seed] = run(
+        variants["circular"][seed] = run_one(
             RunConfig(gait="circular", seed=seed, settings=settings, straight_genome=str(d / "result.json")), dc)
         print(f"seed {seed}: straight {100 * variants['straight'][seed]['relative_error_mean']:.2f} %, "
               f"circular {100 * variants['circular'][seed]['relative_error_mean']:.2f} % "
               f"({time.perf_counter() - t_start:.0f} s so far)", flush=True)
-        for name in args.compare:
+        for name in compare:
             cfg = comparison_config(name, seed, settings)
             if cfg is None:  # the variant is the default setting itself
                 continue
-            if args.existing_comparisons and not (out_dir / name / f"seed_{seed}" / "result.json").is_file():
+            if existing_comparisons and not (out_dir / name / f"seed_{seed}" / "result.json").is_file():
                 continue
-            variants.setdefault(name, {})[seed] = run(cfg, out_dir / name / f"seed_{seed}", figures=False)
+            variants.setdefault(name, {})[seed] = run_one(cfg, out_dir / name / f"seed_{seed}", figures=False)
             print(f"seed {seed}: {name} {100 * variants[name][seed]['relative_error_mean']:.2f} %", flush=True)
 
     nets = {g: paper_network(g) for g in ("straight", "circular")}
@@ -254,19 +238,19 @@ def main() -> int:
             if (best_dir / fig).is_file():
                 shutil.copy(best_dir / fig, out_dir / f"{gait}_{fig}")
         entry = {"seed": best_seed, "relative_error_mean": runs[best_seed]["relative_error_mean"], "dir": str(best_dir)}
-        if not args.no_walk:
+        if walk:
             try:
                 entry["walk"] = walk_genome(gait, runs[best_seed]["genome"], best_dir, cycles=10)
             except ValueError as exc:
                 entry["walk"] = {"error": str(exc)}
         summary["best"][gait] = entry
-        if args.ship:
+        if ship:
             record = genome_record(nets[gait], np.array(runs[best_seed]["genome"]), gait=gait, seed=best_seed,
                                    command=command + f"  (best of seeds {seeds}: seed {best_seed})",
                                    relative_error_mean=runs[best_seed]["relative_error_mean"],
                                    stage_errors=stage_errors(runs[best_seed], nets[gait]),
                                    walk={k: entry.get("walk", {}).get(k) for k in ("fell", "forward_per_cycle", "yaw_per_step")})
-            write_json(ROOT / "assets" / "genomes" / f"{gait}.json", record)
+            print(f"shipped {ship_genome(gait, record)}")
     summary["seconds"] = time.perf_counter() - t_start
 
     md = render(summary, paper)
@@ -274,10 +258,11 @@ def main() -> int:
     write_json(out_dir / "reproduction.json", summary)
     print(md)
     print(f"wrote {out_dir / 'reproduction.md'} and reproduction.json ({summary['seconds']:.0f} s)")
-    return 0
+    return summary
 
 
 def render(summary: dict, paper) -> str:
+    """The reproduction's Markdown: stage table beside the paper, left-running summary, walks."""
     v = summary["variants"]
 
     def cell(name, k):
@@ -333,5 +318,3 @@ def render(summary: dict, paper) -> str:
     return "\n".join(lines)
 
 
-if __name__ == "__main__":
-    sys.exit(main())

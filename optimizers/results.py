@@ -12,6 +12,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from nao_cpg_env.jsonio import write_json  # noqa: F401  (one JSON writer)
 from nao_cpg_env.metrics import relative_error, relative_error_shifted
 
 #: Row order of the paper's Table 1 / Table 2.
@@ -28,20 +29,6 @@ def package_versions(names: Iterable[str] = _PACKAGES) -> dict[str, str | None]:
         except metadata.PackageNotFoundError:
             out[name] = None
     return out
-
-
-def write_json(path: Path, payload: Any) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(payload, indent=2, default=_jsonable) + "\n")
-
-
-def _jsonable(obj):
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    raise TypeError(f"cannot write {type(obj).__name__} to JSON")
 
 
 def parameter_table(net, genome: NDArray[np.float64]) -> tuple[list[str], list[list[Any]]]:
@@ -239,26 +226,6 @@ def plot_convergence(path: Path, histories: Sequence[tuple[str, Sequence[float]]
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
-
-
-def genome_record(net, genome: NDArray[np.float64], **extra: Any) -> dict[str, Any]:
-    """The JSON form of a genome shipped under ``assets/genomes`` (and inside result.json)."""
-    return {"topology": net.topology.name, "gene_names": list(net.gene_names),
-            "genome": [float(v) for v in genome], **extra}
-
-
-def load_genome(net, path: Path) -> NDArray[np.float64]:
-    """The genome of a ``result.json`` / ``assets/genomes/*.json`` file, checked against ``net``'s gene names."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no genome file at {path}")
-    data = json.loads(path.read_text())
-    if "gene_names" not in data or "genome" not in data:
-        raise ValueError(f"{path} has no 'gene_names' and 'genome' fields")
-    values = dict(zip(data["gene_names"], data["genome"]))
-    if len(data["gene_names"]) != len(data["genome"]):
-        raise ValueError(f"{path}: {len(data['gene_names'])} gene names but {len(data['genome'])} values")
-    return net.from_dict(values)
 
 
 def result_window(net, result: dict[str, Any]):

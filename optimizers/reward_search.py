@@ -104,11 +104,11 @@ def run_search(name: str, *, start: str, budget: int, seed: int, gait: str, out_
     the best-reward-so-far history, evaluations and seconds)."""
     from nao_cpg_env import evaluate_population
     from nao_cpg_env.cpg import paper_network
-    from nao_cpg_env.envs.residual import resolve_genome
+    from nao_cpg_env.genomes import genome_record, resolve_genome
 
     from .backends import SerialBackend
     from .protocol import WalkObjective
-    from .results import genome_record, write_json
+    from .results import write_json
 
     if start not in STARTS:
         raise ValueError(f"start must be one of {STARTS}, got {start!r}")

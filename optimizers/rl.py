@@ -40,7 +40,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNorm
 
 import nao_cpg_env  # noqa: F401  (registers the env ids, also in a fresh worker process)
 from nao_cpg_env.cpg import paper_network
-from nao_cpg_env.envs.residual import resolve_genome
+from nao_cpg_env.genomes import resolve_genome
 
 #: Algorithms by command-line name.
 ALGOS: tuple[str, ...] = ("ppo", "sac")
@@ -354,7 +354,7 @@ def code_digest() -> str:
     to tell whether a policy is evaluated on the code and data it was trained on."""
     import hashlib
 
-    from nao_cpg_env._assets import asset_path
+    from nao_cpg_env import asset_path
 
     pkg = Path(nao_cpg_env.__file__).resolve().parent
     files = sorted(pkg.rglob("*.py"))

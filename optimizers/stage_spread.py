@@ -1,7 +1,7 @@
 """How much of a stage's spread over seeds is that stage's own search? Rerun stages of a
 finished straight run, each alone with everything before it fixed, over many seeds and variants.
 
-    python scripts/stage_spread.py --result results/reproduce/straight/seed_0/result.json --stage 4 \
+    nao-cpg stage-spread --result results/reproduce/straight/seed_0/result.json --stage 4 \
         --seeds 0 1 2 3 4 5 --variant binary --variant gray --variant pressure=1.5 --variant generations=100 \
         --json results/stage_spread_s4.json
 
@@ -16,18 +16,13 @@ them as JSON with the history at generations 0, 50, 100, 200, ... (GA variants).
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 import time
 from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
 
 def parse_variant(text: str) -> dict:
@@ -45,10 +40,10 @@ def parse_variant(text: str) -> dict:
             key, value = part.split("=", 1)
             key = {"pressure": "selective_pressure"}.get(key, key)
             if key not in names:
-                raise SystemExit(f"variant {text!r}: {key!r} is not a GA setting ({sorted(names)})")
+                raise ValueError(f"variant {text!r}: {key!r} is not a GA setting ({sorted(names)})")
             out[key] = type(getattr(GASettings(), key) or 0.0)(float(value)) if key != "coding" else value
         else:
-            raise SystemExit(f"variant {text!r}: {part!r} is not binary, gray, a mutation reading or KEY=VALUE")
+            raise ValueError(f"variant {text!r}: {part!r} is not binary, gray, a mutation reading or KEY=VALUE")
     return out
 
 
@@ -68,38 +63,38 @@ def stage_optimiser(text: str, pool):
     return GAStageOptimiser(settings, pool, progress=False), settings.to_dict()
 
 
-def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--result", type=Path, required=True, help="result.json of a finished straight run")
-    ap.add_argument("--stage", type=int, nargs="+", choices=range(1, 6), required=True)
-    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(6)))
-    ap.add_argument("--variant", action="append", default=None, help="GA variant or cmaes / cmaes-ipop (repeatable); default: binary")
-    ap.add_argument("--json", type=Path, default=None)
-    args = ap.parse_args(argv)
-
+def stage_spread(result: Path, stages: list[int], seeds: list[int], variants: list[str] | None = None,
+                 json_path: Path | None = None) -> dict:
+    """Rerun ``stages`` of the finished straight run ``result`` alone, per seed and variant; the
+    report (also written to ``json_path`` after every variant)."""
     from nao_cpg_env import paper
     from nao_cpg_env.cpg import paper_network
     from optimizers.backends import make_backend
-    from optimizers.results import load_genome, result_window, write_json
+    from nao_cpg_env.genomes import read_genome
+    from optimizers.results import result_window, write_json
     from optimizers.staging import StagedRun, stage_plans
 
-    if not args.result.is_file():
-        raise SystemExit(f"--result: no file at {args.result}")
-    run = json.loads(args.result.read_text())
+    result = Path(result)
+    if not result.is_file():
+        raise FileNotFoundError(f"--result: no file at {result}")
+    run = json.loads(result.read_text())
     if run.get("gait") != "straight" or run.get("plan", "staged") != "staged":
-        raise SystemExit(f"{args.result} is not a staged straight run")
-    variants = args.variant or ["binary"]
+        raise ValueError(f"{result} is not a staged straight run")
+    for stage in stages:
+        if stage not in range(1, 6):
+            raise ValueError(f"stage {stage}: the stages are 1 to 5")
+    variants = variants or ["binary"]
     for text in variants:
         if text not in CMAES_VARIANTS:
             parse_variant(text)  # fail before any stage runs
     net = paper_network("straight")
-    genome = load_genome(net, args.result)
+    genome = read_genome(result, net)
     shift = float(run["stages"][0]["shift"])
     window = result_window(net, run)  # the run's own
-    report = {"result": str(args.result), "seeds": args.seeds, "stages": {}}
+    report = {"result": str(result), "seeds": list(seeds), "stages": {}}
     plans = stage_plans(net)
     with make_backend("serial") as pool:
-        for stage in args.stage:
+        for stage in stages:
             plan = plans[stage - 1]
             target = paper.STAGE_ERRORS[stage - 1]
             entry = report["stages"][str(stage)] = {
@@ -107,7 +102,7 @@ def main(argv=None) -> dict:
             for text in variants:
                 optimiser, settings = stage_optimiser(text, pool)
                 errors, histories, t0 = [], [], time.perf_counter()
-                for seed in args.seeds:
+                for seed in seeds:
                     staged = StagedRun(net, window, genome, [plan], optimiser, seed, None,
                                        phase_search=stage == 1, shift=shift)
                     try:
@@ -131,12 +126,8 @@ def main(argv=None) -> dict:
                 print(f"stage {stage}, {text:24s}: " + " ".join(f"{v:5.1f}" for v in 100 * e)
                       + f" %  mean {100 * e.mean():.1f}, best {100 * e.min():.1f}; <= paper {100 * target:.1f} %: "
                       f"{hits}/{e.size}  ({time.perf_counter() - t0:.0f} s)", flush=True)
-                if args.json:  # after every variant: a long sweep keeps what it has measured
-                    write_json(args.json, report)
-    if args.json:
-        print(f"wrote {args.json}")
+                if json_path:  # after every variant: a long sweep keeps what it has measured
+                    write_json(json_path, report)
+    if json_path:
+        print(f"wrote {json_path}")
     return report
-
-
-if __name__ == "__main__":
-    main()

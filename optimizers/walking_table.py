@@ -195,7 +195,7 @@ class WalkEntry:
 
 def genome_entry(path: str | Path, gait: str = "straight") -> WalkEntry:
     """A table entry from a genome file (``result.json`` of an optimiser or ``assets/genomes/*.json``)."""
-    from nao_cpg_env.envs.residual import read_genome
+    from nao_cpg_env.genomes import read_genome
 
     return WalkEntry(genome=read_genome(path, gait), source=str(path))
 

@@ -11,7 +11,7 @@ from nao_cpg_env.joints import CPG_JOINTS, LEG_JOINTS
 from nao_cpg_env.paper import FIT_WINDOW, GAIT_PERIOD
 from nao_cpg_env.reference import load_reference
 from nao_cpg_env.reference.footsteps import foot_polygon
-from nao_cpg_env.reference.generator import GAITS, generate_walk
+from nao_cpg_env.reference.generator import GAIT_PARAMS, generate_walk
 from nao_cpg_env.reference.harmonics import harmonic_reproduction, upward_mean_crossing_phase
 from nao_cpg_env.reference.kinematics import (
     FOOT_HEIGHT, HIP_OFFSET_Y, HIP_OFFSET_Z, THIGH_LENGTH, TIBIA_LENGTH,
@@ -27,7 +27,7 @@ def walks():
     from nao_cpg_env.reference.model_com import model_com_function
 
     com_fn = model_com_function()
-    return {g: generate_walk(p, com_fn=com_fn) for g, p in GAITS.items()}
+    return {g: generate_walk(p, com_fn=com_fn) for g, p in GAIT_PARAMS.items()}
 
 
 # --- kinematics -------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ def test_search_from_the_fit_optimum_never_ends_below_it_and_spends_the_budget(t
     from nao_cpg_env import evaluate_population
     from optimizers import reward_search as rs
 
-    from nao_cpg_env.envs.residual import resolve_genome
+    from nao_cpg_env.genomes import resolve_genome
 
     start = resolve_genome(None, "straight")
     start_reward = evaluate_population(start[None, :], "straight")[0]["reward"]
@@ -50,7 +50,7 @@ def test_anchored_action_zero_is_the_anchor_genome_and_is_what_the_step_records(
     import gymnasium
 
     from optimizers.rl import AnchoredGenomeAction, GenomeInInfo
-    from nao_cpg_env.envs.residual import resolve_genome
+    from nao_cpg_env.genomes import resolve_genome
 
     anchor = resolve_genome(None, "straight")
     env = GenomeInInfo(AnchoredGenomeAction(gymnasium.make("NaoCPG-v0", n_cycles=1), anchor))

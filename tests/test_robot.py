@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from nao_cpg_env._assets import asset_path
+from nao_cpg_env.paths import asset_path
 from nao_cpg_env.joints import LEG_JOINTS
 from nao_cpg_env.robot import (
     ACTUATOR_NAMES, FSR_NAMES, L_SOLE_SITE, R_SOLE_SITE, SENSOR_NAMES, STAND_KEYFRAME, TORSO_BODY,

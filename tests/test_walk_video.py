@@ -7,7 +7,7 @@ import json
 import imageio.v2 as imageio
 import numpy as np
 
-from nao_cpg_env._assets import asset_path
+from nao_cpg_env.paths import asset_path
 from nao_cpg_env.population import evaluator_for
 from optimizers.protocol import write_walk_video
 

@@ -63,14 +63,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nao_cpg_env.cpg.network import (
-    DIVERGENCE_BOUND, INITIAL_KICK, CPGDivergenceError, CPGNetwork, CPGParams, CPGState,
+    DEFAULT_DT, DIVERGENCE_BOUND, INITIAL_KICK, CPGDivergenceError, CPGNetwork, CPGParams, CPGState,
 )
 from nao_cpg_env.cpg.paper_values import APPENDIX_W, TABLE1, TABLE2
 from nao_cpg_env.cpg.topology import NEURONS, OSCILLATORS, TOPOLOGIES, Coupling, Topology
 
 __all__ = [
     "paper_network", "paper_genome", "CPGNetwork", "CPGParams", "CPGState", "CPGDivergenceError",
-    "DIVERGENCE_BOUND", "INITIAL_KICK", "Topology", "Coupling", "OSCILLATORS", "NEURONS",
+    "DEFAULT_DT", "DIVERGENCE_BOUND", "INITIAL_KICK", "Topology", "Coupling", "OSCILLATORS", "NEURONS",
 ]
 
 

@@ -10,10 +10,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from nao_cpg_env.joints import CPG_JOINTS
-from nao_cpg_env.paper import FORWARD_PER_CYCLE, GAIT_PERIOD, YAW_PER_STEP
+from nao_cpg_env.paper import FORWARD_PER_CYCLE, GAIT_PERIOD, GAITS, YAW_PER_STEP
 from nao_cpg_env.targets import LegTargetRule, estimate_phase
 
-GAITS: tuple[str, ...] = ("straight", "circular")
+__all__ = ["GAITS", "GaitSpec", "gait_spec"]
 
 
 @dataclass(frozen=True)

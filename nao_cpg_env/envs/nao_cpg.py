@@ -13,35 +13,7 @@ from numpy.typing import NDArray
 from nao_cpg_env import robot
 from nao_cpg_env.envs import evaluation as ev
 from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT
-
-#: Offscreen render size, pixels.
-RENDER_WIDTH: int = 480
-RENDER_HEIGHT: int = 360
-#: The model's camera that follows the robot.
-RENDER_CAMERA: str = robot.TRACK_CAMERA
-
-
-class TrackingView:
-    """Offscreen ``rgb_array`` frames of an ``MjData`` from the model's tracking camera (renderer made on first use)."""
-
-    def __init__(self, model: mujoco.MjModel, width: int = RENDER_WIDTH, height: int = RENDER_HEIGHT):
-        if int(width) != width or int(height) != height or width < 1 or height < 1:
-            raise ValueError(f"render width and height must be positive integers, got {width!r}, {height!r}")
-        self.model, self.width, self.height = model, int(width), int(height)
-        self._renderer: mujoco.Renderer | None = None
-
-    def frame(self, data: mujoco.MjData) -> NDArray[np.uint8]:
-        """The current scene of ``data``, ``(height, width, 3)`` uint8 (a fresh array)."""
-        if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, self.height, self.width)
-        self._renderer.update_scene(data, camera=RENDER_CAMERA)
-        return self._renderer.render().copy()
-
-    def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
+from nao_cpg_env.rendering import RENDER_HEIGHT, RENDER_WIDTH, TrackingView
 
 def warn_no_render_mode() -> None:
     """Gymnasium's convention for ``render()`` on an env made without ``render_mode``."""

@@ -14,7 +14,7 @@ from gymnasium import spaces, utils
 from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env import robot
-from nao_cpg_env._assets import asset_path
+from nao_cpg_env.paths import asset_path
 from nao_cpg_env.cpg import paper_genome, paper_network
 from nao_cpg_env.envs.evaluation import (
     ALIVE_REWARD,
@@ -31,7 +31,9 @@ from nao_cpg_env.envs.evaluation import (
     half_cosine_ramp,
 )
 from nao_cpg_env.envs.gaits import gait_spec
-from nao_cpg_env.envs.nao_cpg import RENDER_HEIGHT, RENDER_WIDTH, TrackingView, check_action, warn_no_render_mode
+from nao_cpg_env.genomes import resolve_genome
+from nao_cpg_env.envs.nao_cpg import check_action, warn_no_render_mode
+from nao_cpg_env.rendering import RENDER_HEIGHT, RENDER_WIDTH, TrackingView
 from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT, check_fall_thresholds, quat_tilt, quat_yaw
 from nao_cpg_env.joints import CPG_JOINTS, LEG_JOINTS
 from nao_cpg_env.targets import HipPhaseEstimator, rule_for_gait
@@ -53,44 +55,6 @@ PUSH_INTERVAL: float = 2.0
 PUSH_DURATION: float = 0.1
 
 _CPG_COLUMNS = np.array([LEG_JOINTS.index(j) for j in CPG_JOINTS])
-
-
-def default_genome(gait: str) -> NDArray[np.float64]:
-    """The shipped best genome ``assets/genomes/<gait>.json`` if there is one, else ``paper_genome(gait)``."""
-    net = paper_network(gait)
-    try:
-        path = asset_path("genomes", f"{gait}.json")
-    except FileNotFoundError:
-        return np.clip(paper_genome(gait), net.lower, net.upper)
-    return read_genome(path, gait)
-
-
-def resolve_genome(genome: str | Path | ArrayLike | None, gait: str) -> NDArray[np.float64]:
-    """A genome given as ``None`` (:func:`default_genome`), a genome file (:func:`read_genome`) or
-    gene values, checked against the network's bounds (``ValueError`` naming the gene)."""
-    if genome is None:
-        g = default_genome(gait)
-    elif isinstance(genome, (str, Path)):
-        g = read_genome(genome, gait)
-    else:
-        g = np.asarray(genome, dtype=float)
-    return paper_network(gait).validate(g, check_bounds=True)[0]
-
-
-def read_genome(path: str | Path, gait: str) -> NDArray[np.float64]:
-    """A genome from a JSON file with ``gene_names`` and ``genome`` lists (the shipped format)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no genome file at {path}")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(data, dict) or "gene_names" not in data or "genome" not in data:
-        raise ValueError(f"{path}: a genome file needs 'gene_names' and 'genome' lists")
-    if len(data["gene_names"]) != len(data["genome"]):
-        raise ValueError(f"{path}: {len(data['gene_names'])} gene names but {len(data['genome'])} values")
-    return paper_network(gait).from_dict(dict(zip(data["gene_names"], data["genome"])))
 
 
 class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):

@@ -2,10 +2,12 @@
 
 ``load_reference("straight" | "circular" | "straight_measured" | "circular_measured" | path, dt=None)``
 returns a :class:`Reference`. The generator is :func:`generate_walk` with :class:`GaitParams`
-(``GAITS["straight"]``, ``GAITS["circular"]``); ``scripts/make_reference.py`` builds the shipped CSVs.
+(``GAIT_PARAMS["straight"]``, ``GAIT_PARAMS["circular"]``); :mod:`nao_cpg_env.reference.recipe`
+builds the shipped CSVs (``python scripts/build/make_reference.py``).
 """
 
-from .generator import GAITS, GaitParams, Walk, generate_walk
-from .loader import SHIPPED_GAITS, Reference, load_reference
+from ..paper import GAITS
+from .generator import GAIT_PARAMS, GaitParams, Walk, generate_walk
+from .loader import Reference, load_reference
 
-__all__ = ["GAITS", "GaitParams", "Walk", "generate_walk", "SHIPPED_GAITS", "Reference", "load_reference"]
+__all__ = ["GAITS", "GAIT_PARAMS", "GaitParams", "Walk", "generate_walk", "Reference", "load_reference"]

@@ -14,6 +14,7 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from ..cpg.network import DEFAULT_DT
 from ..joints import LEG_JOINTS
 from ..paper import FORWARD_PER_CYCLE, GAIT_PERIOD, YAW_PER_STEP
 from .footsteps import BLEND_PROFILES, Trajectories, plan_footsteps, sample_plan
@@ -41,7 +42,7 @@ class GaitParams:
     zmp_profile: str = "sine"
     zmp_sine_gain: float = 1.0
     torso_pitch: float = 0.0
-    dt: float = 0.01
+    dt: float = DEFAULT_DT
     n_cycles: int = 8
     stand_time: float = 1.0
 
@@ -74,7 +75,7 @@ STRAIGHT = GaitParams()
 #: and 0.02 m ahead of the ankle, its sinusoidal weight flattened (gain 1.5) so that at this width
 #: it stays inside the stance foot.
 CIRCULAR = GaitParams(turn_per_step=-YAW_PER_STEP, foot_separation=0.115, zmp_inboard=0.02, zmp_forward=0.02, zmp_sine_gain=1.5)
-GAITS: dict[str, GaitParams] = {"straight": STRAIGHT, "circular": CIRCULAR}
+GAIT_PARAMS: dict[str, GaitParams] = {"straight": STRAIGHT, "circular": CIRCULAR}
 
 
 def torso_origin_com(torso_position: NDArray[np.float64], torso_rotation: NDArray[np.float64], leg_angles: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -18,11 +18,10 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from .._assets import asset_path
+from ..paths import asset_path
 from ..joints import CPG_JOINTS, LEG_JOINTS
-from ..paper import GAIT_PERIOD
+from ..paper import GAIT_PERIOD, GAITS
 
-SHIPPED_GAITS: tuple[str, ...] = ("straight", "circular")
 _ALMEMORY = re.compile(r"^Device/SubDeviceList/(\w+)/Position/(Sensor|Actuator)/Value$")
 _TIME_NAMES = ("time", "t", "time_s")
 
@@ -114,7 +113,7 @@ def reference_path(name_or_path: str | Path) -> Path:
         try:
             return asset_path("reference", f"{text}.csv")
         except FileNotFoundError:
-            shipped = SHIPPED_GAITS + tuple(f"{g}_measured" for g in SHIPPED_GAITS)
+            shipped = GAITS + tuple(f"{g}_measured" for g in GAITS)
             raise FileNotFoundError(f"unknown reference {text!r}: give one of {list(shipped)} or a path to a .csv file") from None
     path = Path(text)
     if not path.is_file():
@@ -126,7 +125,7 @@ def _sidecar(path: Path) -> dict:
     """The params JSON beside a CSV: ``<stem>_params.json``, or ``<gait>_params.json`` for ``<gait>_*.csv`` of a shipped gait."""
     candidates = [path.with_name(path.stem + "_params.json")]
     gait = path.stem.split("_")[0]
-    if gait in SHIPPED_GAITS:
+    if gait in GAITS:
         candidates.append(path.with_name(gait + "_params.json"))
     for candidate in candidates:
         if candidate.is_file():

@@ -23,6 +23,7 @@ import argparse
 import importlib
 import os
 import pkgutil
+import shlex
 import sys
 from types import ModuleType
 from typing import Sequence
@@ -54,14 +55,16 @@ def build_parser() -> argparse.ArgumentParser:
         cmd = sub.add_parser(module.NAME, help=module.HELP, description=doc,
                              formatter_class=argparse.RawDescriptionHelpFormatter)
         module.configure(cmd)
-        cmd.set_defaults(_run=module.run)
+        cmd.set_defaults(_run=module.run, _module=module)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``nao-cpg`` with ``argv`` (default: ``sys.argv[1:]``); returns the exit status."""
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
+    args.command_line = "nao-cpg " + " ".join(shlex.quote(a) for a in argv)
     if getattr(args, "_run", None) is None:
         parser.print_help()
         return 2
@@ -75,7 +78,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         if os.environ.get("NAO_CPG_DEBUG"):
             raise
-        print(f"\nnao-cpg {args.command}: interrupted", file=sys.stderr)
+        hint = getattr(args._module, "resume_hint", None)
+        how = hint(args) if hint else None
+        print(f"\nnao-cpg {args.command}: interrupted" + (f"; resume with: {how}" if how else ""), file=sys.stderr)
         return 130
 
 

@@ -1,5 +1,6 @@
-"""Command-line pieces shared by ``scripts/run_ga.py`` and ``scripts/run_cmaes.py``: the run
-arguments, the protocol call with its exit codes, and the printed stage table."""
+"""Pieces shared by the ``nao-cpg`` subcommands: the run arguments of a fit, the recorded
+command line, the packaged hyperparameter files, the protocol call with its exit codes and the
+printed stage table."""
 
 from __future__ import annotations
 
@@ -10,10 +11,49 @@ from pathlib import Path
 from typing import Any, Callable
 
 
+def parse(configure: Callable[[argparse.ArgumentParser], None], argv: list[str] | None,
+          prog: str = "nao-cpg") -> argparse.Namespace:
+    """``argv`` parsed by a parser that ``configure`` fills (a subcommand called from Python)."""
+    parser = argparse.ArgumentParser(prog=prog)
+    configure(parser)
+    args = parser.parse_args(argv)
+    if not hasattr(args, "command_line"):
+        args.command_line = f"{prog} " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
+    return args
+
+
+def recorded_command(args: argparse.Namespace) -> str:
+    """The ``nao-cpg ...`` line that reproduces this run (set by :func:`optimizers.commands.main`)."""
+    return getattr(args, "command_line", None) or "nao-cpg " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def config_file(name: str) -> Path:
+    """A shipped hyperparameter or sweep file (``configs/<name>`` in a checkout, package data in a wheel)."""
+    here = Path(__file__).resolve().parent.parent
+    for root in (here / "configs", here.parent / "configs"):
+        if (root / name).is_file():
+            return root / name
+    raise FileNotFoundError(f"config {name!r} not found under {here / 'configs'} or {here.parent / 'configs'}")
+
+
+def parse_key_values(items: list[str], flag: str) -> list[tuple[str, str]]:
+    """``["population=50"]`` -> ``[("population", "50")]``; a ``UserError`` names an item without ``=``."""
+    from optimizers.commands import UserError
+
+    pairs = []
+    for item in items:
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise UserError(f"{flag} {item!r}: expected KEY=VALUE, e.g. population=50")
+        pairs.append((key.strip(), value))
+    return pairs
+
+
 def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
-    """The arguments every optimiser's run script takes (reference, seed, staging, backend, resume)."""
+    """The arguments of every fit (reference, seed, staging, backend, resume)."""
+    from nao_cpg_env.paper import GAITS
     from optimizers.backends import BACKENDS
-    from optimizers.protocol import FITNESSES, GAITS, PHASES
+    from optimizers.protocol import FITNESSES, PHASES
 
     ap.add_argument("--gait", choices=GAITS, default="straight")
     ap.add_argument("--reference", default=None, help="reference CSV (e.g. a NAO log) or shipped gait name; default: the gait's own")
@@ -49,15 +89,10 @@ def run_config(args: argparse.Namespace, settings):
                      settings=settings)
 
 
-def command_line(script: str, argv: list[str] | None) -> str:
-    """The command that reproduces this run, as recorded in result.json."""
-    return f"python scripts/{script} " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
-
-
 def run_protocol_cli(cfg, args: argparse.Namespace, command: str,
                      optimiser: Callable[[Any], Any] | None = None) -> dict | int:
-    """``run_protocol`` with the script's arguments; on a signal or bad input, prints why and
-    returns the exit code (128 + signal, or 2) instead of the result."""
+    """``run_protocol`` with the command's arguments; on SIGINT / SIGTERM (after the checkpoint)
+    prints the command that resumes and returns 128 + the signal instead of the result."""
     from optimizers.checkpoint import Interrupted
     from optimizers.protocol import run_protocol
 
@@ -66,11 +101,16 @@ def run_protocol_cli(cfg, args: argparse.Namespace, command: str,
                             address=args.address, progress=not args.no_progress, figures=not args.no_figures,
                             command=command, optimiser=optimiser)
     except Interrupted as exc:
-        print(f"\n{exc} (checkpoint: {args.out / 'checkpoint.pkl'})", file=sys.stderr)
+        import signal
+
+        print(f"\nstopped by {signal.Signals(exc.signum).name} after a checkpoint; resume with: {resume_command(command)}",
+              file=sys.stderr)
         return 128 + exc.signum
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+
+
+def resume_command(command: str) -> str:
+    """``command`` with ``--resume`` (once)."""
+    return command if " --resume" in f" {command}" else f"{command} --resume"
 
 
 def print_stage_table(result: dict, title: str) -> None:

@@ -1,6 +1,6 @@
 """Compare the optimisers on equal evaluation budgets, same fitness and same seeds.
 
-    python scripts/compare.py --gait straight --evaluations 20000 --seeds 0 1 2 3 4 \\
+    nao-cpg compare --gait straight --evaluations 20000 --seeds 0 1 2 3 4 \\
         --optimizers ga cmaes random ga-joint cmaes-joint --out results/compare
 
 ``--evaluations`` is each run's total budget, split equally over its stages (five staged,
@@ -17,21 +17,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
-import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:  # run from a checkout without installing
-    sys.path.insert(0, str(ROOT))
+from optimizers.commands import UserError, _args
+
+NAME = "compare"
+ORDER = 30
+HELP = "compare optimizers on equal evaluation budgets, same fitness and seeds"
 
 
-def build_parser() -> argparse.ArgumentParser:
+def configure(ap: argparse.ArgumentParser) -> None:
     from optimizers.comparison import JOB_BACKENDS, OPTIMIZERS
     from optimizers.protocol import FITNESSES, GAITS, PHASES
 
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--gait", choices=GAITS, default="straight")
     ap.add_argument("--reference", default=None, help="reference file or gait name (default: the gait's own)")
     ap.add_argument("--evaluations", type=int, default=20_000, help="total budget of every run")
@@ -44,15 +43,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="OPT.KEY=VALUE",
                     help="change one setting of an optimiser, e.g. ga.population=50 or cmaes.restarts=bipop (repeatable)")
-    ap.add_argument("--out", type=Path, default=ROOT / "results" / "compare")
+    ap.add_argument("--out", type=Path, default=Path("results") / "compare")
     ap.add_argument("--replot", action="store_true", help="only redraw DIR/convergence.png and table.md from DIR/summary.json")
     ap.add_argument("--walk-table", action="store_true",
                     help="also walk each optimiser's best genome in MuJoCo (10 cycles, with and without pushes) "
                          "into DIR/walking_table.md, next to --genome-rl and --residual entries")
-    ap.add_argument("--genome-rl", nargs="*", type=Path, default=[], help="result.json files of train_genome_rl.py")
-    ap.add_argument("--residual", nargs="*", type=Path, default=[], help="model.zip files of train_residual.py")
+    ap.add_argument("--genome-rl", nargs="*", type=Path, default=[], help="result.json files of nao-cpg train-genome-rl")
+    ap.add_argument("--residual", nargs="*", type=Path, default=[], help="model.zip files of nao-cpg train-residual")
     ap.add_argument("--walk-episodes", type=int, default=5, help="episodes per controller and condition")
-    return ap
 
 
 def parse_overrides(items: list[str]) -> dict[str, dict]:
@@ -74,7 +72,11 @@ def parse_overrides(items: list[str]) -> dict[str, dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """``nao-cpg compare`` called from Python with ``argv``."""
+    return run(_args.parse(configure, argv, "nao-cpg compare"))
+
+
+def run(args: argparse.Namespace) -> int:
     from nao_cpg_env import paper
     from optimizers import comparison as cmp
     from optimizers.results import write_json
@@ -82,19 +84,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.replot:
         return replot(args.out)
     if len(set(args.seeds)) != len(args.seeds):
-        print(f"error: --seeds repeats a seed: {args.seeds}", file=sys.stderr)
-        return 2
+        raise UserError(f"--seeds repeats a seed: {args.seeds}")
     if args.evaluations < 5:
-        print(f"error: --evaluations must be >= 5 (one per stage), got {args.evaluations}", file=sys.stderr)
-        return 2
-    try:
-        overrides = parse_overrides(args.overrides)
-        for o in args.optimizers:  # bad settings fail before any run
-            base, plan = cmp.split_name(o)
-            cmp.make_settings(base, cmp.stage_budget(args.evaluations, plan), overrides.get(base))
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        raise UserError(f"--evaluations must be >= 5 (one per stage), got {args.evaluations}")
+    overrides = parse_overrides(args.overrides)
+    for o in args.optimizers:  # bad settings fail before any run
+        base, plan = cmp.split_name(o)
+        cmp.make_settings(base, cmp.stage_budget(args.evaluations, plan), overrides.get(base))
     jobs = [{"optimizer": o, "seed": s, "gait": args.gait, "reference": args.reference, "evaluations": args.evaluations,
              "fitness": args.fitness, "phase": args.phase, "overrides": overrides.get(cmp.split_name(o)[0]),
              "out": str(args.out / "runs" / o / f"seed_{s}")}
@@ -106,14 +102,10 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['evaluations']} evaluations, {r['seconds']:.1f} s", flush=True)
 
     print(f"{len(jobs)} runs ({args.gait}, {args.evaluations} evaluations each, fitness {args.fitness})", flush=True)
-    try:
-        records = cmp.run_jobs(jobs, args.backend, args.workers, args.address, on_done=done)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    records = cmp.run_jobs(jobs, args.backend, args.workers, args.address, on_done=done)
     wall = time.perf_counter() - t0
     summary = cmp.summarise(records)
-    command = "python scripts/compare.py " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
+    command = _args.recorded_command(args)
     payload = {"gait": args.gait, "evaluations": args.evaluations, "seeds": args.seeds, "fitness": args.fitness,
                "overrides": overrides,
                "phase": args.phase, "paper_stage_errors": list(paper.STAGE_ERRORS), "wall_seconds": wall,
@@ -130,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def write_walking_table(args, payload: dict) -> str:
     """DIR/walking_table.{json,md}: the best genome of each optimiser (and the RL entries) walked
-    by :mod:`optimizers.walking_table`, the same figures and seeds as ``scripts/walking_table.py``."""
+    by :mod:`optimizers.walking_table`, the same figures and seeds as ``nao-cpg walking-table``."""
     from optimizers import walking_table as wt
     from optimizers.results import write_json
 
@@ -163,11 +155,6 @@ def write_figures(out: Path, payload: dict) -> str:
 def replot(out: Path) -> int:
     path = out / "summary.json"
     if not path.is_file():
-        print(f"error: no summary at {path}", file=sys.stderr)
-        return 2
+        raise FileNotFoundError(f"no summary at {path}")
     print(write_figures(out, json.loads(path.read_text())))
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

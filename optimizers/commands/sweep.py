@@ -1,7 +1,7 @@
 """Sweep optimiser settings x seeds, in parallel, into one CSV and a plot.
 
-    python scripts/sweep.py --config configs/sweep_cmaes.yaml
-    python scripts/sweep.py --config configs/sweep_ga.yaml --workers 2 --out results/sweep_ga
+    nao-cpg sweep --config configs/sweep_cmaes.yaml
+    nao-cpg sweep --config configs/sweep_ga.yaml --workers 2 --out results/sweep_ga
 
 The YAML config names the ``optimizer`` (ga, cmaes, random, or a ``-joint`` variant), the
 total ``evaluations`` per run, the ``seeds``, and the settings points: a ``grid`` (every
@@ -17,14 +17,14 @@ from __future__ import annotations
 
 import argparse
 import csv
-import shlex
-import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:  # run from a checkout without installing
-    sys.path.insert(0, str(ROOT))
+from optimizers.commands import _args
+
+NAME = "sweep"
+ORDER = 40
+HELP = "sweep optimizer settings x seeds into one CSV and a plot"
 
 
 def load_config(path: Path) -> dict:
@@ -41,41 +41,37 @@ def load_config(path: Path) -> dict:
     return config
 
 
-def build_parser() -> argparse.ArgumentParser:
+def configure(ap: argparse.ArgumentParser) -> None:
     from optimizers.comparison import JOB_BACKENDS
 
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", type=Path, required=True, help="sweep YAML (see configs/)")
     ap.add_argument("--backend", choices=JOB_BACKENDS, default=None, help="default: the config's, else process")
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--address", default=None)
     ap.add_argument("--out", type=Path, default=None, help="default: the config's 'out', else results/sweep_<name>")
-    return ap
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """``nao-cpg sweep`` called from Python with ``argv``."""
+    return run(_args.parse(configure, argv, "nao-cpg sweep"))
+
+
+def run(args: argparse.Namespace) -> int:
     from optimizers import comparison as cmp
     from optimizers.results import write_json
 
-    try:
-        config = load_config(args.config)
-        name = str(config.get("name", args.config.stem))
-        out = args.out or Path(config.get("out") or ROOT / "results" / f"sweep_{name}")
-        if not out.is_absolute() and args.out is None and config.get("out"):
-            out = ROOT / out
-        points = cmp.sweep_points(config)
-        jobs = cmp.sweep_jobs(config, out)
-        backend = args.backend or config.get("backend", "process")
-        workers = args.workers or config.get("workers")
-        print(f"{len(points)} settings points x {len(config.get('seeds', [0]))} seeds = {len(jobs)} runs", flush=True)
-        t0 = time.perf_counter()
-        records = cmp.run_jobs(jobs, backend, workers, args.address or config.get("address"),
-                               on_done=lambda r: print(f"  {r['label']} seed {r['seed']}: {100 * r['final_error']:.2f} % "
-                                                       f"({r['seconds']:.1f} s)", flush=True))
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    config = load_config(args.config)
+    name = str(config.get("name", args.config.stem))
+    out = args.out or Path(config.get("out") or Path("results") / f"sweep_{name}")
+    points = cmp.sweep_points(config)
+    jobs = cmp.sweep_jobs(config, out)
+    backend = args.backend or config.get("backend", "process")
+    workers = args.workers or config.get("workers")
+    print(f"{len(points)} settings points x {len(config.get('seeds', [0]))} seeds = {len(jobs)} runs", flush=True)
+    t0 = time.perf_counter()
+    records = cmp.run_jobs(jobs, backend, workers, args.address or config.get("address"),
+                           on_done=lambda r: print(f"  {r['label']} seed {r['seed']}: {100 * r['final_error']:.2f} % "
+                                                   f"({r['seconds']:.1f} s)", flush=True))
     wall = time.perf_counter() - t0
     for r, job in zip(records, jobs):
         r["point"] = job["point"]
@@ -85,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    command = "python scripts/sweep.py " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
+    command = _args.recorded_command(args)
     summary = cmp.summarise(records)
     write_json(out / "sweep.json", {"config": config, "command": command, "wall_seconds": wall,
                                     "points": points, "summary": summary, "rows": rows})
@@ -93,7 +89,3 @@ def main(argv: list[str] | None = None) -> int:
     print(cmp.summary_table(summary))
     print(f"wall {wall:.1f} s; wrote {out / 'sweep.csv'}, sweep.json, sweep.png")
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,6 +1,6 @@
 """Play a reference gait open-loop in MuJoCo and report whether and how NAO walks.
 
-    python scripts/playback_reference.py --gait straight --cycles 10 --json results/playback_straight.json [--video straight.mp4]
+    nao-cpg playback --gait straight --cycles 10 --json results/playback_straight.json [--video straight.mp4]
 
 Plays one steady cycle of the reference (``--kind commanded`` = ``<gait>.csv``, the
 default the optimisers fit, or ``measured`` = ``<gait>_measured.csv``, or
@@ -15,57 +15,60 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 from pathlib import Path
 
-import numpy as np
+from optimizers.commands import _args
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))  # run from the source tree without installing
-
-from nao_cpg_env.joints import LEG_JOINTS  # noqa: E402
-from nao_cpg_env.reference import load_reference  # noqa: E402
-from nao_cpg_env.reference.playback import play  # noqa: E402
-
-ROOT = Path(__file__).resolve().parent.parent
+NAME = "playback"
+ORDER = 55
+HELP = "play a reference gait open-loop in MuJoCo and report whether and how NAO walks (JSON, --video)"
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--gait", choices=["straight", "circular"], default="straight")
+def configure(ap: argparse.ArgumentParser) -> None:
+    from nao_cpg_env.paper import GAITS
+
+    ap.add_argument("--gait", choices=GAITS, default="straight")
     ap.add_argument("--kind", choices=["commanded", "measured"], default="commanded")
     ap.add_argument("--csv", type=Path, default=None, help="play this reference CSV instead (all 12 leg joints)")
     ap.add_argument("--cycles", type=int, default=10)
     ap.add_argument("--json", type=Path, default=None, help="default results/playback_<gait>_<kind>.json")
     ap.add_argument("--video", type=Path, default=None, help="write an MP4 (needs MUJOCO_GL=egl or another GL backend)")
-    args = ap.parse_args()
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """``nao-cpg playback`` called from Python; returns the walk's figures."""
+    return execute(_args.parse(configure, argv, "nao-cpg playback"))
+
+
+def run(args: argparse.Namespace) -> int:
+    execute(args)
+    return 0
+
+
+def execute(args: argparse.Namespace) -> dict:
+    import numpy as np
+
+    from nao_cpg_env.cpg import DEFAULT_DT
+    from nao_cpg_env.joints import LEG_JOINTS
+    from nao_cpg_env.reference import load_reference
+    from nao_cpg_env.reference.playback import play
+
+    if args.cycles < 1:
+        raise ValueError(f"--cycles must be >= 1, got {args.cycles}")
     source = args.csv if args.csv is not None else (args.gait if args.kind == "commanded" else f"{args.gait}_measured")
-    ref = load_reference(source, dt=0.01, required=LEG_JOINTS)
-    cycle = ref.select(LEG_JOINTS)[: int(round(ref.period / 0.01))]
+    ref = load_reference(source, dt=DEFAULT_DT, required=LEG_JOINTS)
+    cycle = ref.select(LEG_JOINTS)[: int(round(ref.period / DEFAULT_DT))]
     frames: list[np.ndarray] = []
     callback = None
     if args.video is not None:
         os.environ.setdefault("MUJOCO_GL", "egl")
-        import mujoco
+        from nao_cpg_env.rendering import FrameGrabber
 
-        from nao_cpg_env.robot import TORSO_BODY
+        callback = FrameGrabber(frames)
 
-        renderer_holder: dict = {}
-
-        def callback(model, data):  # noqa: F811 - the frame grabber
-            if "r" not in renderer_holder:
-                renderer_holder["r"] = mujoco.Renderer(model, 480, 640)
-                cam = mujoco.MjvCamera()
-                cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-                cam.trackbodyid = model.body(TORSO_BODY).id
-                cam.distance, cam.elevation, cam.azimuth = 1.2, -15.0, 120.0
-                renderer_holder["cam"] = cam
-            renderer_holder["r"].update_scene(data, renderer_holder["cam"])
-            frames.append(renderer_holder["r"].render().copy())
-
-    result = play(cycle, 0.01, args.cycles, frame_callback=callback)
+    result = play(cycle, DEFAULT_DT, args.cycles, frame_callback=callback)
     out = {"gait": args.gait, "kind": args.kind if args.csv is None else str(args.csv), **result.to_json_dict()}
-    path = args.json or ROOT / "results" / f"playback_{args.gait}_{args.kind}.json"
+    path = args.json or Path("results") / f"playback_{args.gait}_{args.kind}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=1) + "\n")
     print(json.dumps({k: v for k, v in out.items() if k != "cycle_poses_xy_yaw"}))
@@ -75,7 +78,4 @@ def main() -> None:
 
         imageio.mimwrite(args.video, frames, fps=30)
         print(f"wrote {args.video} ({len(frames)} frames)")
-
-
-if __name__ == "__main__":
-    main()
+    return out

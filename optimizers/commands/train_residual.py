@@ -1,6 +1,6 @@
 """Train a residual policy (PPO or SAC) on ``NaoCPGResidual-v0``: the fixed CPG walks, the policy corrects.
 
-    python scripts/train_residual.py --algo ppo --timesteps 200000 --seed 0 --n-envs 2 --out runs/residual/ppo_s0 [--push]
+    nao-cpg train-residual --algo ppo --timesteps 200000 --seed 0 --n-envs 2 --out runs/residual/ppo_s0 [--push]
 
 Hyperparameters: ``configs/<algo>.yaml`` (block ``NaoCPGResidual-v0``), overridden by
 ``--hyperparams key=value ...`` (dotted keys: ``policy_kwargs.net_arch=[128,128]``,
@@ -21,17 +21,18 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-
-os.environ.setdefault("MUJOCO_GL", "egl")
+from optimizers.commands import _args
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+
+NAME = "train-residual"
+ORDER = 60
+HELP = "train a residual policy (PPO or SAC) on NaoCPGResidual-v0: the CPG walks, the policy corrects"
+
+
+def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
     p.add_argument("--timesteps", type=int, default=None, help="total env steps (default: the YAML's n_timesteps)")
     p.add_argument("--seed", type=int, default=0)
@@ -50,15 +51,24 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--checkpoint-freq", type=int, default=None, help="env steps between checkpoints (0: none)")
     p.add_argument("--no-tensorboard", action="store_true")
     p.add_argument("--progress", action="store_true", help="show a progress bar")
-    return p.parse_args(argv)
 
 
 def main(argv=None) -> dict:
-    args = parse_args(argv)
+    """``nao-cpg train-residual`` called from Python; returns its summary."""
+    return execute(_args.parse(configure, argv, "nao-cpg train-residual"))
+
+
+def run(args: argparse.Namespace) -> int:
+    execute(args)
+    return 0
+
+
+def execute(args: argparse.Namespace) -> dict:
+    os.environ.setdefault("MUJOCO_GL", "egl")
     from optimizers import rl
     from optimizers.walking_table import PUSH_DURATION, PUSH_INTERVAL, PUSH_MAGNITUDE
 
-    config = args.config or REPO / "configs" / f"{args.algo}.yaml"
+    config = args.config or _args.config_file(f"{args.algo}.yaml")
     hp = rl.load_hyperparams(config, rl.RESIDUAL_ENV, args.hyperparams)
     env_kwargs = dict(hp.get("env_kwargs") or {})
     env_kwargs["gait"] = args.gait
@@ -82,7 +92,7 @@ def main(argv=None) -> dict:
                       extra_config={"push": bool(args.push), "push_fraction": args.push_fraction if args.push else 0.0,
                                     "hyperparams_file": str(config),
                                     "genome_source": str(args.genome) if args.genome else "shipped default",
-                                    "command": " ".join([Path(sys.argv[0]).name] + (argv if argv is not None else sys.argv[1:]))})
+                                    "command": _args.recorded_command(args)})
     summary = {
         "algo": args.algo, "seed": args.seed, "push": bool(args.push), "push_envs": sum(bool(o) for o in overrides),
         "timesteps": result.timesteps,
@@ -93,6 +103,3 @@ def main(argv=None) -> dict:
     print(json.dumps(summary, indent=2))
     return summary
 
-
-if __name__ == "__main__":
-    main()

@@ -1,12 +1,12 @@
 """The walking table: each optimiser's best genome, and the CPG + residual policy, walked in MuJoCo
 for 10 cycles without and with pushes, same seeds, same figures.
 
-    python scripts/walking_table.py --compare results/compare/summary.json \
+    nao-cpg walking-table --compare results/compare/summary.json \
         --genome-rl runs/genome_rl/ppo_s*/result.json --residual runs/residual/ppo_s0/model.zip \
         --episodes 5 --out results/walking_table
 
 Entries: the best run (lowest final error) of each optimiser in ``--compare`` (a
-``scripts/compare.py`` ``summary.json``), ``--genome NAME=FILE`` genome files (e.g.
+``nao-cpg compare`` ``summary.json``), ``--genome NAME=FILE`` genome files (e.g.
 ``shipped=assets/genomes/straight.json``), the best of the ``--genome-rl`` results
 (highest reward) and each ``--residual`` model. Writes ``DIR/walking_table.json`` and
 ``DIR/walking_table.md`` and prints the table.
@@ -17,34 +17,44 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-
-os.environ.setdefault("MUJOCO_GL", "egl")
+from optimizers.commands import _args
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+
+NAME = "walking-table"
+ORDER = 71
+HELP = "walk the best genomes and residual policies 10 cycles with and without pushes, same seeds"
+
+
+def configure(p: argparse.ArgumentParser) -> None:
     from optimizers.walking_table import DEFAULT_SEED, PUSH_MAGNITUDE, TABLE_CYCLES
 
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--compare", type=Path, default=None, help="summary.json of scripts/compare.py")
+    p.add_argument("--compare", type=Path, default=None, help="summary.json of nao-cpg compare")
     p.add_argument("--genome", nargs="*", default=[], metavar="NAME=FILE", help="extra genome files")
-    p.add_argument("--genome-rl", nargs="*", type=Path, default=[], help="result.json files of train_genome_rl.py")
-    p.add_argument("--residual", nargs="*", type=Path, default=[], help="model.zip files of train_residual.py")
+    p.add_argument("--genome-rl", nargs="*", type=Path, default=[], help="result.json files of nao-cpg train-genome-rl")
+    p.add_argument("--residual", nargs="*", type=Path, default=[], help="model.zip files of nao-cpg train-residual")
     p.add_argument("--gait", choices=("straight", "circular"), default="straight")
     p.add_argument("--episodes", type=int, default=5)
     p.add_argument("--n-cycles", type=int, default=TABLE_CYCLES)
     p.add_argument("--push-magnitude", type=float, default=PUSH_MAGNITUDE)
     p.add_argument("--seed", type=int, default=DEFAULT_SEED)
-    p.add_argument("--out", type=Path, default=REPO / "results" / "walking_table")
-    return p.parse_args(argv)
+    p.add_argument("--out", type=Path, default=Path("results") / "walking_table")
 
 
 def main(argv=None) -> dict:
-    args = parse_args(argv)
+    """``nao-cpg walking-table`` called from Python; returns its summary."""
+    return execute(_args.parse(configure, argv, "nao-cpg walking-table"))
+
+
+def run(args: argparse.Namespace) -> int:
+    execute(args)
+    return 0
+
+
+def execute(args: argparse.Namespace) -> dict:
+    os.environ.setdefault("MUJOCO_GL", "egl")
     from optimizers import walking_table as wt
 
     entries: dict[str, wt.WalkEntry] = {}
@@ -74,6 +84,3 @@ def main(argv=None) -> dict:
     print(f"wrote {args.out}")
     return table
 
-
-if __name__ == "__main__":
-    main()

@@ -1,6 +1,6 @@
 """RL over the CPG genome: PPO or SAC on ``NaoCPG-v0`` (one-step episodes, the genome as the action).
 
-    python scripts/train_genome_rl.py --algo ppo --timesteps 2000 --seed 0 --n-envs 2 --out runs/genome_rl/ppo_s0
+    nao-cpg train-genome-rl --algo ppo --timesteps 2000 --seed 0 --n-envs 2 --out runs/genome_rl/ppo_s0
 
 Every env step walks one genome in MuJoCo, so ``--timesteps`` is the number of genome
 evaluations: the budget to set equal to the GA's and CMA-ES's in the optimiser
@@ -20,15 +20,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from optimizers.commands import _args
 
 
-def parse_args(argv=None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+NAME = "train-genome-rl"
+ORDER = 62
+HELP = "RL over the CPG genome: PPO or SAC on NaoCPG-v0 with the genome as the action"
+
+
+def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
     p.add_argument("--timesteps", type=int, default=None, help="genome evaluations (default: the YAML's n_timesteps)")
     p.add_argument("--seed", type=int, default=0)
@@ -42,28 +44,38 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="search around this genome (a genome JSON, or 'shipped' for assets/genomes/<gait>.json): "
                         "actions are offsets from its action; default: absolute genomes around the middle of the bounds")
     p.add_argument("--no-tensorboard", action="store_true")
-    return p.parse_args(argv)
 
 
 def main(argv=None) -> dict:
-    args = parse_args(argv)
+    """``nao-cpg train-genome-rl`` called from Python; returns its summary."""
+    return execute(_args.parse(configure, argv, "nao-cpg train-genome-rl"))
+
+
+def run(args: argparse.Namespace) -> int:
+    execute(args)
+    return 0
+
+
+def execute(args: argparse.Namespace) -> dict:
+    os.environ.setdefault("MUJOCO_GL", "egl")
     import numpy as np
 
     from nao_cpg_env import evaluate_population
     from nao_cpg_env.cpg import paper_network
     from nao_cpg_env.envs.nao_cpg import action_to_genome, genome_to_action
     from optimizers import rl
-    from optimizers.results import genome_record, write_json
+    from nao_cpg_env.genomes import genome_record
+    from optimizers.results import write_json
 
-    config = args.config or REPO / "configs" / f"{args.algo}.yaml"
+    config = args.config or _args.config_file(f"{args.algo}.yaml")
     hp = rl.load_hyperparams(config, rl.GENOME_ENV, args.hyperparams)
     env_kwargs = {**(hp.get("env_kwargs") or {}), "gait": args.gait}
     hp["env_kwargs"] = env_kwargs
     best = rl.BestGenome(every=args.history_every)
-    command = " ".join([Path(sys.argv[0]).name] + (argv if argv is not None else sys.argv[1:]))
+    command = _args.recorded_command(args)
     anchor = None
     if args.anchor is not None:
-        from nao_cpg_env.envs.residual import resolve_genome
+        from nao_cpg_env.genomes import resolve_genome
 
         anchor = resolve_genome(None if args.anchor == "shipped" else args.anchor, args.gait)
     result = rl.train(args.algo, rl.GENOME_ENV, hp, args.out, timesteps=args.timesteps, seed=args.seed,
@@ -117,6 +129,3 @@ def net_context(gait: str):
 
     return gait_spec(gait).context()
 
-
-if __name__ == "__main__":
-    main()

@@ -1,10 +1,10 @@
 """Does a residual policy help the CPG? Train it over several seeds, then walk CPG and CPG + residual
 with and without pushes (same seeds) and check the issue's targets.
 
-    python scripts/residual_experiment.py --algo ppo --seeds 0 1 2 --timesteps 100000 --n-envs 2 \
+    nao-cpg residual-experiment --algo ppo --seeds 0 1 2 --timesteps 100000 --n-envs 2 \
         --train-push --episodes 10 --out results/residual_experiment
 
-For each training seed: ``scripts/train_residual.py`` (skipped when ``DIR/runs/<algo>_s<seed>/model.zip``
+For each training seed: ``nao-cpg train-residual`` (skipped when ``DIR/runs/<algo>_s<seed>/model.zip``
 exists and ``--reuse``), then ``--episodes`` walks of ``--n-cycles`` cycles per condition
 (no pushes / pushes) for the pure CPG and the CPG + residual. Targets, per training seed:
 under pushes the residual falls less than the pure CPG; without pushes it walks at least
@@ -18,20 +18,21 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-
-os.environ.setdefault("MUJOCO_GL", "egl")
+from optimizers.commands import _args
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+
+NAME = "residual-experiment"
+ORDER = 63
+HELP = "train residual policies over seeds and test them against the pure CPG, with and without pushes"
+
+
+def configure(p: argparse.ArgumentParser) -> None:
     from optimizers.walking_table import DEFAULT_SEED, PUSH_MAGNITUDE, TABLE_CYCLES
 
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--timesteps", type=int, default=None, help="env steps per training run (default: the YAML's)")
@@ -45,8 +46,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--push-magnitude", type=float, default=PUSH_MAGNITUDE)
     p.add_argument("--eval-seed", type=int, default=DEFAULT_SEED)
     p.add_argument("--reuse", action="store_true", help="evaluate existing runs instead of retraining them")
-    p.add_argument("--out", type=Path, default=REPO / "results" / "residual_experiment")
-    return p.parse_args(argv)
+    p.add_argument("--out", type=Path, default=Path("results") / "residual_experiment")
 
 
 def verdicts(no_push: dict, push: dict) -> dict:
@@ -59,9 +59,20 @@ def verdicts(no_push: dict, push: dict) -> dict:
 
 
 def main(argv=None) -> dict:
-    args = parse_args(argv)
-    train_script = _load("train_residual")
-    eval_script = _load("evaluate_residual")
+    """``nao-cpg residual-experiment`` called from Python; returns its summary."""
+    return execute(_args.parse(configure, argv, "nao-cpg residual-experiment"))
+
+
+def run(args: argparse.Namespace) -> int:
+    execute(args)
+    return 0
+
+
+def execute(args: argparse.Namespace) -> dict:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from optimizers.commands import evaluate_residual as eval_script
+    from optimizers.commands import train_residual as train_script
+
     runs = []
     t_start = time.perf_counter()
     for seed in args.seeds:
@@ -78,7 +89,7 @@ def main(argv=None) -> dict:
                 cmd += ["--genome", str(args.genome)]
             if args.hyperparams:
                 cmd += ["--hyperparams", *args.hyperparams]
-            print(f"training seed {seed}: train_residual.py {' '.join(cmd)}", flush=True)
+            print(f"training seed {seed}: nao-cpg train-residual {' '.join(cmd)}", flush=True)
             train_script.main(cmd)
         train = json.loads((run_dir / "train.json").read_text())
         evals = {}
@@ -123,15 +134,3 @@ def main(argv=None) -> dict:
 def _brief(block: dict) -> dict:
     return {k: v for k, v in block.items() if k != "episodes"}
 
-
-def _load(name: str):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-if __name__ == "__main__":
-    main()

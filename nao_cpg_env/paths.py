@@ -1,4 +1,5 @@
-"""Locate the packaged data files (``assets/`` in the source tree, ``nao_cpg_env/assets`` in a wheel)."""
+"""Locate the packaged data files (``assets/`` in the source tree, ``nao_cpg_env/assets`` in a wheel):
+:func:`asset_path`, also importable as ``nao_cpg_env.asset_path``."""
 
 from __future__ import annotations
 

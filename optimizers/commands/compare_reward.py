@@ -1,6 +1,6 @@
 """GA, CMA-ES, random search and PPO over the genome on the NaoCPG-v0 reward, at equal budgets.
 
-    python scripts/compare_reward.py --evaluations 1024 --seeds 0 1 2 --starts fit scratch \
+    nao-cpg compare-reward --evaluations 1024 --seeds 0 1 2 --starts fit scratch \
         --out results/compare_reward [--walk-table --residual results/residual_shipped/runs/ppo_s*/model.zip]
 
 Every run maximises the environment's reward (4-cycle MuJoCo walk + fit error) for the same
@@ -16,19 +16,19 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
-os.environ.setdefault("MUJOCO_GL", "egl")
+from optimizers.commands import UserError, _args
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+NAME = "compare-reward"
+ORDER = 70
+HELP = "GA, CMA-ES, random search and PPO over the genome on the NaoCPG-v0 reward at equal budgets"
+
+
+def configure(p: argparse.ArgumentParser) -> None:
     from optimizers.reward_search import REWARD_OPTIMIZERS, STARTS
 
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--gait", choices=("straight", "circular"), default="straight")
     p.add_argument("--evaluations", type=int, default=1024, help="walks per run (every optimiser the same)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -40,23 +40,32 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--walk-table", action="store_true", help="walk each optimiser's best genome 10 cycles, with and without pushes")
     p.add_argument("--residual", nargs="*", type=Path, default=[], help="residual policies (model.zip) for the walking table")
     p.add_argument("--walk-episodes", type=int, default=5)
-    p.add_argument("--out", type=Path, default=ROOT / "results" / "compare_reward")
-    return p.parse_args(argv)
+    p.add_argument("--out", type=Path, default=Path("results") / "compare_reward")
 
 
 def main(argv=None) -> dict:
-    args = parse_args(argv)
+    """``nao-cpg compare-reward`` called from Python; returns its summary."""
+    return execute(_args.parse(configure, argv, "nao-cpg compare-reward"))
+
+
+def run(args: argparse.Namespace) -> int:
+    execute(args)
+    return 0
+
+
+def execute(args: argparse.Namespace) -> dict:
+    os.environ.setdefault("MUJOCO_GL", "egl")
     from nao_cpg_env.envs.evaluation import N_CYCLES
     from optimizers import reward_search as rs
     from optimizers.results import write_json
 
     if args.evaluations < 1:
-        raise SystemExit(f"--evaluations must be >= 1, got {args.evaluations}")
+        raise UserError(f"--evaluations must be >= 1, got {args.evaluations}")
     if args.start_genome is not None and not args.start_genome.is_file():
-        raise SystemExit(f"--start-genome: no genome file at {args.start_genome}")
+        raise UserError(f"--start-genome: no genome file at {args.start_genome}")
     for model in args.residual:
         if not model.is_file():
-            raise SystemExit(f"--residual: no model at {model}")
+            raise UserError(f"--residual: no model at {model}")
     args.out.mkdir(parents=True, exist_ok=True)
     for start in args.starts:
         for seed in args.seeds:
@@ -74,7 +83,7 @@ def main(argv=None) -> dict:
     summary = rs.summarise(records)
     summary.update({"gait": args.gait, "budget": args.evaluations, "seeds": args.seeds, "n_cycles": N_CYCLES,
                     "start_spread": rs.START_SPREAD, "cpu_count": os.cpu_count(),
-                    "command": " ".join(["compare_reward.py"] + (argv if argv is not None else sys.argv[1:]))})
+                    "command": _args.recorded_command(args)})
     table = rs.summary_table(summary, N_CYCLES)
     title = f"{args.gait} gait: best NaoCPG-v0 reward, {args.evaluations} walks per run, seeds {args.seeds}"
     (args.out / "table.md").write_text(f"{title}\n\n{table}")
@@ -89,7 +98,7 @@ def main(argv=None) -> dict:
             best = args.out / "runs" / f"{row['start']}_{row['optimiser']}_s{row['best_run_seed']}" / "result.json"
             entries[f"{row['label']} ({row['start']}, seed {row['best_run_seed']})"] = wt.genome_entry(best, args.gait)
         if "fit" in args.starts:
-            from nao_cpg_env.envs.residual import resolve_genome
+            from nao_cpg_env.genomes import resolve_genome
 
             entries["start genome (fit optimum)"] = wt.WalkEntry(genome=resolve_genome(args.start_genome, args.gait),
                                                                  source=str(args.start_genome or "shipped"))
@@ -105,6 +114,3 @@ def main(argv=None) -> dict:
     print(f"wrote {args.out / 'summary.json'}")
     return summary
 
-
-if __name__ == "__main__":
-    main()

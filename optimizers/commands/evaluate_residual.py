@@ -1,6 +1,6 @@
 """Walk the pure CPG and the CPG + residual policy, same seeds, and compare their walking figures.
 
-    python scripts/evaluate_residual.py --model runs/residual/ppo_s0/model.zip --episodes 10 [--push] \
+    nao-cpg evaluate-residual --model runs/residual/ppo_s0/model.zip --episodes 10 [--push] \
         --json results/residual/ppo_s0.json [--video results/residual/ppo_s0.mp4]
 
 Both controllers walk the CPG genome the policy was trained on, in ``NaoCPGResidual-v0``,
@@ -18,20 +18,21 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
-
-os.environ.setdefault("MUJOCO_GL", "egl")
+from optimizers.commands import _args
 
 
-def parse_args(argv=None) -> argparse.Namespace:
+
+NAME = "evaluate-residual"
+ORDER = 61
+HELP = "walk the pure CPG and the CPG + residual policy on the same seeds and compare"
+
+
+def configure(p: argparse.ArgumentParser) -> None:
     from optimizers.walking_table import DEFAULT_SEED, PUSH_MAGNITUDE, TABLE_CYCLES
 
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--model", type=Path, required=True, help="model.zip of scripts/train_residual.py")
+    p.add_argument("--model", type=Path, required=True, help="model.zip of nao-cpg train-residual")
     p.add_argument("--vecnormalize", type=Path, default=None, help="normalisation statistics (default: found beside the model)")
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--push", action="store_true", help="random pushes on the torso")
@@ -42,7 +43,6 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--video", type=Path, default=None, help="mp4 of the residual policy's first episode")
     p.add_argument("--video-fps", type=float, default=10.0,
                    help="frames per second of simulated time (offscreen rendering can take ~0.3 s a frame on a CPU)")
-    return p.parse_args(argv)
 
 
 def evaluate(args: argparse.Namespace) -> dict:
@@ -97,7 +97,17 @@ def write_video(path: Path, policy, settings, seed: int, env_kwargs: dict, fps: 
 
 
 def main(argv=None) -> dict:
-    args = parse_args(argv)
+    """``nao-cpg evaluate-residual`` called from Python; returns its summary."""
+    return execute(_args.parse(configure, argv, "nao-cpg evaluate-residual"))
+
+
+def run(args: argparse.Namespace) -> int:
+    execute(args)
+    return 0
+
+
+def execute(args: argparse.Namespace) -> dict:
+    os.environ.setdefault("MUJOCO_GL", "egl")
     result = evaluate(args)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(result, indent=2) + "\n")
@@ -107,6 +117,3 @@ def main(argv=None) -> dict:
     print(f"wrote {args.json}")
     return result
 
-
-if __name__ == "__main__":
-    main()

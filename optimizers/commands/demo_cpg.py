@@ -11,16 +11,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:  # run from a checkout without installing
-    sys.path.insert(0, str(REPO))
+from optimizers.commands import _args
 
-from nao_cpg_env.paper import FIT_WINDOW, GAIT_PERIOD  # noqa: E402
+NAME = "demo-cpg"
+ORDER = 95
+HELP = "simulate the paper's CPG genome and plot / summarise the eight oscillator outputs"
 
 
 def autocorrelation_period(y: np.ndarray, dt: float) -> float | None:
@@ -57,15 +56,32 @@ def phase_lag(a: np.ndarray, b: np.ndarray, dt: float, period: float | None) -> 
     return float(np.argmax(scores) * dt / period)
 
 
-def main(argv: list[str] | None = None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def configure(ap: argparse.ArgumentParser) -> None:
+    from nao_cpg_env.paper import FIT_WINDOW
+
     ap.add_argument("--gait", choices=("straight", "circular"), default="straight")
     ap.add_argument("--duration", type=float, default=20.0)
-    ap.add_argument("--dt", type=float, default=0.01)
+    from nao_cpg_env.cpg import DEFAULT_DT
+
+    ap.add_argument("--dt", type=float, default=DEFAULT_DT)
     ap.add_argument("--window-start", type=float, default=FIT_WINDOW[0],
                     help="analysis window start, s (default: start of the paper's fit window)")
     ap.add_argument("--out", type=Path, default=Path("results"))
-    args = ap.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    """``nao-cpg demo-cpg`` called from Python; returns the summary."""
+    return execute(_args.parse(configure, argv, "nao-cpg demo-cpg"))
+
+
+def run(args: argparse.Namespace) -> int:
+    execute(args)
+    return 0
+
+
+def execute(args: argparse.Namespace) -> dict:
+    from nao_cpg_env.paper import FIT_WINDOW, GAIT_PERIOD
+
     if not 0 <= args.window_start < args.duration:
         raise ValueError(f"--window-start {args.window_start} must lie in [0, duration={args.duration})")
 
@@ -121,6 +137,3 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"wrote {args.out / 'cpg_demo.png'} and {args.out / 'cpg_demo.json'}")
     return result
 
-
-if __name__ == "__main__":
-    main()

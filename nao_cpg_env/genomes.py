@@ -1,0 +1,91 @@
+"""Genome files, one module: read, resolve, write and ship.
+
+A genome file is JSON with ``gene_names`` and ``genome`` lists (plus any provenance): the
+files under ``assets/genomes/``, a fit's ``result.json`` and an RL run's ``result.json`` all
+are. Values are matched to a network by gene name, so a file stays readable when the
+network's gene order changes.
+
+- :func:`read_genome` (file -> gene values of a network),
+- :func:`default_genome` (the shipped best genome of a gait, else the paper's),
+- :func:`resolve_genome` (``None`` / a file / values -> checked gene values),
+- :func:`genome_record` and :func:`write_genome` (gene values -> file), :func:`ship_genome`
+  (into the package's ``genomes/<gait>.json``, what :func:`default_genome` reads).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from nao_cpg_env.cpg import CPGNetwork, paper_genome, paper_network
+from nao_cpg_env.jsonio import write_json
+from nao_cpg_env.paths import asset_path
+
+__all__ = ["read_genome", "default_genome", "resolve_genome", "genome_record", "write_genome", "ship_genome"]
+
+
+def _network(network: str | CPGNetwork) -> CPGNetwork:
+    return paper_network(network) if isinstance(network, str) else network
+
+
+def read_genome(path: str | Path, network: str | CPGNetwork) -> NDArray[np.float64]:
+    """The genome in file ``path`` for ``network`` (a gait name or a :class:`CPGNetwork`);
+    ``FileNotFoundError`` / ``ValueError`` naming the file and what is wrong with it."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no genome file at {path}")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(data, dict) or "gene_names" not in data or "genome" not in data:
+        raise ValueError(f"{path}: a genome file needs 'gene_names' and 'genome' lists")
+    if len(data["gene_names"]) != len(data["genome"]):
+        raise ValueError(f"{path}: {len(data['gene_names'])} gene names but {len(data['genome'])} values")
+    return _network(network).from_dict(dict(zip(data["gene_names"], data["genome"])))
+
+
+def default_genome(gait: str) -> NDArray[np.float64]:
+    """The shipped best genome ``genomes/<gait>.json`` if there is one, else ``paper_genome(gait)``."""
+    net = paper_network(gait)
+    try:
+        path = asset_path("genomes", f"{gait}.json")
+    except FileNotFoundError:
+        return np.clip(paper_genome(gait), net.lower, net.upper)
+    return read_genome(path, gait)
+
+
+def resolve_genome(genome: str | Path | ArrayLike | None, gait: str) -> NDArray[np.float64]:
+    """A genome given as ``None`` (:func:`default_genome`), a genome file (:func:`read_genome`) or
+    gene values, checked against the network's bounds (``ValueError`` naming the gene)."""
+    if genome is None:
+        g = default_genome(gait)
+    elif isinstance(genome, (str, Path)):
+        g = read_genome(genome, gait)
+    else:
+        g = np.asarray(genome, dtype=float)
+    return paper_network(gait).validate(g, check_bounds=True)[0]
+
+
+def genome_record(net: CPGNetwork, genome: ArrayLike, **extra: Any) -> dict[str, Any]:
+    """The JSON form of a genome file: topology, gene names, values, then ``extra`` (provenance)."""
+    return {"topology": net.topology.name, "gene_names": list(net.gene_names),
+            "genome": [float(v) for v in np.asarray(genome, dtype=float)], **extra}
+
+
+def write_genome(path: str | Path, record: dict[str, Any]) -> Path:
+    """Write a :func:`genome_record` to ``path`` (folders made); returns the path."""
+    path = Path(path)
+    write_json(path, record)
+    return path
+
+
+def ship_genome(gait: str, record: dict[str, Any]) -> Path:
+    """Make ``record`` the gait's shipped genome (``genomes/<gait>.json`` in the package data,
+    what :func:`default_genome` and the envs read); returns the path written."""
+    paper_network(gait)  # a known gait
+    return write_genome(asset_path("genomes") / f"{gait}.json", record)

@@ -10,6 +10,8 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
+from optimizers.config_files import config_file  # noqa: F401  (the commands' hyperparameter files)
+
 
 def parse(configure: Callable[[argparse.ArgumentParser], None], argv: list[str] | None,
           prog: str = "nao-cpg") -> argparse.Namespace:
@@ -25,15 +27,6 @@ def parse(configure: Callable[[argparse.ArgumentParser], None], argv: list[str] 
 def recorded_command(args: argparse.Namespace) -> str:
     """The ``nao-cpg ...`` line that reproduces this run (set by :func:`optimizers.commands.main`)."""
     return getattr(args, "command_line", None) or "nao-cpg " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-
-
-def config_file(name: str) -> Path:
-    """A shipped hyperparameter or sweep file (``configs/<name>`` in a checkout, package data in a wheel)."""
-    here = Path(__file__).resolve().parent.parent
-    for root in (here / "configs", here.parent / "configs"):
-        if (root / name).is_file():
-            return root / name
-    raise FileNotFoundError(f"config {name!r} not found under {here / 'configs'} or {here.parent / 'configs'}")
 
 
 def parse_key_values(items: list[str], flag: str) -> list[tuple[str, str]]:

@@ -26,11 +26,9 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
 
-from nao_cpg_env.joints import LEG_JOINTS  # noqa: E402
-from nao_cpg_env.robot import (  # noqa: E402
+from nao_cpg_env.joints import LEG_JOINTS
+from nao_cpg_env.robot import (
     L_FOOT_GEOM, R_FOOT_GEOM, leg_targets_to_ctrl, load_model, reset_to_stand, stand_pose_vector,
 )
 

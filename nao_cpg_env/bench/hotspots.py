@@ -17,8 +17,8 @@ With a baseline it also compares what the hot spots feed, baseline vs current:
 
 Prints a table and writes ``results/bench_hotspots.json``.
 
-    python scripts/bench_hotspots.py                                   # current tree only
-    python scripts/bench_hotspots.py --baseline-src OLD --repeats 5    # OLD: a folder holding the
+    python scripts/bench/bench_hotspots.py                                   # current tree only
+    python scripts/bench/bench_hotspots.py --baseline-src OLD --repeats 5    # OLD: a folder holding the
         # previous nao_cpg_env/ and assets/, e.g. ``git archive <commit> nao_cpg_env assets | tar -x -C OLD``
 """
 
@@ -32,7 +32,7 @@ import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]  # the folder holding this nao_cpg_env/
 
 
 def _best_time(fn, number: int) -> float:
@@ -157,7 +157,7 @@ def _run_worker(src: Path, args: argparse.Namespace, what: str = "--worker") -> 
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--baseline-src", type=Path, default=None,
                         help="folder holding a previous nao_cpg_env/ (and assets/) to compare against")
@@ -166,17 +166,15 @@ def main() -> None:
     parser.add_argument("--cycles", type=int, default=4)
     parser.add_argument("--env-steps", type=int, default=300)
     parser.add_argument("--eval-genomes", type=int, default=50, help="population of the evaluate_population timing")
-    parser.add_argument("--out", type=Path, default=ROOT / "results" / "bench_hotspots.json")
+    parser.add_argument("--out", type=Path, default=Path("results") / "bench_hotspots.json")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--worker-outcomes", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--src", type=Path, default=ROOT, help=argparse.SUPPRESS)
-    args = parser.parse_args()
-    if args.worker:
-        sys.path.insert(0, str(args.src))
+    args = parser.parse_args(argv)
+    if args.worker:  # nao_cpg_env comes from --src, first on the worker's PYTHONPATH
         print(json.dumps(measure(args.population, args.cycles, args.env_steps, args.eval_genomes)))
         return
     if args.worker_outcomes:
-        sys.path.insert(0, str(args.src))
         print(json.dumps(outcomes(12, 400)))
         return
     if args.baseline_src is not None and not (args.baseline_src / "nao_cpg_env").is_dir():

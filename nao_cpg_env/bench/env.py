@@ -29,12 +29,11 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-import nao_cpg_env  # noqa: E402,F401  (registers the environments)
-from nao_cpg_env import evaluate_population, robot  # noqa: E402
-from nao_cpg_env.cpg import paper_genome, paper_network  # noqa: E402
-from nao_cpg_env.population import evaluator_for  # noqa: E402
+import nao_cpg_env  # noqa: F401  (registers the environments)
+from nao_cpg_env import evaluate_population, robot
+from nao_cpg_env.cpg import paper_genome, paper_network
+from nao_cpg_env.population import evaluator_for
 
 NO_FALLS = dict(min_torso_height=-np.inf, max_torso_tilt=np.inf)
 

@@ -21,10 +21,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
 
-from nao_cpg_env.robot import ACTUATOR_NAMES, load_model, reset_to_stand  # noqa: E402
+from nao_cpg_env.robot import ACTUATOR_NAMES, load_model, reset_to_stand
 
 #: Joint types and the direction of a step that stays inside the joint range from the stand pose.
 STEP_JOINTS: dict[str, float] = {"LHipPitch": -1.0, "LKneePitch": 1.0, "LAnklePitch": 1.0, "LHipRoll": 1.0,

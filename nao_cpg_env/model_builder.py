@@ -1,12 +1,12 @@
-"""Generate the open NAO MJCF (``assets/nao/nao.xml``) from the facts in ``assets/nao/``.
+"""Generate the open NAO MJCF (``assets/nao/nao.xml``) from the facts in ``assets/nao/``: the model builder.
 
 Every number of the model comes from ``nao_h25_v50.json`` (kinematics, inertials,
 joint limits, URDF efforts and velocities) or ``model_params.json`` (foot outline,
 motor data, servo gains, contact and solver settings, stand and arm postures).
 The stand keyframe is settled by simulating the pose for a moment and rounding.
 
-    python scripts/build_model.py            # (re)write assets/nao/nao.xml
-    python scripts/build_model.py --check    # exit 1 if the committed file is stale
+    python scripts/build/build_model.py            # (re)write assets/nao/nao.xml
+    python scripts/build/build_model.py --check    # exit 1 if the committed file is stale
 """
 
 from __future__ import annotations
@@ -18,14 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from nao_cpg_env.joints import LEG_JOINTS
+from nao_cpg_env.paths import asset_path
 
-from nao_cpg_env.joints import LEG_JOINTS  # noqa: E402
-
-FACTS = REPO / "assets" / "nao" / "nao_h25_v50.json"
-PARAMS = REPO / "assets" / "nao" / "model_params.json"
-OUTPUT = REPO / "assets" / "nao" / "nao.xml"
+FACTS = asset_path("nao", "nao_h25_v50.json")
+PARAMS = asset_path("nao", "model_params.json")
+OUTPUT = asset_path("nao") / "nao.xml"
 
 HEAD_ARM_JOINTS = (
     "HeadYaw", "HeadPitch",
@@ -338,21 +336,18 @@ def build(facts_path: Path = FACTS, params_path: Path = PARAMS) -> str:
     return generate_xml(facts, params, settle_stand(draft, params))
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--output", type=Path, default=OUTPUT, help="MJCF file to write")
     parser.add_argument("--check", action="store_true", help="only compare with the existing file")
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     text = build()
     if args.check:
         same = args.output.exists() and args.output.read_text() == text
-        print(f"{args.output}: {'up to date' if same else 'STALE (run scripts/build_model.py)'}")
+        print(f"{args.output}: {'up to date' if same else 'STALE (run scripts/build/build_model.py)'}")
         return 0 if same else 1
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(text)
     print(f"wrote {args.output} ({len(text)} bytes)")
     return 0
 
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -21,18 +21,16 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))  # run from the source tree without installing
 
-from nao_cpg_env.joints import LEG_JOINTS  # noqa: E402
-from nao_cpg_env.reference.build import apply_rule, periodic_smooth, phase_average, rule_from_cycle, tile  # noqa: E402
-from nao_cpg_env.reference.feedforward import feedforward_offsets  # noqa: E402
-from nao_cpg_env.reference.generator import GAITS, generate_walk  # noqa: E402
-from nao_cpg_env.reference.model_com import model_com_function  # noqa: E402
-from nao_cpg_env.reference.playback import play  # noqa: E402
-from nao_cpg_env.robot import load_model  # noqa: E402
+from nao_cpg_env.joints import LEG_JOINTS
+from nao_cpg_env.paths import asset_path
+from nao_cpg_env.reference.build import apply_rule, periodic_smooth, phase_average, rule_from_cycle, tile
+from nao_cpg_env.reference.feedforward import feedforward_offsets
+from nao_cpg_env.reference.generator import GAIT_PARAMS, generate_walk
+from nao_cpg_env.reference.model_com import model_com_function
+from nao_cpg_env.reference.playback import play
+from nao_cpg_env.robot import load_model
 
-ROOT = Path(__file__).resolve().parent.parent
 
 
 def write_csv(path: Path, time: np.ndarray, angles: np.ndarray) -> None:
@@ -49,21 +47,21 @@ def ranges(cycle: np.ndarray) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--gaits", nargs="+", default=["straight", "circular"], choices=sorted(GAITS))
-    ap.add_argument("--out-dir", type=Path, default=ROOT / "assets" / "reference")
+    ap.add_argument("--gaits", nargs="+", default=["straight", "circular"], choices=sorted(GAIT_PARAMS))
+    ap.add_argument("--out-dir", type=Path, default=asset_path("reference"))
     ap.add_argument("--cycles-out", type=int, default=6, help="cycles written to each CSV (6 x 3 s covers the 10-15 s fit window)")
     ap.add_argument("--playback-cycles", type=int, default=10)
     ap.add_argument("--average-cycles", type=int, default=5, help="last playback cycles phase-averaged into the measured reference")
     ap.add_argument("--no-feedforward", dest="feedforward", action="store_false", help="command the planned angles without servo feed-forward")
     ap.add_argument("--ff-smooth", type=int, default=10, help="periodic moving average (samples) applied to the feed-forward offsets")
-    ap.add_argument("--json", type=Path, default=ROOT / "results" / "make_reference.json")
+    ap.add_argument("--json", type=Path, default=Path("results") / "make_reference.json")
     args = ap.parse_args()
     args.out_dir.mkdir(parents=True, exist_ok=True)
     model = load_model()
     com_fn = model_com_function(model)
     summary = {}
     for gait in args.gaits:
-        params = GAITS[gait]
+        params = GAIT_PARAMS[gait]
         walk = generate_walk(params, com_fn=com_fn)
         index = params.n_cycles // 2
         planned = walk.cycle(index)

@@ -19,10 +19,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
 
-from nao_cpg_env.robot import (  # noqa: E402
+from nao_cpg_env.robot import (
     L_FOOT_GEOM, L_SOLE_SITE, R_FOOT_GEOM, R_SOLE_SITE, TORSO_BODY, fsr_forces, load_model, reset_to_stand,
 )
 

@@ -7,7 +7,7 @@ Prints and writes JSON (default ``results/bench_cpg.json``):
 - the two kernel layouts on the same arguments, 1 and 2 threads: row by row
   (``integrate_rows``) and population-major (``integrate_lanes``, what ``simulate`` uses for
   populations), checked bit-identical;
-- the same maths as single-thread C loops (``bench_cpg_ref.c``): row by row (``cc -O2``) and
+- the same maths as single-thread C loops (``scripts/bench/bench_cpg_ref.c``, given as ``c_source``): row by row (``cc -O2``) and
   population-major (``cc -O3 -march=native``), both ``-ffp-contract=off``, when a compiler exists;
 - a plain per-individual Python/numpy Heun loop, timed on a subset and extrapolated to P;
 - stage 2's ``stage_simulator`` (only the left knee + ankle integrated) vs full ``simulate``;
@@ -33,9 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:  # run from a checkout without installing
-    sys.path.insert(0, str(REPO))
+REPO = Path(__file__).resolve().parents[2]  # the folder holding nao_cpg_env/ (source tree or site-packages)
 
 _PROBE = """
 import time, json
@@ -89,7 +87,7 @@ def naive_simulate(net, genome: np.ndarray, n_steps: int, dt: float) -> np.ndarr
     return out
 
 
-def c_baseline(net, genomes: np.ndarray, n_steps: int, dt: float, build_dir: str) -> dict | None:
+def c_baseline(net, genomes: np.ndarray, n_steps: int, dt: float, build_dir: str, source: Path | None = None) -> dict | None:
     """``{"rows": (run, outputs, label), "lanes": (...)}`` for ``bench_cpg_ref.c`` (same maths, one
     thread) built in ``build_dir``; ``run()`` fills ``outputs``. ``None`` if no C compiler works."""
     import ctypes
@@ -99,7 +97,9 @@ def c_baseline(net, genomes: np.ndarray, n_steps: int, dt: float, build_dir: str
     compiler = shutil.which("cc") or shutil.which("gcc")
     if compiler is None:
         return None
-    source = Path(__file__).resolve().with_name("bench_cpg_ref.c")
+    if source is None or not Path(source).is_file():
+        print("C baseline skipped: no bench_cpg_ref.c given", file=sys.stderr)
+        return None
     params = net.decode(genomes)
     n_neurons, n_osc = len(net.neuron_names), len(net.oscillator_names)
     a = net._kernel_args(params, np.arange(n_neurons), np.arange(n_osc))
@@ -183,7 +183,7 @@ def interleaved(contenders: dict, repeats: int) -> dict:
     return {k: {"best_s": min(v), "median_s": statistics.median(v), "repeats": len(v)} for k, v in samples.items()}
 
 
-def main(argv: list[str] | None = None) -> dict:
+def main(argv: list[str] | None = None, c_source: Path | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--population", type=int, default=200)
     ap.add_argument("--duration", type=float, default=20.0)
@@ -221,7 +221,7 @@ def main(argv: list[str] | None = None) -> dict:
     }
     thread_counts = tuple(n for n in (1, 2) if n <= numba.config.NUMBA_NUM_THREADS)
     build_dir = tempfile.mkdtemp(prefix="cpgref")
-    c_ref = c_baseline(net, G, n_steps, args.dt, build_dir)
+    c_ref = c_baseline(net, G, n_steps, args.dt, build_dir, c_source)
     contenders = {}
     for n_threads in thread_counts:
         contenders[f"numba_{n_threads}"] = (n_threads, lambda: net.simulate(G, args.duration, args.dt, return_status=True))

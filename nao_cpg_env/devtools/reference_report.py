@@ -19,18 +19,15 @@ from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))  # run from the source tree without installing
 
-from nao_cpg_env.joints import CPG_JOINTS  # noqa: E402
-from nao_cpg_env.metrics import overall, relative_error  # noqa: E402
-from nao_cpg_env.paper import FIT_WINDOW  # noqa: E402
-from nao_cpg_env.reference import load_reference  # noqa: E402
-from nao_cpg_env.reference.harmonics import harmonic_amplitudes, harmonic_reproduction  # noqa: E402
-from nao_cpg_env.reference.playback import play  # noqa: E402
-from nao_cpg_env.targets import rule_for_gait  # noqa: E402
+from nao_cpg_env.joints import CPG_JOINTS
+from nao_cpg_env.metrics import overall, relative_error
+from nao_cpg_env.paper import FIT_WINDOW
+from nao_cpg_env.reference import load_reference
+from nao_cpg_env.reference.harmonics import harmonic_amplitudes, harmonic_reproduction
+from nao_cpg_env.reference.playback import play
+from nao_cpg_env.targets import rule_for_gait
 
-ROOT = Path(__file__).resolve().parent.parent
 SHORT = {"LHipPitch": "LHP", "RHipPitch": "RHP", "LKneePitch": "LKP", "LAnklePitch": "LAP", "RKneePitch": "RKP", "RAnklePitch": "RAP", "LHipRoll": "LHR", "RHipRoll": "RHR"}
 
 
@@ -39,7 +36,7 @@ def main() -> None:
     ap.add_argument("--refs", nargs="+", default=["straight", "circular", "straight_measured", "circular_measured"])
     ap.add_argument("--k", nargs="+", type=int, default=[1, 2, 3, 4])
     ap.add_argument("--cycles", type=int, default=10)
-    ap.add_argument("--json", type=Path, default=ROOT / "results" / "reference_report.json")
+    ap.add_argument("--json", type=Path, default=Path("results") / "reference_report.json")
     args = ap.parse_args()
     report = {}
     lines = ["| reference | K | " + " | ".join(SHORT[j] for j in CPG_JOINTS) + " | mean | walks 10 cycles | forward m/cycle | yaw rad/step |", "|" + "---|" * (len(CPG_JOINTS) + 6)]

@@ -20,8 +20,8 @@ import tempfile
 import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO))
+from optimizers.config_files import config_file
+
 
 
 def bare_env_steps_per_second(steps: int) -> float:
@@ -50,7 +50,7 @@ def main(argv=None) -> dict:
     p.add_argument("--genome-timesteps", type=int, default=256, help="genome evaluations of the NaoCPG-v0 run")
     p.add_argument("--n-envs", type=int, nargs="+", default=[1, 2])
     p.add_argument("--algos", nargs="+", choices=("ppo", "sac"), default=["ppo", "sac"])
-    p.add_argument("--out", type=Path, default=REPO / "results" / "bench_rl.json")
+    p.add_argument("--out", type=Path, default=Path("results") / "bench_rl.json")
     args = p.parse_args(argv)
     from optimizers import rl
 
@@ -58,7 +58,7 @@ def main(argv=None) -> dict:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for algo in args.algos:
-            hp = rl.load_hyperparams(REPO / "configs" / f"{algo}.yaml", rl.RESIDUAL_ENV)
+            hp = rl.load_hyperparams(config_file(f"{algo}.yaml"), rl.RESIDUAL_ENV)
             if algo == "sac":
                 hp["learning_starts"] = min(int(hp.get("learning_starts", 0)), args.timesteps // 4)
             for n in args.n_envs:
@@ -66,7 +66,7 @@ def main(argv=None) -> dict:
                 rows.append({"env": rl.RESIDUAL_ENV, "algo": algo, "n_envs": n, "timesteps": r.timesteps,
                              "seconds": r.seconds, "steps_per_second": r.steps_per_second})
                 print(f"{rl.RESIDUAL_ENV} {algo} n_envs={n}: {r.steps_per_second:.0f} steps/s", flush=True)
-        hp = rl.load_hyperparams(REPO / "configs" / "ppo.yaml", rl.GENOME_ENV)
+        hp = rl.load_hyperparams(config_file("ppo.yaml"), rl.GENOME_ENV)
         r = rl.train("ppo", rl.GENOME_ENV, hp, Path(tmp) / "genome", timesteps=args.genome_timesteps,
                      n_envs=max(args.n_envs), **off)
         rows.append({"env": rl.GENOME_ENV, "algo": "ppo", "n_envs": max(args.n_envs), "timesteps": r.timesteps,

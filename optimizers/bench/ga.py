@@ -24,9 +24,6 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
-if str(ROOT) not in sys.path:  # run from a source checkout without installing
-    sys.path.insert(0, str(ROOT))
 
 
 def main() -> None:
@@ -37,7 +34,7 @@ def main() -> None:
     ap.add_argument("--naive-sample", type=int, default=200, help="individuals timed one by one for the naive loop")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip-protocol", action="store_true")
-    ap.add_argument("--out", type=Path, default=ROOT / "results" / "bench_ga.json")
+    ap.add_argument("--out", type=Path, default=Path("results") / "bench_ga.json")
     args = ap.parse_args()
 
     from nao_cpg_env.cpg import paper_network

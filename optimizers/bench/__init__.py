@@ -1,0 +1,1 @@
+"""Benchmarks of the optimizers and the RL training (run them from ``scripts/bench/``)."""

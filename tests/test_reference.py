@@ -374,13 +374,9 @@ def test_feedforward_makes_the_sensors_follow_the_plan(walks):
 
 
 def test_harmonic_reference_csv_holds_only_k_harmonics_and_fits_through_the_loader(tmp_path):
-    import importlib.util
-
+    from nao_cpg_env.devtools import harmonic_reference as module
     from nao_cpg_env.reference import load_reference
 
-    spec = importlib.util.spec_from_file_location("harmonic_reference", Path(__file__).parent.parent / "scripts" / "harmonic_reference.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
     out = module.main(["--gait", "straight", "--k", "2", "--out", str(tmp_path / "k2.csv")])
     ref = load_reference(out, period=3.0)
     n = int(round(3.0 / ref.dt))

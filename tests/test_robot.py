@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import importlib.util
+import importlib
 import json
 from pathlib import Path
 
@@ -23,11 +23,8 @@ G = 9.81
 NAO_MASS = 5.305  # kg, published total of NAO H25 V5
 
 
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def _module(name: str):
+    return importlib.import_module(name)
 
 
 @pytest.fixture(scope="module")
@@ -191,7 +188,7 @@ def test_leg_targets_to_ctrl_columns_and_errors():
 
 @pytest.mark.parametrize("joint,sign", [("LHipPitch", -1.0), ("LKneePitch", 1.0), ("LAnklePitch", 1.0)])
 def test_step_response_settles_on_target(joint, sign):
-    step_response = _script("step_response")
+    step_response = _module("nao_cpg_env.devtools.step_response")
     t, q, q0, target = step_response.step_trace(joint, sign * 0.2, 0.6)
     m = step_response.step_metrics(t, q, q0, target)
     print(f"{joint}: delay {m['delay_10pct_s'] * 1e3:.0f} ms, rise {m['rise_time_10_90_s'] * 1e3:.0f} ms, "
@@ -202,12 +199,12 @@ def test_step_response_settles_on_target(joint, sign):
 
 
 def test_regenerating_gives_the_committed_file():
-    build_model = _script("build_model")
+    build_model = _module("nao_cpg_env.model_builder")
     assert build_model.build() == model_path().read_text()
 
 
 def test_generator_names_missing_facts(tmp_path):
-    build_model = _script("build_model")
+    build_model = _module("nao_cpg_env.model_builder")
     with pytest.raises(FileNotFoundError, match="nope.json"):
         build_model.load_facts(tmp_path / "nope.json")
     facts = json.loads(asset_path("nao", "nao_h25_v50.json").read_text())

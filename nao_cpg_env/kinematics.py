@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..nao_facts import foot_outline, joint_fact
+from .nao_facts import foot_outline, joint_fact
 
 # The dimensions, from the shipped facts table (the model's source too).
 HIP_OFFSET_Y: float = joint_fact("LHipYawPitch")["xyz"][1]

@@ -43,10 +43,6 @@ class SerialBackend:
         self.close()
 
 
-def _ignore_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 def _apply(objective, rows):
     return np.asarray(objective(rows))
 
@@ -75,22 +71,38 @@ class PoolBackend:
         self.close()
 
 
-def make_backend(name: str = "serial", workers: int | None = None, address: str | None = None):
-    """``serial``, ``process`` (multiprocessing, ``workers`` processes, default the CPU count)
-    or ``ray`` (``ray.util.multiprocessing.Pool``, a local Ray instance or the cluster at ``address``)."""
+def _worker_init(one_thread: bool = False) -> None:
+    """Workers ignore SIGINT (the parent stops them); ``one_thread``: one numba thread per worker
+    (a worker per core runs a whole job, no threads on top)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if one_thread:
+        try:
+            import numba
+
+            numba.set_num_threads(1)
+        except Exception:  # pragma: no cover - numba is a dependency
+            pass
+
+
+def make_pool(name: str, workers: int | None = None, address: str | None = None, *, one_thread: bool = False,
+              check_only: bool = False):
+    """The one worker-pool factory: ``(pool, n_workers)`` for ``process`` (multiprocessing) or ``ray``
+    (``ray.util.multiprocessing.Pool``, a local Ray instance or the cluster at ``address``); workers
+    ignore SIGINT. With ``check_only`` it only validates ``name`` and ``workers`` (returns None)."""
     if name not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {name!r}")
     if workers is not None and workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
-    if name == "serial":
-        return SerialBackend()
+    if check_only or name == "serial":
+        return None
     if name == "process":
         import multiprocessing as mp
 
         n = workers or os.cpu_count() or 1
-        # not "fork": forking a process whose numba thread pool is running can deadlock the children
+        # "spawn", not "fork": forking a process whose numba thread pool is running can deadlock the
+        # children; spawned workers import the package afresh (slower to start, never stuck)
         ctx = mp.get_context("spawn")
-        return PoolBackend(ctx.Pool(n, initializer=_ignore_sigint), n)
+        return ctx.Pool(n, initializer=_worker_init, initargs=(one_thread,)), n
     try:
         import ray
         from ray.util.multiprocessing import Pool as RayPool
@@ -100,4 +112,12 @@ def make_backend(name: str = "serial", workers: int | None = None, address: str 
         ray.init(address=address, include_dashboard=False, log_to_driver=False,
                  num_cpus=workers if address is None else None, ignore_reinit_error=True)
     n = workers or int(ray.cluster_resources().get("CPU", 1))
-    return PoolBackend(RayPool(processes=n), n)
+    return RayPool(processes=n, initializer=_worker_init, initargs=(one_thread,)), n
+
+
+def make_backend(name: str = "serial", workers: int | None = None, address: str | None = None):
+    """``serial`` (this process), or a :class:`PoolBackend` on :func:`make_pool`'s ``process`` or ``ray`` pool."""
+    pool = make_pool(name, workers, address)
+    if pool is None:
+        return SerialBackend()
+    return PoolBackend(*pool)

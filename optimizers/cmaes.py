@@ -8,8 +8,8 @@ quarter of every gene's range, is pycma's rule of thumb for the initial step siz
 
 All randomness comes from the run's one ``np.random.Generator``: it draws each (re)start's
 mean and the seed of the generator that pycma samples with (passed as pycma's ``randn``
-option), so the pickled :class:`CMAESState` (which holds the ``CMAEvolutionStrategy``)
-resumes a run bit for bit. Non-finite objectives (a diverged CPG) are told to pycma as
+option), so a :class:`CMAESState` restored from a checkpoint (which rebuilds the
+``CMAEvolutionStrategy`` from its start and the fitness values told to it) resumes a run bit for bit. Non-finite objectives (a diverged CPG) are told to pycma as
 :data:`DIVERGED_PENALTY`.
 
 Restarts: ``ipop`` restarts with the population multiplied by ``popsize_factor`` (Auger &
@@ -28,6 +28,10 @@ from typing import Any, Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from .backends import SerialBackend
+from .base import AskTellOptimizer, FunctionObjective
+from .checkpoint import checkpoint_state
 
 #: Restart strategies after pycma stops on its own termination criteria.
 RESTART_STRATEGIES: tuple[str, ...] = ("none", "ipop", "bipop")
@@ -94,9 +98,15 @@ class GeneratorRandn:
         return self.generator.standard_normal(shape)
 
 
+@checkpoint_state
 @dataclass
 class CMAESState:
-    """One stage's CMA-ES run so far (checkpointed with the run's generator state)."""
+    """One stage's CMA-ES run so far (checkpointed with the run's generator state).
+
+    In a checkpoint the pycma strategy is stored as data: what it was built from (``runs[-1]``'s
+    ``x0``, ``seed``, ``population``, ``sigma0``) and every fitness vector told to it (``told``);
+    :meth:`from_data` rebuilds it by replaying those ask/tell pairs, which its seeded sampler makes
+    exact."""
 
     es: Any  # cma.CMAEvolutionStrategy of the current (re)start; None once finished
     evaluations: int = 0
@@ -104,9 +114,39 @@ class CMAESState:
     best_objective: float = math.inf
     history: list[float] = field(default_factory=list)
     history_evaluations: list[int] = field(default_factory=list)
-    #: One entry per (re)start: regime ("first" / "large" / "small"), population, sigma0, evaluations.
+    #: One entry per (re)start: regime ("first" / "large" / "small"), population, sigma0, evaluations,
+    #: and the start it was built from (normalised ``x0``, sampler ``seed``).
     runs: list[dict[str, Any]] = field(default_factory=list)
     done: bool = False
+    #: The fitness vectors told to the current strategy, one per generation (for the checkpoint).
+    told: list[NDArray[np.float64]] = field(default_factory=list)
+
+    def to_data(self) -> dict[str, Any]:
+        return {"evaluations": self.evaluations, "best_unit": self.best_unit, "best_objective": self.best_objective,
+                "history": np.asarray(self.history, dtype=float),
+                "history_evaluations": np.asarray(self.history_evaluations, dtype=np.int64),
+                "runs": self.runs, "done": self.done, "has_strategy": self.es is not None,
+                "told": np.concatenate(self.told) if self.told else np.zeros(0),
+                "told_sizes": np.array([t.size for t in self.told], dtype=np.int64)}
+
+    @classmethod
+    def from_data(cls, d: dict[str, Any]) -> "CMAESState":
+        told = np.split(np.asarray(d["told"], dtype=float), np.cumsum(d["told_sizes"])[:-1]) if len(d["told_sizes"]) else []
+        state = cls(None, int(d["evaluations"]), d["best_unit"], float(d["best_objective"]),
+                    [float(v) for v in d["history"]], [int(v) for v in d["history_evaluations"]],
+                    list(d["runs"]), bool(d["done"]), [np.asarray(t, dtype=float) for t in told])
+        if d["has_strategy"]:
+            run = state.runs[-1]
+            with _single_threaded_blas():
+                es = _strategy(np.asarray(run["x0"], dtype=float), run["sigma0"], run["population"], run["seed"])
+                for values in state.told:
+                    unit = np.asarray(es.ask(), dtype=float)
+                    if unit.shape[0] != values.size:
+                        raise ValueError("CMA-ES checkpoint: a told generation does not match the strategy's population")
+                    es.tell(list(unit), values.tolist())
+                    es.stop()
+            state.es = es
+        return state
 
 
 def to_genes(unit: ArrayLike, lower: NDArray, upper: NDArray) -> NDArray[np.float64]:
@@ -120,31 +160,27 @@ def to_unit(values: ArrayLike, lower: NDArray, upper: NDArray) -> NDArray[np.flo
     return np.clip((np.asarray(values, dtype=float) - lower) / span, 0.0, 1.0)
 
 
-def _check_bounds(lower, upper, names) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    lower = np.asarray(lower, dtype=float).reshape(-1)
-    upper = np.asarray(upper, dtype=float).reshape(-1)
-    if lower.shape != upper.shape or lower.size == 0:
-        raise ValueError(f"lower has {lower.size} genes but upper has {upper.size}")
-    bad = np.flatnonzero(~(np.isfinite(lower) & np.isfinite(upper) & (upper >= lower)))
-    if bad.size:
-        i = int(bad[0])
-        name = names[i] if names is not None else f"gene {i}"
-        raise ValueError(f"{name}: bounds [{lower[i]}, {upper[i]}] are not finite with upper >= lower")
-    return lower, upper
-
-
-def _new_strategy(n: int, settings: CMAESSettings, rng: np.random.Generator, popsize: int, sigma0: float,
-                  start: NDArray[np.float64] | None = None):
+def _strategy(x0: NDArray[np.float64], sigma0: float, popsize: int, seed: int):
     import cma
 
+    opts = {"bounds": [0.0, 1.0], "popsize": int(popsize), "randn": GeneratorRandn(int(seed)), "seed": np.nan,
+            "verbose": -9, "verb_disp": 0, "verb_log": 0, "maxfevals": np.inf, "maxiter": np.inf}
+    return cma.CMAEvolutionStrategy(np.asarray(x0, dtype=float), float(sigma0), opts)
+
+
+def _new_run(state: CMAESState, regime: str, n: int, settings: CMAESSettings, rng: np.random.Generator, popsize: int,
+             sigma0: float, start: NDArray[np.float64] | None = None):
+    """A new (re)start: its mean (``start``, or drawn as ``settings.x0`` says) and sampler seed from
+    ``rng``, recorded in ``state.runs``; returns its strategy."""
     if start is not None:  # a given start (normalised), e.g. a known genome to refine
         x0 = np.asarray(start, dtype=float)
     else:
         x0 = rng.random(n) if settings.x0 == "random" else np.full(n, 0.5)
     seed = int(rng.integers(0, 2**63 - 1))
-    opts = {"bounds": [0.0, 1.0], "popsize": int(popsize), "randn": GeneratorRandn(seed), "seed": np.nan,
-            "verbose": -9, "verb_disp": 0, "verb_log": 0, "maxfevals": np.inf, "maxiter": np.inf}
-    return cma.CMAEvolutionStrategy(x0, float(sigma0), opts)
+    state.runs.append({"regime": regime, "population": int(popsize), "sigma0": float(sigma0), "evaluations": 0,
+                       "x0": [float(v) for v in x0], "seed": seed})
+    state.told = []
+    return _strategy(x0, sigma0, popsize, seed)
 
 
 def _next_restart(state: CMAESState, settings: CMAESSettings, n: int, rng: np.random.Generator, start=None):
@@ -166,8 +202,80 @@ def _next_restart(state: CMAESState, settings: CMAESSettings, n: int, rng: np.ra
             sigma0 = settings.sigma0 * 10.0 ** (-2.0 * u2)
         else:
             regime, popsize, sigma0 = "large", int(round(lam_large * settings.popsize_factor)), settings.sigma0
-    state.runs.append({"regime": regime, "population": popsize, "sigma0": float(sigma0), "evaluations": 0})
-    return _new_strategy(n, settings, rng, popsize, sigma0, start)
+    return _new_run(state, regime, n, settings, rng, popsize, sigma0, start)
+
+
+def _single_threaded_blas():
+    """pycma's eigendecompositions are small (n <= 99): a multi-threaded BLAS only contends for the
+    cores; one thread also keeps a checkpoint's replay on the arithmetic of the run it replays."""
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
+        import contextlib
+
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")
+
+
+class CMAESStageOptimiser(AskTellOptimizer):
+    """CMA-ES as an ask/tell optimizer: the objective's genes normalised onto their bounds, one
+    ``ask()`` per batch, restarts as ``settings.restarts`` says; a generation that would overrun
+    the budget is not started. The checkpoint (``on_step``) runs once at least ``checkpoint_every``
+    evaluations have passed since the last one (generations are small; resuming from any
+    generation is exact). A seed genome is the first mean of every (re)start."""
+
+    label = "CMA-ES"
+
+    def __init__(self, settings: CMAESSettings, backend, progress: bool = True, checkpoint_every: int = 200):
+        super().__init__(settings, backend, progress=progress, checkpoint_every=checkpoint_every)
+
+    def bind(self, objective) -> None:
+        super().bind(objective)
+        self.start_unit = None if self.seed_values is None else to_unit(self.seed_values, self.lower, self.upper)
+
+    def context(self):
+        return _single_threaded_blas()
+
+    def initial_state(self, rng):
+        n = self.lower.size
+        popsize = self.settings.population or default_population(n)
+        if self.settings.evaluations < popsize:
+            raise ValueError(f"a budget of {self.settings.evaluations} evaluations is below one CMA-ES generation of "
+                             f"{popsize} ({n} genes): raise the budget or lower the population")
+        state = CMAESState(es=None)
+        state.es = _new_run(state, "first", n, self.settings, rng, popsize, self.settings.sigma0, self.start_unit)
+        return state
+
+    def ask(self, state, rng, remaining):
+        if state.done or state.es is None or remaining < state.es.popsize:
+            state.done, state.es = True, None
+            return None
+        self._unit = np.asarray(state.es.ask(), dtype=float)
+        return to_genes(self._unit, self.lower, self.upper)
+
+    def tell(self, state, values, objectives, rng):
+        unit = self._unit
+        told = np.where(np.isfinite(objectives), objectives, DIVERGED_PENALTY)
+        state.es.tell(list(unit), told.tolist())
+        state.told.append(np.asarray(told, dtype=float))
+        state.evaluations += unit.shape[0]
+        state.runs[-1]["evaluations"] += unit.shape[0]
+        key = np.where(np.isnan(objectives), np.inf, objectives)
+        best = int(np.argmin(key))
+        if state.best_unit is None or key[best] < state.best_objective:
+            state.best_objective, state.best_unit = float(key[best]), np.clip(unit[best], 0.0, 1.0).copy()
+        state.history.append(state.best_objective)
+        state.history_evaluations.append(state.evaluations)
+        if state.es.stop():
+            state.es = _next_restart(state, self.settings, self.lower.size, rng, self.start_unit)
+        return state
+
+    def best(self, state):
+        best = state.best_unit if state.best_unit is not None else to_unit((self.lower + self.upper) / 2, self.lower, self.upper)
+        return to_genes(best, self.lower, self.upper)
+
+    def progress_postfix(self, state):
+        return {**super().progress_postfix(state), "restarts": str(len(state.runs) - 1)}
 
 
 def run_cmaes(evaluate: Evaluate, lower: ArrayLike, upper: ArrayLike, settings: CMAESSettings,
@@ -181,114 +289,9 @@ def run_cmaes(evaluate: Evaluate, lower: ArrayLike, upper: ArrayLike, settings: 
     budget is not started. ``on_generation`` is called after every generation (it may raise to stop).
     ``start``: gene values of the first mean (default: ``settings.x0``); restarts begin there too.
     """
-    lower, upper = _check_bounds(lower, upper, names)
-    unit = None
-    if start is not None:
-        start = np.asarray(start, dtype=float).reshape(-1)
-        if start.shape != lower.shape or not np.all(np.isfinite(start)):
-            raise ValueError(f"start must be {lower.size} finite gene values, got shape {start.shape}")
-        unit = to_unit(start, lower, upper)
-    with _single_threaded_blas():
-        return _run(evaluate, lower, upper, settings, rng, state, on_generation, unit)
-
-
-def _single_threaded_blas():
-    """pycma's eigendecompositions are small (n <= 99): a multi-threaded BLAS only contends
-    for the cores (measured 20x slower on a loaded 2-core machine), so use one BLAS thread."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
-        import contextlib
-
-        return contextlib.nullcontext()
-    return threadpool_limits(limits=1, user_api="blas")
-
-
-def _run(evaluate, lower, upper, settings, rng, state, on_generation, start=None) -> CMAESState:
-    n = lower.size
-    if state is None:
-        popsize = settings.population or default_population(n)
-        if settings.evaluations < popsize:
-            raise ValueError(f"a budget of {settings.evaluations} evaluations is below one CMA-ES generation of "
-                             f"{popsize} ({n} genes): raise the budget or lower the population")
-        state = CMAESState(es=None)
-        state.runs.append({"regime": "first", "population": popsize, "sigma0": settings.sigma0, "evaluations": 0})
-        state.es = _new_strategy(n, settings, rng, popsize, settings.sigma0, start)
-    while not state.done:
-        es = state.es
-        if es is None or settings.evaluations - state.evaluations < es.popsize:
-            state.done, state.es = True, None
-            break
-        unit = np.asarray(es.ask(), dtype=float)
-        objectives = np.asarray(evaluate(to_genes(unit, lower, upper)), dtype=float).reshape(-1)
-        if objectives.shape != (unit.shape[0],):
-            raise ValueError(f"objective returned {objectives.size} values for {unit.shape[0]} genomes")
-        told = np.where(np.isfinite(objectives), objectives, DIVERGED_PENALTY)
-        es.tell(list(unit), told.tolist())
-        state.evaluations += unit.shape[0]
-        state.runs[-1]["evaluations"] += unit.shape[0]
-        key = np.where(np.isnan(objectives), np.inf, objectives)
-        best = int(np.argmin(key))
-        if state.best_unit is None or key[best] < state.best_objective:
-            state.best_objective, state.best_unit = float(key[best]), np.clip(unit[best], 0.0, 1.0).copy()
-        state.history.append(state.best_objective)
-        state.history_evaluations.append(state.evaluations)
-        if es.stop():
-            state.es = _next_restart(state, settings, n, rng, start)
-        if on_generation is not None:
-            on_generation(state)
-    return state
-
-
-class CMAESStageOptimiser:
-    """CMA-ES as a :class:`optimizers.staging.StageOptimiser`: the objective's genes normalised
-    onto their bounds, each ``ask()`` evaluated through ``backend``, a tqdm bar per stage.
-    ``on_step`` (the checkpoint) runs once at least ``checkpoint_every`` evaluations have passed
-    since the last one (generations are small; resuming from any generation is exact)."""
-
-    label = "CMA-ES"
-
-    def __init__(self, settings: CMAESSettings, backend, progress: bool = True, checkpoint_every: int = 200):
-        if checkpoint_every < 1:
-            raise ValueError(f"checkpoint_every must be >= 1 evaluation, got {checkpoint_every}")
-        self.settings, self.backend, self.progress = settings, backend, progress
-        self.checkpoint_every = int(checkpoint_every)
-
-    def __call__(self, objective, rng, state, on_step):
-        lower = np.asarray(objective.lower, dtype=float)
-        upper = np.asarray(objective.upper, dtype=float)
-        bar = None
-        if self.progress:
-            from tqdm.auto import tqdm
-
-            label = "joint" if objective.stage is None else f"stage {objective.stage}"
-            bar = tqdm(total=self.settings.evaluations, desc=f"CMA-ES {label}", unit="eval", leave=True,
-                       initial=0 if state is None else state.evaluations)
-
-        last = [0 if state is None else state.evaluations]
-
-        def on_generation(s: CMAESState) -> None:
-            if bar is not None:
-                bar.update(s.evaluations - bar.n)
-                bar.set_postfix(best=f"{s.best_objective:.4f}", restarts=len(s.runs) - 1, refresh=False)
-            if s.evaluations - last[0] >= self.checkpoint_every:
-                last[0] = s.evaluations
-                on_step(s)
-
-        def evaluate(values):
-            return self.backend.map_rows(objective, values)
-
-        try:
-            # an objective may name a known genome to start from (as the GA seeds its population there)
-            final = run_cmaes(evaluate, lower, upper, self.settings, rng, state=state,
-                              on_generation=on_generation, names=objective.gene_names,
-                              start=getattr(objective, "seed_values", None))
-        finally:
-            if bar is not None:
-                bar.close()
-        best = final.best_unit if final.best_unit is not None else to_unit((lower + upper) / 2, lower, upper)
-        return to_genes(best, lower, upper), final.evaluations, list(final.history)
-
+    optimizer = CMAESStageOptimiser(settings, SerialBackend(), progress=False, checkpoint_every=1)
+    optimizer.bind(FunctionObjective(evaluate, lower, upper, names, start))
+    return optimizer.run(rng, state, on_generation)
 
 def budgeted_settings(evaluations_per_stage: int, **overrides) -> CMAESSettings:
     """pycma's defaults with IPOP restarts (so the whole budget is spent) and ``evaluations_per_stage``."""

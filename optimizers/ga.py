@@ -20,6 +20,8 @@ from numpy.typing import NDArray
 
 from nao_cpg_env import paper
 
+from .base import AskTellOptimizer
+from .checkpoint import checkpoint_state
 from .encoding import CODINGS, BinaryCodec
 from .operators import (
     MUTATION_MODES,
@@ -51,8 +53,8 @@ class GASettings:
     crossover_rate: float = paper.GA_CROSSOVER_RATE
     mutation_rate: float = paper.GA_MUTATION_RATE
     #: How the mutation rate is read, see :func:`optimizers.operators.bit_flip_probability`:
-    #: "per-gene" (0.5 expected bit flips per 10-bit gene) halved the straight-gait error of
-    #: "per-chromosome" (0.5 flips per chromosome) over 5 seeds; "per-bit" is random search.
+    #: "per-gene" (0.5 expected bit flips per 10-bit gene), "per-chromosome" (0.5 flips per
+    #: chromosome) or "per-bit"; docs/ga.md compares them.
     mutation_mode: str = "per-gene"
     #: Gene code: "binary" (plain, as the paper's "binary digits") or "gray" (the Sheffield toolbox's other code).
     coding: str = "binary"
@@ -95,6 +97,7 @@ class GASettings:
         return cls(**{**kwargs, "generations": int(generations)})
 
 
+@checkpoint_state
 @dataclass
 class GAState:
     """Everything a generation needs to continue (goes into the checkpoint with the generator state)."""
@@ -114,18 +117,22 @@ class GAState:
     def best_objective(self) -> float:
         return float(self.objectives[self.best_index])
 
-    def __getstate__(self) -> dict:
-        # bits packed 8 to a byte: the checkpoint written every generation stays small and fast
-        d = dict(self.__dict__)
-        d["population"] = (np.packbits(self.population, axis=1), self.population.shape[1])
-        d["best_history"] = np.asarray(self.best_history, dtype=float)
-        return d
+    @property
+    def history(self) -> list[float]:
+        """The best objective after every generation (the ask/tell optimizers' common name)."""
+        return self.best_history
 
-    def __setstate__(self, d: dict) -> None:
-        packed, n_bits = d["population"]
-        d = {**d, "population": np.unpackbits(packed, axis=1, count=n_bits),
-             "best_history": [float(v) for v in d["best_history"]]}
-        self.__dict__.update(d)
+    def to_data(self) -> dict:
+        # bits packed 8 to a byte: the checkpoint written every generation stays small and fast
+        return {"generation": self.generation, "population": np.packbits(self.population, axis=1),
+                "n_bits": int(self.population.shape[1]), "objectives": self.objectives,
+                "evaluations": self.evaluations, "best_history": np.asarray(self.best_history, dtype=float)}
+
+    @classmethod
+    def from_data(cls, d: dict) -> "GAState":
+        population = np.unpackbits(np.asarray(d["population"], dtype=np.uint8), axis=1, count=int(d["n_bits"]))
+        return cls(int(d["generation"]), population, np.asarray(d["objectives"], dtype=float), int(d["evaluations"]),
+                   [float(v) for v in d["best_history"]])
 
     def stalled(self, generations: int | None) -> bool:
         """True when the best has not improved over the last ``generations`` generations."""
@@ -155,31 +162,51 @@ def make_toolbox(settings: GASettings, codec: BinaryCodec, evaluate: Evaluate, d
     return toolbox
 
 
-def initial_state(toolbox: base.Toolbox, settings: GASettings, rng: np.random.Generator,
-                  initial_population: NDArray[np.uint8] | None = None) -> GAState:
-    """Generation 0: a uniformly random population (or ``initial_population``), evaluated."""
-    if initial_population is None:
-        population = toolbox.init(settings.population, rng)
-    else:
+def ask_generation(toolbox: base.Toolbox, settings: GASettings, state: GAState | None, rng: np.random.Generator,
+                   initial_population: NDArray[np.uint8] | None = None) -> NDArray[np.uint8]:
+    """The chromosomes to evaluate next: generation 0 (uniformly random, or ``initial_population``)
+    when ``state`` is None, else the offspring of ranking, SUS, crossover and mutation."""
+    if state is None:
+        if initial_population is None:
+            return toolbox.init(settings.population, rng)
         population = np.asarray(initial_population, dtype=np.uint8)
         if population.shape[0] != settings.population:
             raise ValueError(f"initial population has {population.shape[0]} rows, settings say {settings.population}")
-    objectives = toolbox.evaluate(population)
-    state = GAState(0, population, objectives, settings.population)
-    state.best_history.append(state.best_objective)
-    return state
+        return population
+    fitness = toolbox.rank(state.objectives)
+    chosen = toolbox.select(fitness, settings.offspring, rng)
+    return toolbox.mutate(toolbox.mate(state.population[chosen], rng=rng), rng=rng)
+
+
+def tell_generation(toolbox: base.Toolbox, state: GAState | None, chromosomes: NDArray[np.uint8],
+                    objectives: NDArray[np.float64]) -> GAState:
+    """The next state: generation 0 from its evaluated chromosomes, or the offspring reinserted over the worst."""
+    if state is None:
+        new = GAState(0, chromosomes, objectives, chromosomes.shape[0])
+    else:
+        population, objectives = toolbox.reinsert(state.population, state.objectives, chromosomes, objectives)
+        new = GAState(state.generation + 1, population, objectives, state.evaluations + chromosomes.shape[0],
+                      list(state.best_history))
+    new.best_history.append(new.best_objective)
+    return new
+
+
+def finished(settings: GASettings, state: GAState | None) -> bool:
+    """True when ``state`` is the last generation (or has stalled)."""
+    return state is not None and (state.generation >= settings.generations or state.stalled(settings.stall_generations))
+
+
+def initial_state(toolbox: base.Toolbox, settings: GASettings, rng: np.random.Generator,
+                  initial_population: NDArray[np.uint8] | None = None) -> GAState:
+    """Generation 0: a uniformly random population (or ``initial_population``), evaluated."""
+    population = ask_generation(toolbox, settings, None, rng, initial_population)
+    return tell_generation(toolbox, None, population, toolbox.evaluate(population))
 
 
 def next_generation(toolbox: base.Toolbox, settings: GASettings, state: GAState, rng: np.random.Generator) -> GAState:
     """One Sheffield-style generation (ranking, SUS, crossover, mutation, reinsertion over the worst)."""
-    fitness = toolbox.rank(state.objectives)
-    chosen = toolbox.select(fitness, settings.offspring, rng)
-    offspring = toolbox.mutate(toolbox.mate(state.population[chosen], rng=rng), rng=rng)
-    offspring_objectives = toolbox.evaluate(offspring)
-    population, objectives = toolbox.reinsert(state.population, state.objectives, offspring, offspring_objectives)
-    new = GAState(state.generation + 1, population, objectives, state.evaluations + offspring.shape[0], list(state.best_history))
-    new.best_history.append(new.best_objective)
-    return new
+    offspring = ask_generation(toolbox, settings, state, rng)
+    return tell_generation(toolbox, state, offspring, toolbox.evaluate(offspring))
 
 
 def run_ga(
@@ -203,7 +230,7 @@ def run_ga(
         state = initial_state(toolbox, settings, rng, initial_population)
         if on_generation is not None:
             on_generation(state)
-    while state.generation < settings.generations and not state.stalled(settings.stall_generations):
+    while not finished(settings, state):
         state = next_generation(toolbox, settings, state, rng)
         if on_generation is not None:
             on_generation(state)
@@ -255,51 +282,57 @@ class DedupEvaluate:
         return np.array([self.cache[k] for k in keys], dtype=float)
 
 
-class GAStageOptimiser:
-    """The GA as a :class:`optimizers.staging.StageOptimiser`: binary genes on the objective's
-    bounds, evaluations through ``backend``, a tqdm bar per stage showing the best error."""
+class GAStageOptimiser(AskTellOptimizer):
+    """The GA as an ask/tell optimizer: binary genes on the objective's bounds, one generation per
+    batch; with a seed genome, generation 0 is it plus copies with about 2 bits in 100 flipped.
+    With ``dedup`` identical chromosomes of a batch or of earlier batches are simulated once."""
 
-    def __init__(self, settings: GASettings, backend, progress: bool = True, dedup: bool = True):
-        self.settings, self.backend, self.progress, self.dedup = settings, backend, progress, dedup
+    label = "GA"
+    progress_unit = "gen"
 
-    def __call__(self, objective, rng, state, on_step):
-        codec = BinaryCodec(objective.lower, objective.upper, self.settings.bits_per_gene, objective.gene_names,
-                            coding=self.settings.coding)
-        bar = None
-        if self.progress:
-            from tqdm.auto import tqdm
+    def __init__(self, settings: GASettings, backend, progress: bool = True, dedup: bool = True,
+                 checkpoint_every: int = 1):
+        super().__init__(settings, backend, progress=progress, checkpoint_every=checkpoint_every)
+        self.dedup = dedup
 
-            label = "joint" if objective.stage is None else f"stage {objective.stage}"
-            bar = tqdm(total=self.settings.generations, desc=f"GA {label}", unit="gen", leave=True,
-                       initial=0 if state is None else state.generation)
+    def bind(self, objective) -> None:
+        super().bind(objective)
+        self.codec = BinaryCodec(self.lower, self.upper, self.settings.bits_per_gene, self.gene_names,
+                                 coding=self.settings.coding)
+        self.toolbox = make_toolbox(self.settings, self.codec, super().evaluate, self.dedup)
+        self._asked: NDArray[np.uint8] | None = None
 
-        def on_generation(s: GAState) -> None:
-            if bar is not None:
-                bar.update(s.generation - bar.n)
-                bar.set_postfix(best=f"{s.best_objective:.4f}", refresh=False)
-            on_step(s)
+    def initial_state(self, rng):
+        return None  # generation 0 is the first batch
 
+    def ask(self, state, rng, remaining):
+        if finished(self.settings, state):
+            return None
         initial = None
-        seed_values = getattr(objective, "seed_values", None)
-        if state is None and seed_values is not None:
-            # start around a known genome: it, plus copies with about 2 bits in 100 flipped
-            initial = np.tile(codec.encode(seed_values), (self.settings.population, 1))
+        if state is None and self.seed_values is not None:
+            initial = np.tile(self.codec.encode(self.seed_values), (self.settings.population, 1))
             initial[1:] = bit_flip_mutation(initial[1:], 0.02, rng)
-        try:
-            final = run_ga(_BackendEvaluate(self.backend, objective), codec, self.settings, rng,
-                           state=state, on_generation=on_generation, dedup=self.dedup, initial_population=initial)
-        finally:
-            if bar is not None:
-                bar.close()
-        return codec.decode(final.population[final.best_index]), final.evaluations, list(final.best_history)
+        self._asked = ask_generation(self.toolbox, self.settings, state, rng, initial)
+        return self.codec.decode(self._asked)
 
+    def evaluate(self, values):
+        return self.toolbox.evaluate(self._asked)  # the chromosomes behind ``values`` (deduplicated)
 
-class _BackendEvaluate:
-    def __init__(self, backend, objective):
-        self.backend, self.objective = backend, objective
+    def tell(self, state, values, objectives, rng):
+        return tell_generation(self.toolbox, state, self._asked, objectives)
 
-    def __call__(self, values):
-        return self.backend.map_rows(self.objective, values)
+    def best(self, state):
+        return self.codec.decode(state.population[state.best_index])
+
+    @property
+    def budget(self) -> int:
+        return self.settings.evaluations
+
+    def progress_total(self) -> int:
+        return self.settings.generations
+
+    def progress_position(self, state) -> int:
+        return 0 if state is None else state.generation
 
 
 def budgeted_settings(evaluations_per_stage: int, **overrides) -> GASettings:

@@ -1,8 +1,8 @@
 """One optimisation run of the paper's protocol, end to end: reference -> stages -> outputs.
 
-:func:`run_protocol` is what ``scripts/run_ga.py`` calls; ``reproduce_paper.py`` and
-``bench_ga.py`` call it too. The optimiser is pluggable (:class:`StageOptimiser`), so a
-CMA-ES run reuses the reference handling, staging, checkpointing and result files.
+:func:`run_protocol` is what ``nao-cpg fit`` and ``nao-cpg reproduce`` call. The optimizer is
+the registered one whose settings ``RunConfig.settings`` holds (:mod:`optimizers.registry`), so
+every optimizer shares the reference handling, staging, checkpointing and result files.
 """
 
 from __future__ import annotations
@@ -23,9 +23,10 @@ from nao_cpg_env.metrics import overall
 
 from . import results as out
 from .backends import make_backend
-from .checkpoint import CHECKPOINT_NAME, StopOnSignal, load_checkpoint, save_checkpoint
+from . import registry
+from .checkpoint import CHECKPOINT_NAME, StopOnSignal, as_data, load_checkpoint, save_checkpoint
 from .fitness import FitWindow, PeriodicReference, load_periodic_reference
-from .ga import GASettings, GAStageOptimiser
+from .ga import GASettings
 from .staging import StagedRun, stage_plans
 
 GAITS = paper.GAITS
@@ -50,7 +51,8 @@ class RunConfig:
     dt: float = DEFAULT_DT
     #: Circular gait: the genome whose inhibition genes stay frozen (default: the shipped straight genome).
     straight_genome: str | None = None
-    settings: GASettings = field(default_factory=GASettings)
+    #: The optimizer's settings (any registered optimizer's settings type; default the paper's GA).
+    settings: Any = field(default_factory=GASettings)
 
     def __post_init__(self) -> None:
         if self.gait not in GAITS:
@@ -120,9 +122,9 @@ def run_protocol(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, b
                  reference: PeriodicReference | None = None, figures: bool = True,
                  command: str | None = None, optimiser: Callable[[Any], Any] | None = None) -> dict[str, Any]:
     """Run ``cfg`` and write ``result.json``, ``table.md/.csv``, ``fit.png``, ``convergence.png``
-    (and the checkpoint) into ``out_dir``; returns the result dictionary. ``optimiser(backend)``
-    builds the stage optimiser (default: the GA of ``cfg.settings``; CMA-ES and random search
-    plug in here, with their settings as ``cfg.settings``)."""
+    (and the checkpoint) into ``out_dir``; returns the result dictionary. The stage optimizer is
+    the registered one of ``cfg.settings`` (:func:`optimizers.registry.name_of`); ``optimiser(backend)``
+    may build another (e.g. one evaluating through a tracing backend)."""
     if cfg.fitness != "fit":
         physics_available()
     out_dir = Path(out_dir)
@@ -137,7 +139,10 @@ def run_protocol(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, b
                 "base_genome_sha": array_digest(genome0)}
     t0 = time.perf_counter()
     with make_backend(backend, workers, address) as pool:
-        stage_optimiser = optimiser(pool) if optimiser is not None else GAStageOptimiser(cfg.settings, pool, progress=progress)
+        if optimiser is not None:
+            stage_optimiser = optimiser(pool)
+        else:
+            stage_optimiser = registry.create(registry.name_of(cfg.settings), cfg.settings, pool, progress=progress)
         run = StagedRun(net, window, genome0, plans, stage_optimiser, cfg.seed, out_dir / CHECKPOINT_NAME,
                         phase_search=cfg.phase == "free", config=identity)
         genome, stage_results = run.run(resume=resume)
@@ -153,7 +158,7 @@ def run_protocol(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, b
     per_joint_full = relative_error(y, target)
     rmse_range = range_normalised_rmse(y, target)
     result = {
-        "gait": cfg.gait, "plan": cfg.plan, "seed": cfg.seed, "optimizer": getattr(stage_optimiser, "label", "GA"),
+        "gait": cfg.gait, "plan": cfg.plan, "seed": cfg.seed, "optimizer": getattr(stage_optimiser, "label", type(stage_optimiser).__name__),
         "stages": [r.to_dict() for r in stage_results],
         "relative_error_full_network": {n: float(e) for n, e in zip(net.joint_names, per_joint_full)},
         "relative_error_mean": float(overall(per_joint_full)),
@@ -172,14 +177,14 @@ def run_protocol(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, b
         "versions": out.package_versions(),
     }
     out.write_json(out_dir / "result.json", result)
-    title = f"{cfg.gait} gait, {cfg.plan} {getattr(stage_optimiser, 'label', 'GA')}, seed {cfg.seed}"
+    title = f"{cfg.gait} gait, {cfg.plan} {result['optimizer']}, seed {cfg.seed}"
     out.write_tables(out_dir, net, genome, title)
     if figures:
         out.plot_fit(out_dir / "fit.png", net, window, genome, shift, title + " (reference dashed, CPG solid)")
         out.plot_limit_cycle(out_dir / "limit_cycle.png", net, window, genome, shift,
                              title + ", left running (fit window shaded)")
         labels = [("joint" if r.stage is None else f"stage {r.stage}", r.history) for r in stage_results]
-        out.plot_convergence(out_dir / "convergence.png", labels, title)
+        out.plot_stage_histories(out_dir / "convergence.png", labels, title)
     return result
 
 
@@ -282,25 +287,42 @@ class WalkObjective:
         return -np.array([r["reward"] for r in results], dtype=float)
 
 
-WALK_CHECKPOINT_NAME: str = "walk_checkpoint.pkl"
+WALK_CHECKPOINT_NAME: str = "walk_checkpoint.npz"
+#: The walking stage's optimizer (any registered name) and its budget (that of a GA of WALK_POPULATION x WALK_GENERATIONS
+#: for the GA); settings it shares with the fit's optimizer (e.g. the GA's gene coding) carry over.
+WALK_OPTIMIZER: str = "ga"
+WALK_EVALUATIONS: int = GASettings(population=WALK_POPULATION, generations=WALK_GENERATIONS).evaluations
+WALK_OVERRIDES: dict[str, Any] = {"population": WALK_POPULATION}
+WALK_INHERITED: tuple[str, ...] = ("bits_per_gene", "mutation_rate", "mutation_mode")
+
+
+def walk_settings(cfg: RunConfig, optimizer: str = WALK_OPTIMIZER):
+    """The walking stage's settings: ``optimizer`` with :data:`WALK_EVALUATIONS` and :data:`WALK_OVERRIDES`,
+    plus the :data:`WALK_INHERITED` fields of the fit's settings where both settings types have them."""
+    import dataclasses
+
+    fields = {f.name for f in dataclasses.fields(registry.get(optimizer).settings_type)}
+    fit_fields = {f.name for f in dataclasses.fields(cfg.settings)}
+    inherited = {k: getattr(cfg.settings, k) for k in WALK_INHERITED if k in fields and k in fit_fields}
+    overrides = {k: v for k, v in WALK_OVERRIDES.items() if k in fields}
+    return registry.settings_from(optimizer, WALK_EVALUATIONS, {**overrides, **inherited})
 
 
 def optimise_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, address, progress: bool,
-                  checkpoint_path: Path | None = None, resume: bool = False):
-    """The optional physics stage after the five fit stages: a small GA over every free gene,
-    started around the fit optimum, minimising :class:`WalkObjective`. Checkpointed after every
+                  checkpoint_path: Path | None = None, resume: bool = False, optimizer: str = WALK_OPTIMIZER):
+    """The optional physics stage after the five fit stages: a small search by the registered
+    ``optimizer`` (default the GA, :func:`walk_settings`) over every free gene, started around the
+    fit optimum, minimising :class:`WalkObjective`. Checkpointed after every
     generation to ``checkpoint_path`` (with the fit genome it started from); ``resume`` continues
     from there to the result an uninterrupted run gives."""
     physics_available()
     genes = np.array([g for g in range(net.n_genes) if g not in set(frozen.tolist())], dtype=np.intp)
     objective = WalkObjective(net, cfg.gait, genes, genome, fit_weight=1.0 if cfg.fitness == "fit+walk" else 0.0,
                               workers=workers or 1)
-    fit_ga = cfg.settings if isinstance(cfg.settings, GASettings) else GASettings()  # CMA-ES / random fits: paper GA
-    settings = GASettings(population=WALK_POPULATION, generations=WALK_GENERATIONS, bits_per_gene=fit_ga.bits_per_gene,
-                          mutation_rate=fit_ga.mutation_rate, mutation_mode=fit_ga.mutation_mode)
+    settings = walk_settings(cfg, optimizer)
     rng = np.random.Generator(np.random.PCG64([cfg.seed, 6]))
-    identity = {"fit_genome_sha": array_digest(genome), "settings": settings.to_dict(), "fitness": cfg.fitness,
-                "n_cycles": WALK_CYCLES, "gait": cfg.gait}
+    identity = as_data({"fit_genome_sha": array_digest(genome), "optimizer": optimizer, "settings": settings.to_dict(),
+                        "fitness": cfg.fitness, "n_cycles": WALK_CYCLES, "gait": cfg.gait})
     state, spent = None, 0.0
     if resume and checkpoint_path is not None and Path(checkpoint_path).is_file():
         ck = load_checkpoint(checkpoint_path)
@@ -318,11 +340,12 @@ def optimise_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, ad
                                               "seconds": spent + time.perf_counter() - t0})
         stop.check()
 
-    optimiser = GAStageOptimiser(settings, make_backend("serial"), progress=progress)
+    optimiser = registry.create(optimizer, settings, make_backend("serial"), progress=progress)
     with StopOnSignal() as stop:
         values, evaluations, history = optimiser(objective, rng, state, on_step)
     new = genome.copy()
     new[genes] = values
-    return new, {"fitness": cfg.fitness, "population": settings.population, "generations": settings.generations,
+    return new, {"fitness": cfg.fitness, "optimizer": optimizer, "settings": settings.to_dict(),
+                 "population": getattr(settings, "population", None), "generations": getattr(settings, "generations", None),
                  "n_cycles": WALK_CYCLES, "cost_of_fit_optimum": start_cost, "best_cost": float(min(history)),
                  "history": history, "evaluations": evaluations, "seconds": spent + time.perf_counter() - t0}

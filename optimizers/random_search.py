@@ -13,6 +13,10 @@ from typing import Callable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .backends import SerialBackend
+from .base import AskTellOptimizer, FunctionObjective
+from .checkpoint import checkpoint_state
+
 Evaluate = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 
 
@@ -37,6 +41,7 @@ class RandomSearchSettings:
         return asdict(self)
 
 
+@checkpoint_state
 @dataclass
 class RandomSearchState:
     evaluations: int = 0
@@ -45,65 +50,64 @@ class RandomSearchState:
     history: list[float] = field(default_factory=list)
     history_evaluations: list[int] = field(default_factory=list)
 
+    def to_data(self) -> dict:
+        return {"evaluations": self.evaluations, "best_values": self.best_values, "best_objective": self.best_objective,
+                "history": np.asarray(self.history, dtype=float),
+                "history_evaluations": np.asarray(self.history_evaluations, dtype=np.int64)}
+
+    @classmethod
+    def from_data(cls, d: dict) -> "RandomSearchState":
+        return cls(int(d["evaluations"]), d["best_values"], float(d["best_objective"]),
+                   [float(v) for v in d["history"]], [int(v) for v in d["history_evaluations"]])
+
+
+class RandomSearchStageOptimiser(AskTellOptimizer):
+    """Random search as an ask/tell optimizer: batches of ``settings.batch`` genomes (the last one
+    shortened to spend exactly the budget), uniform in the box, or with a seed genome Gaussian
+    around it with sd ``settings.spread`` of each gene's range, clipped to the box."""
+
+    label = "random search"
+
+    def __init__(self, settings: RandomSearchSettings, backend, progress: bool = False, checkpoint_every: int = 1):
+        super().__init__(settings, backend, progress=progress, checkpoint_every=checkpoint_every)
+
+    def initial_state(self, rng):
+        return RandomSearchState()
+
+    def ask(self, state, rng, remaining):
+        n = min(self.settings.batch, remaining)
+        if n <= 0:
+            return None
+        lower, upper = self.lower, self.upper
+        if self.seed_values is None:
+            return lower + (upper - lower) * rng.random((n, lower.size))
+        return np.clip(self.seed_values + self.settings.spread * (upper - lower) * rng.standard_normal((n, lower.size)),
+                       lower, upper)
+
+    def tell(self, state, values, objectives, rng):
+        key = np.where(np.isnan(objectives), np.inf, objectives)
+        best = int(np.argmin(key))
+        if state.best_values is None or key[best] < state.best_objective:
+            state.best_objective, state.best_values = float(key[best]), values[best].copy()
+        state.evaluations += values.shape[0]
+        state.history.append(state.best_objective)
+        state.history_evaluations.append(state.evaluations)
+        return state
+
+    def best(self, state):
+        return state.best_values if state.best_values is not None else (self.lower + self.upper) / 2
+
 
 def run_random_search(evaluate: Evaluate, lower, upper, settings: RandomSearchSettings, rng: np.random.Generator, *,
                       state: RandomSearchState | None = None,
                       on_batch: Callable[[RandomSearchState], None] | None = None,
                       start: ArrayLike | None = None) -> RandomSearchState:
-    """Evaluate exactly ``settings.evaluations`` genomes (the last batch shortened): uniform in the
-    box, or with ``start`` (gene values) Gaussian around it with sd ``settings.spread`` of each
-    gene's range, clipped to the box. Continues from ``state`` if given; ``on_batch`` is called
-    after every batch."""
-    lower = np.asarray(lower, dtype=float).reshape(-1)
-    upper = np.asarray(upper, dtype=float).reshape(-1)
-    if lower.shape != upper.shape or not np.all(np.isfinite(lower) & np.isfinite(upper) & (upper >= lower)):
-        bad = np.flatnonzero(~(np.isfinite(lower) & np.isfinite(upper) & (upper >= lower))) if lower.shape == upper.shape else [0]
-        raise ValueError(f"gene {int(bad[0])}: bounds must be finite with upper >= lower (and as many lower as upper)")
-    if start is not None:
-        start = np.asarray(start, dtype=float).reshape(-1)
-        if start.shape != lower.shape or not np.all(np.isfinite(start)):
-            raise ValueError(f"start must be {lower.size} finite gene values, got shape {start.shape}")
-    state = RandomSearchState() if state is None else state
-    while state.evaluations < settings.evaluations:
-        n = min(settings.batch, settings.evaluations - state.evaluations)
-        if start is None:
-            values = lower + (upper - lower) * rng.random((n, lower.size))
-        else:
-            values = np.clip(start + settings.spread * (upper - lower) * rng.standard_normal((n, lower.size)), lower, upper)
-        objectives = np.asarray(evaluate(values), dtype=float).reshape(-1)
-        if objectives.shape != (n,):
-            raise ValueError(f"objective returned {objectives.size} values for {n} genomes")
-        key = np.where(np.isnan(objectives), np.inf, objectives)
-        best = int(np.argmin(key))
-        if state.best_values is None or key[best] < state.best_objective:
-            state.best_objective, state.best_values = float(key[best]), values[best].copy()
-        state.evaluations += n
-        state.history.append(state.best_objective)
-        state.history_evaluations.append(state.evaluations)
-        if on_batch is not None:
-            on_batch(state)
-    return state
-
-
-class RandomSearchStageOptimiser:
-    """Random search as a :class:`optimizers.staging.StageOptimiser`, evaluated through ``backend``."""
-
-    label = "random search"
-
-    def __init__(self, settings: RandomSearchSettings, backend, progress: bool = False):
-        self.settings, self.backend, self.progress = settings, backend, progress
-
-    def __call__(self, objective, rng, state, on_step):
-        lower, upper = np.asarray(objective.lower, dtype=float), np.asarray(objective.upper, dtype=float)
-
-        def evaluate(values):
-            return self.backend.map_rows(objective, values)
-
-        final = run_random_search(evaluate, lower, upper, self.settings, rng, state=state, on_batch=on_step,
-                                  start=getattr(objective, "seed_values", None))
-        best = final.best_values if final.best_values is not None else (lower + upper) / 2
-        return best, final.evaluations, list(final.history)
-
+    """Evaluate exactly ``settings.evaluations`` genomes (see :class:`RandomSearchStageOptimiser`)
+    of ``evaluate`` within ``[lower, upper]``; continues from ``state`` if given; ``on_batch`` is
+    called after every batch."""
+    optimizer = RandomSearchStageOptimiser(settings, SerialBackend(), checkpoint_every=1)
+    optimizer.bind(FunctionObjective(evaluate, lower, upper, None, start))
+    return optimizer.run(rng, state, on_batch)
 
 from . import registry  # noqa: E402
 

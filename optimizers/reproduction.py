@@ -74,13 +74,13 @@ def comparison_config(name: str, seed: int, settings):
 
 def draw_figures(result: dict, net, folder: Path) -> None:
     """fit.png and convergence.png of a finished run from its result.json."""
-    from optimizers.results import plot_convergence, plot_fit, result_window
+    from optimizers.results import plot_fit, plot_stage_histories, result_window
 
     window = result_window(net, result)
     title = f"{result['gait']} gait, {result['plan']} GA, seed {result['seed']}"
     plot_fit(folder / "fit.png", net, window, np.array(result["genome"]), result["reference"]["shift"],
              title + " (reference dashed, CPG solid)")
-    plot_convergence(folder / "convergence.png", [(f"stage {r['stage']}", r["history"]) for r in result["stages"]], title)
+    plot_stage_histories(folder / "convergence.png", [(f"stage {r['stage']}", r["history"]) for r in result["stages"]], title)
     draw_limit_cycle(result, net, folder)
 
 

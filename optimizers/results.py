@@ -206,7 +206,7 @@ def plot_limit_cycle(path: Path, net, window, genome: NDArray[np.float64], shift
                  span=(float(window.times[0]), float(window.times[-1])), figsize=(13, 9))
 
 
-def plot_convergence(path: Path, histories: Sequence[tuple[str, Sequence[float]]], title: str) -> None:
+def plot_stage_histories(path: Path, histories: Sequence[tuple[str, Sequence[float]]], title: str) -> None:
     """Best objective per generation, one line per stage."""
     import matplotlib
 

@@ -4,12 +4,11 @@ The fit comparison (:mod:`optimizers.comparison`) scores genomes by trajectory f
 here every optimiser maximises the environment's own reward (MuJoCo walk + fit error,
 :class:`optimizers.protocol.WalkObjective`), so RL over the genome can sit beside them:
 
-========  =====================================================================
-``ga``     the paper's GA operators (:class:`optimizers.ga.GAStageOptimiser`)
-``cmaes``  pycma CMA-ES (:class:`optimizers.cmaes.CMAESStageOptimiser`)
-``random`` random search (:class:`optimizers.random_search.RandomSearchStageOptimiser`)
-``ppo``    SB3 PPO on ``NaoCPG-v0``, one genome per env step (``scripts/train_genome_rl.py``)
-========  =====================================================================
+=============  =====================================================================
+any registered  an optimizer of :mod:`optimizers.registry` (``ga``, ``cmaes``, ``random``, ...),
+optimizer       with the reward study's settings of :data:`REWARD_SETTINGS`
+``ppo``         SB3 PPO on ``NaoCPG-v0``, one genome per env step (``nao-cpg train-genome-rl``)
+=============  =====================================================================
 
 Two starts, the same for all: ``fit`` searches around a genome (default the shipped
 fit optimum), whose walk is every run's first evaluation — the GA's population is that genome plus bit-flipped copies, CMA-ES's first
@@ -31,16 +30,38 @@ from typing import Any, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-#: Optimisers of the comparison.
-REWARD_OPTIMIZERS: tuple[str, ...] = ("ga", "cmaes", "random", "ppo")
-LABELS: dict[str, str] = {"ga": "GA", "cmaes": "CMA-ES", "random": "random search", "ppo": "PPO over the genome"}
+#: The method of the comparison that is not a registered optimizer: RL over the genome.
+PPO: str = "ppo"
+PPO_LABEL: str = "PPO over the genome"
 STARTS: tuple[str, ...] = ("fit", "scratch")
 #: Initial spread around the start genome, as a fraction of each gene's range (sd). The reward is
 #: sharp there: around the shipped straight genome, 0.2 % perturbations all walk (9 of 40 beat it),
 #: 1 % make 45 % of walks fall and 3 % make 85 % fall (40 random samples each).
 START_SPREAD: float = 0.005
 #: GA population of the reward search (the paper's 200 would leave ~4 generations of a 1000-walk budget).
-GA_POPULATION: int = 40
+REWARD_GA_POPULATION: int = 40
+#: Settings of the registered optimizers in the reward search, per start (the rest: the optimizer's
+#: budget-matched defaults). CMA-ES restarts with IPOP: a flat start (every walk fails) stops pycma
+#: at once and would leave the budget unspent.
+REWARD_SETTINGS: dict[str, dict[str, dict[str, Any]]] = {
+    "fit": {"ga": {"population": REWARD_GA_POPULATION}, "cmaes": {"sigma0": START_SPREAD, "restarts": "ipop"},
+            "random": {"batch": 50, "spread": START_SPREAD}},
+    "scratch": {"ga": {"population": REWARD_GA_POPULATION}, "cmaes": {"sigma0": 0.25, "restarts": "ipop"},
+                "random": {"batch": 50, "spread": START_SPREAD}},
+}
+
+
+def reward_optimizers() -> tuple[str, ...]:
+    """The methods of the reward search: every registered optimizer, and PPO."""
+    from . import registry
+
+    return registry.names() + (PPO,)
+
+
+def method_label(name: str) -> str:
+    from . import registry
+
+    return PPO_LABEL if name == PPO else registry.label(name)
 #: PPO update size (genomes per update = n_steps x n_envs): budgets are best multiples of it.
 PPO_N_ENVS: int = 2
 #: Figures of a walk kept in a run's result.
@@ -76,25 +97,17 @@ class RecordingObjective:
 
 
 def stage_optimiser(name: str, budget: int, start: str, backend):
-    """The GA / CMA-ES / random-search stage optimiser of ``name`` for a ``budget`` of evaluations through
-    ``backend`` (serial for the walks: the objective threads its own physics)."""
-    from .cmaes import CMAESSettings, CMAESStageOptimiser
-    from .ga import GASettings, GAStageOptimiser
-    from .random_search import RandomSearchSettings, RandomSearchStageOptimiser
+    """The registered optimizer ``name`` with the reward study's settings (:data:`REWARD_SETTINGS`)
+    for a ``budget`` of evaluations through ``backend`` (serial for the walks: the objective
+    threads its own physics); returns (optimizer, its settings as a dict)."""
+    from . import registry
 
-    if name == "ga":
-        settings = GASettings.with_evaluations(budget, population=GA_POPULATION)
-        if settings.generations < 1:
-            raise ValueError(f"a budget of {budget} evaluations is below one GA generation after the first {GA_POPULATION}")
-        return GAStageOptimiser(settings, backend, progress=False, dedup=True), settings.to_dict()
-    if name == "cmaes":
-        # IPOP restarts: a flat start (every walk fails) stops pycma at once and would leave the budget unspent
-        settings = CMAESSettings(evaluations=budget, sigma0=START_SPREAD if start == "fit" else 0.25, restarts="ipop")
-        return CMAESStageOptimiser(settings, backend, progress=False, checkpoint_every=10**9), settings.to_dict()
-    if name == "random":
-        settings = RandomSearchSettings(evaluations=budget, batch=50, spread=START_SPREAD)
-        return RandomSearchStageOptimiser(settings, backend), settings.to_dict()
-    raise ValueError(f"optimizer must be one of {REWARD_OPTIMIZERS}, got {name!r}")
+    settings = registry.settings_from(name, budget, REWARD_SETTINGS[start].get(name, {}))
+    if getattr(settings, "generations", 1) < 1:
+        raise ValueError(f"a budget of {budget} evaluations is below one {registry.label(name)} generation after the first "
+                         f"{getattr(settings, 'population', '?')}")
+    optimizer = registry.create(name, settings, backend, progress=False, checkpoint_every=10**9)
+    return optimizer, settings.to_dict()
 
 
 def run_search(name: str, *, start: str, budget: int, seed: int, gait: str, out_dir: str | Path,
@@ -119,7 +132,7 @@ def run_search(name: str, *, start: str, budget: int, seed: int, gait: str, out_
     net = paper_network(gait)
     anchor = resolve_genome(start_path, gait)  # the genome a fit start searches around (default: shipped)
     t0 = time.perf_counter()
-    if name == "ppo":
+    if name == PPO:
         start_reward = None
         if start == "fit":  # as for the others: the start genome's walk is the first evaluation
             start_reward = float(evaluate_population(anchor[None, :], gait=gait, workers=workers)[0]["reward"])
@@ -144,7 +157,7 @@ def run_search(name: str, *, start: str, budget: int, seed: int, gait: str, out_
     seconds = time.perf_counter() - t0
     info = evaluate_population(np.asarray(genome, dtype=float)[None, :], gait=gait, workers=workers)[0]
     record = genome_record(
-        net, np.asarray(genome, dtype=float), optimiser=name, label=LABELS[name], gait=gait, seed=int(seed), start=start,
+        net, np.asarray(genome, dtype=float), optimiser=name, label=method_label(name), gait=gait, seed=int(seed), start=start,
         start_genome=str(start_path) if start_path else "shipped", budget=int(budget), evaluations=int(evaluations),
         reward=float(info["reward"]), figures={k: info.get(k) for k in WALK_FIGURES if k in info},
         history=[{"evaluations": int(e), "best_reward": float(r)} for e, r in history],
@@ -186,7 +199,7 @@ def _run_ppo(out: Path, *, budget: int, seed: int, gait: str, start: str, anchor
                           "n_envs": result["n_envs"], "anchor": result.get("anchor")}, "policy_reward": final})
 
 
-def summarise(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def summarise_rewards(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Per start and optimiser: the best reward (mean, sd, min, max over seeds), how many best genomes
     walk the scored cycles without falling (or failing), their forward distance and fit error (%), evaluations, seconds."""
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
@@ -198,7 +211,7 @@ def summarise(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
         forward = np.array([r["figures"].get("forward_distance", np.nan) for r in runs], dtype=float)
         fit = 100.0 * np.array([r["figures"].get("fit_error", np.nan) for r in runs], dtype=float)
         rows.append({
-            "start": start, "optimiser": name, "label": LABELS[name], "seeds": [r["seed"] for r in runs],
+            "start": start, "optimiser": name, "label": method_label(name), "seeds": [r["seed"] for r in runs],
             "reward_mean": float(rewards.mean()), "reward_sd": float(rewards.std()), "reward_min": float(rewards.min()),
             "reward_max": float(rewards.max()),
             "walking": int(sum(not (r["figures"].get("fell", True) or r["figures"].get("failed", False)) for r in runs)),
@@ -224,7 +237,7 @@ def summary_table(summary: dict[str, Any], n_cycles: int) -> str:
     return "\n".join(lines) + "\n"
 
 
-def plot_convergence(path: Path, records: Sequence[dict[str, Any]], title: str) -> None:
+def plot_reward_convergence(path: Path, records: Sequence[dict[str, Any]], title: str) -> None:
     """Best reward so far against evaluations: median over seeds, min-max band, per start and optimiser."""
     import matplotlib
 
@@ -234,7 +247,7 @@ def plot_convergence(path: Path, records: Sequence[dict[str, Any]], title: str) 
     starts = sorted({r["start"] for r in records}, key=STARTS.index)
     fig, axes = plt.subplots(1, len(starts), figsize=(6 * len(starts), 4), squeeze=False)
     for ax, start in zip(axes[0], starts):
-        for name in REWARD_OPTIMIZERS:
+        for name in dict.fromkeys([*reward_optimizers(), *(r["optimiser"] for r in records)]):
             runs = [r for r in records if r["start"] == start and r["optimiser"] == name and r["history"]]
             if not runs:
                 continue
@@ -247,7 +260,7 @@ def plot_convergence(path: Path, records: Sequence[dict[str, Any]], title: str) 
                 idx = np.searchsorted(e, grid, side="right") - 1
                 curves.append(b[np.clip(idx, 0, None)])  # before the first batch ends: its best
             c = np.array(curves)
-            line = ax.plot(grid, np.median(c, axis=0), label=LABELS[name])[0]
+            line = ax.plot(grid, np.median(c, axis=0), label=method_label(name))[0]
             ax.fill_between(grid, np.min(c, axis=0), np.max(c, axis=0), color=line.get_color(), alpha=0.15)
         ax.set_title(f"start: {start}")
         ax.set_xlabel("evaluations (walks)")

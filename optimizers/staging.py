@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env.metrics import overall
 
-from .checkpoint import StopOnSignal, load_checkpoint, save_checkpoint
+from .checkpoint import StopOnSignal, as_data, load_checkpoint, save_checkpoint
 from .fitness import CPGObjective, FitWindow
 
 N_STAGES = 5
@@ -65,8 +65,8 @@ class StageResult:
         return asdict(self)
 
 
-class StageOptimiser(Protocol):
-    """Minimises one stage's objective. ``state`` is a previous checkpointed state (or None);
+class StageOptimizer(Protocol):
+    """Minimises one stage's objective (:class:`optimizers.base.AskTellOptimizer` is the usual one). ``state`` is a previous checkpointed state (or None);
     ``on_step(state)`` must be called after every step (it checkpoints, and may raise to stop).
     Returns (best gene values, evaluations used, best objective per step)."""
 
@@ -83,7 +83,7 @@ class StagedRun:
     window: FitWindow
     base_genome: NDArray[np.float64]
     plans: list[StagePlan]
-    optimiser: StageOptimiser
+    optimiser: StageOptimizer
     seed: int
     checkpoint_path: Path | None = None
     phase_search: bool = False
@@ -106,8 +106,9 @@ class StagedRun:
         pending: dict[str, Any] | None = None
         if resume:
             ck = load_checkpoint(self.checkpoint_path)
-            if ck["config"] != self.config:
-                diff = sorted(k for k in set(ck["config"]) | set(self.config) if ck["config"].get(k) != self.config.get(k))
+            config = as_data(self.config)
+            if ck["config"] != config:
+                diff = sorted(k for k in set(ck["config"]) | set(config) if ck["config"].get(k) != config.get(k))
                 raise ValueError(f"checkpoint {self.checkpoint_path} was made with other settings ({', '.join(diff)}); start afresh without --resume")
             rng.bit_generator.state = ck["rng"]
             genome, shift = np.asarray(ck["genome"]), float(ck["shift"])

@@ -41,7 +41,7 @@ TABLE_CYCLES: int = 10
 #: for ``PUSH_DURATION`` s, direction uniform. 15 N for 0.1 s is an impulse of 1.5 N s, about
 #: 0.28 m/s on NAO's 5.3 kg; chosen so that robustness has room to show: the shipped straight
 #: genome (GA, fit+walk, seed 4) falls in 4 of 8 10-cycle walks at 15 N, none without pushes.
-PUSH_MAGNITUDE: float = 15.0
+TABLE_PUSH_MAGNITUDE: float = 15.0
 PUSH_INTERVAL: float = 2.0
 PUSH_DURATION: float = 0.1
 #: Episode seeds start here unless told otherwise.
@@ -59,7 +59,7 @@ class WalkSettings:
     gait: str = "straight"
     n_cycles: int = TABLE_CYCLES
     push: bool = False
-    push_magnitude: float = PUSH_MAGNITUDE
+    push_magnitude: float = TABLE_PUSH_MAGNITUDE
     push_interval: float = PUSH_INTERVAL
     push_duration: float = PUSH_DURATION
     reset_noise_scale: float = 0.0
@@ -150,10 +150,10 @@ def walk_episode(env, policy: Policy | None, seed: int, frames: list | None = No
     }
 
 
-def summarise(episodes: Sequence[Mapping[str, float]], metrics: Sequence[str] = METRICS) -> dict[str, Any]:
+def summarise_episodes(episodes: Sequence[Mapping[str, float]], metrics: Sequence[str] = METRICS) -> dict[str, Any]:
     """``{metric: {"mean", "sd"}}`` over the episodes (sd with ``ddof=0``), plus ``n_episodes`` and the episodes."""
     if not episodes:
-        raise ValueError("summarise needs at least one episode")
+        raise ValueError("summarise_episodes needs at least one episode")
     out: dict[str, Any] = {}
     for k in metrics:
         if k not in episodes[0]:
@@ -167,7 +167,7 @@ def summarise(episodes: Sequence[Mapping[str, float]], metrics: Sequence[str] = 
 
 def walk(genome: ArrayLike | None, policy: Policy | None = None, *, episodes: int = 5, seed: int = DEFAULT_SEED,
          settings: WalkSettings = WalkSettings(), **env_kwargs: Any) -> dict[str, Any]:
-    """:func:`summarise` of ``episodes`` walks of ``genome`` (+ ``policy``), seeds ``seed, seed + 1, ...``.
+    """:func:`summarise_episodes` of ``episodes`` walks of ``genome`` (+ ``policy``), seeds ``seed, seed + 1, ...``.
 
     ``genome`` ``None``: the env's default genome. ``env_kwargs`` go to ``NaoCPGResidual-v0``
     (e.g. the ``residual_scale`` a policy was trained with)."""
@@ -178,7 +178,7 @@ def walk(genome: ArrayLike | None, policy: Policy | None = None, *, episodes: in
         runs = [walk_episode(env, policy, seed + i) for i in range(int(episodes))]
     finally:
         env.close()
-    return summarise(runs)
+    return summarise_episodes(runs)
 
 
 # ---------------------------------------------------------------------------- the table
@@ -241,7 +241,7 @@ def best_genome_rl_result(paths: Sequence[str | Path]) -> Path:
 
 
 def walking_table(entries: Mapping[str, WalkEntry], *, episodes: int = 5, seed: int = DEFAULT_SEED,
-                  gait: str = "straight", n_cycles: int = TABLE_CYCLES, push_magnitude: float = PUSH_MAGNITUDE,
+                  gait: str = "straight", n_cycles: int = TABLE_CYCLES, push_magnitude: float = TABLE_PUSH_MAGNITUDE,
                   progress: Callable[[str], None] | None = None) -> dict[str, Any]:
     """Walk every entry ``episodes`` times without and with pushes, same seeds:
     ``{"settings": ..., "rows": {name: {"no_push": summary, "push": summary}}}``."""

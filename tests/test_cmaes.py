@@ -197,7 +197,7 @@ def test_process_backend_gives_the_serial_result():
 # ---------------------------------------------------------------- the staged protocol, end to end
 
 def _run(out, evaluations=60, plan="staged", optimiser=None, resume=False):
-    from optimizers.comparison import stage_budget
+    from optimizers.jobs import stage_budget
     from optimizers.protocol import RunConfig, run_protocol
 
     settings = CMAESSettings(evaluations=stage_budget(evaluations, plan), population=6)

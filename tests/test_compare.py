@@ -3,65 +3,72 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from optimizers import comparison as cmp
+from optimizers import comparison_plots, jobs, registry, summaries, sweeps, tracing
+from optimizers.commands import main as nao_cpg
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
+class _Command:
+    """``nao-cpg NAME ...`` called in-process (``main(argv)`` returns the exit status)."""
+
+    def __init__(self, name):
+        self.name = name
+
+    def main(self, argv):
+        return nao_cpg([self.name, *argv])
+
+
 def _script(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return _Command(name)
 
 
 def test_names_and_equal_total_budgets():
-    assert cmp.split_name("cmaes-joint") == ("cmaes", "joint")
-    assert cmp.split_name("ga") == ("ga", "staged")
-    assert 5 * cmp.stage_budget(20000, "staged") == cmp.stage_budget(20000, "joint") == 20000
+    assert registry.split_plan("cmaes-joint") == ("cmaes", "joint")
+    assert registry.split_plan("ga") == ("ga", "staged")
+    assert 5 * jobs.stage_budget(20000, "staged") == jobs.stage_budget(20000, "joint") == 20000
     with pytest.raises(ValueError, match="optimizer"):
-        cmp.split_name("pso")
+        registry.split_plan("pso")
 
 
 def test_ga_budget_follows_the_evaluations():
-    s = cmp.make_settings("ga", 4000)
+    s = registry.settings_from("ga", 4000)
     assert s.population == 200 and s.evaluations <= 4000 < s.evaluations + s.offspring
     with pytest.raises(ValueError, match="population"):
-        cmp.make_settings("ga", 100)
+        registry.settings_from("ga", 100)
     with pytest.raises(ValueError, match="no setting"):
-        cmp.make_settings("cmaes", 100, {"sigma": 0.3})
+        registry.settings_from("cmaes", 100, {"sigma": 0.3})
 
 
 def test_stage_curves_of_a_staged_run_are_offset_by_the_earlier_stages():
     trace = [{"stage": k, "joints": [], "evaluations": [10, 20], "best": [1.0 / k, 0.5 / k], "best_per_joint": []}
              for k in range(1, 6)]
-    curves = cmp.stage_curves(trace, [(0, 1), (2, 3), (4, 5), (6,), (7,)])
+    curves = tracing.stage_curves(trace, [(0, 1), (2, 3), (4, 5), (6,), (7,)])
     assert curves[0]["evaluations"] == [10, 20]
     assert curves[2]["evaluations"] == [50, 60] and curves[2]["error"] == [1 / 3, 0.5 / 3]
-    assert cmp.evaluations_to_reach(curves[2], 0.2) == 60
-    assert cmp.evaluations_to_reach(curves[2], 0.1) is None
+    assert tracing.evaluations_to_reach(curves[2], 0.2) == 60
+    assert tracing.evaluations_to_reach(curves[2], 0.1) is None
 
 
 def test_stage_curves_of_a_joint_run_split_its_best_genome_by_stage_joints():
     per_joint = [[0.1 * (j + 1) for j in range(8)], [0.05 * (j + 1) for j in range(8)]]
     trace = [{"stage": None, "joints": list(range(8)), "evaluations": [100, 200], "best": [0.45, 0.225],
               "best_per_joint": per_joint}]
-    curves = cmp.stage_curves(trace, [(0, 1), (2, 3), (4, 5), (6,), (7,)])
+    curves = tracing.stage_curves(trace, [(0, 1), (2, 3), (4, 5), (6,), (7,)])
     assert curves[0] == {"evaluations": [100, 200], "error": pytest.approx([0.15, 0.075])}
     assert curves[4]["error"] == pytest.approx([0.8, 0.4])
 
 
 def test_median_reach_needs_half_the_runs():
-    assert cmp.median_reach([100, None, 300]) == 300
-    assert cmp.median_reach([100, None, None]) is None
-    assert cmp.median_reach([100, 200, None, None]) is None  # the median lies between 200 and never
+    assert summaries.median_reach([100, None, 300]) == 300
+    assert summaries.median_reach([100, None, None]) is None
+    assert summaries.median_reach([100, 200, None, None]) is None  # the median lies between 200 and never
 
 
 class _FakeObjective:
@@ -77,7 +84,7 @@ class _FakeObjective:
 def test_tracing_backend_counts_every_row_and_keeps_the_best_so_far():
     from optimizers.backends import SerialBackend
 
-    tracer = cmp.TracingBackend(SerialBackend())
+    tracer = tracing.TracingBackend(SerialBackend())
     obj = _FakeObjective()
     for rows in ([[3.0, 1.0], [2.0, 1.0]], [[5.0, 5.0]], [[1.0, 0.5], [4.0, 4.0], [9.0, 9.0]]):
         tracer.map_rows(obj, np.array(rows))
@@ -98,7 +105,7 @@ def _record(label, seed, final, stages, plan="staged"):
 
 def test_summary_quartiles_and_reach():
     records = [_record("cmaes", s, f, [f] * 5) for s, f in zip(range(5), [0.1, 0.2, 0.3, 0.4, 0.5])]
-    s = cmp.summarise(records, thresholds=[0.025] * 5)["cmaes"]
+    s = summaries.summarise_runs(records, thresholds=[0.025] * 5)["cmaes"]
     assert s["final_error_median"] == pytest.approx(0.3)
     assert s["final_error_iqr"] == pytest.approx([0.2, 0.4])
     assert s["stage_error_median"] == pytest.approx([0.3] * 5)
@@ -106,13 +113,13 @@ def test_summary_quartiles_and_reach():
     assert s["evaluations_to_paper_error"] == [100] * 5
     assert s["evaluations_to_paper_error_per_seed"][0] == [100, 100, 100, None, None]
     assert s["seconds"] == pytest.approx(2.0)
-    assert "| cmaes |" in cmp.summary_table({"cmaes": s}, thresholds=[0.025] * 5)
+    assert "| cmaes |" in summaries.summary_table({"cmaes": s}, thresholds=[0.025] * 5)
 
 
 def test_band_is_a_step_function_over_seeds():
     runs = [{"curves": [{"evaluations": [10, 20], "error": [4.0, 2.0]}]},
             {"curves": [{"evaluations": [10, 20], "error": [8.0, 6.0]}]}]
-    lo, med, hi = cmp.band(runs, 0, np.array([5.0, 10.0, 15.0, 25.0]))
+    lo, med, hi = comparison_plots.band(runs, 0, np.array([5.0, 10.0, 15.0, 25.0]))
     assert np.isnan(med[0])
     assert med[1:] == pytest.approx([6.0, 6.0, 4.0])
     assert lo[3] == pytest.approx(3.0) and hi[3] == pytest.approx(5.0)
@@ -122,14 +129,14 @@ def test_sweep_points_expand_grid_and_list():
     config = {"optimizer": "cmaes", "evaluations": 100, "seeds": [0, 1],
               "grid": {"sigma0": [0.1, 0.2], "population": [None, 8, 12]},
               "list": [{"optimizer": "ga", "population": 10}]}
-    points = cmp.sweep_points(config)
+    points = sweeps.sweep_points(config)
     assert len(points) == 2 * 3 + 1
     assert points[-1] == {"optimizer": "ga", "evaluations": 100, "population": 10}
-    assert len(cmp.sweep_jobs(config, Path("unused"))) == 2 * len(points)
+    assert len(sweeps.sweep_jobs(config, Path("unused"))) == 2 * len(points)
     with pytest.raises(ValueError, match="unknown key"):
-        cmp.sweep_points({**config, "seed": 3})
+        sweeps.sweep_points({**config, "seed": 3})
     with pytest.raises(ValueError, match="no setting"):
-        cmp.sweep_jobs({**config, "grid": {"sigma": [0.1]}}, Path("unused"))
+        sweeps.sweep_jobs({**config, "grid": {"sigma": [0.1]}}, Path("unused"))
 
 
 def test_compare_script_end_to_end(tmp_path):
@@ -188,7 +195,7 @@ def test_shipped_sweep_configs_are_valid(name):
     import yaml
 
     config = yaml.safe_load((ROOT / "configs" / name).read_text())
-    assert len(cmp.sweep_jobs(config, Path("unused"))) >= 2
+    assert len(sweeps.sweep_jobs(config, Path("unused"))) >= 2
 
 
 def test_compare_walk_table_has_a_row_per_optimiser_and_condition(tmp_path):

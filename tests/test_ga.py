@@ -262,7 +262,7 @@ def _staged(net, ref, genome, tmp, seed=3, settings=None, optimiser=None):
     window = FitWindow.build(net, ref)
     config = {"settings": settings.to_dict(), "seed": seed}
     return StagedRun(net, window, genome, stage_plans(net), optimiser or GAStageOptimiser(settings, make_backend("serial"), progress=False),
-                     seed, Path(tmp) / "checkpoint.pkl", phase_search=True, config=config)
+                     seed, Path(tmp) / "checkpoint.npz", phase_search=True, config=config)
 
 
 class _StopAfter:
@@ -290,7 +290,7 @@ def test_interrupted_run_resumes_bit_identically(net, synthetic, tmp_path):
     stopper = _StopAfter(GAStageOptimiser(settings, make_backend("serial"), progress=False), n=7 + 3)  # stage 2, gen 2
     with pytest.raises(Interrupted):
         _staged(net, ref, genome, tmp_path / "b", optimiser=stopper).run()
-    ck = load_checkpoint(tmp_path / "b" / "checkpoint.pkl")
+    ck = load_checkpoint(tmp_path / "b" / "checkpoint.npz")
     assert len(ck["results"]) == 1 and ck["current"]["state"].generation == 2
     g_res, r_res = _staged(net, ref, genome, tmp_path / "b").run(resume=True)
     np.testing.assert_array_equal(g_res, g_full)
@@ -354,12 +354,17 @@ def test_unknown_backend_is_a_clear_error():
 
 
 # ---------------------------------------------------------------------- CLI
-def test_run_ga_cli_writes_the_result_files(tmp_path):
-    import importlib.util
+def _fit_command():
+    """``nao-cpg fit`` in-process: ``.main(argv)`` returns the exit status."""
+    from types import SimpleNamespace
 
-    spec = importlib.util.spec_from_file_location("run_ga", Path(__file__).parent.parent / "scripts" / "run_ga.py")
-    run_ga_cli = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(run_ga_cli)
+    from optimizers.commands import main
+
+    return SimpleNamespace(main=lambda argv: main(["fit", *argv]))
+
+
+def test_run_ga_cli_writes_the_result_files(tmp_path):
+    run_ga_cli = _fit_command()
     out = tmp_path / "run"
     rc = run_ga_cli.main(["--gait", "straight", "--seed", "1", "--population", "8", "--generations", "1",
                           "--out", str(out), "--no-progress"])
@@ -369,7 +374,7 @@ def test_run_ga_cli_writes_the_result_files(tmp_path):
     assert [s["stage"] for s in result["stages"]] == [1, 2, 3, 4, 5]
     assert set(result["stages"][0]) >= {"stage", "genes", "relative_error", "relative_error_per_joint", "evaluations", "seconds"}
     assert result["stages"][0]["evaluations"] == 8 + 1 * 7
-    for name in ("table.md", "table.csv", "inhibition.csv", "fit.png", "convergence.png", "limit_cycle.png", "checkpoint.pkl"):
+    for name in ("table.md", "table.csv", "inhibition.csv", "fit.png", "convergence.png", "limit_cycle.png", "checkpoint.npz"):
         assert (out / name).is_file(), name
     assert set(result["limit_cycle"]) >= {"period", "reference_period", "late_window", "relative_error_late_mean"}
     rc = run_ga_cli.main(["--gait", "straight", "--reference", str(tmp_path / "missing.csv"), "--out", str(out), "--no-progress"])
@@ -390,11 +395,7 @@ def test_a_stage_whose_every_genome_diverges_is_a_clear_error(net, synthetic):
 
 
 def test_fit_window_option_sets_what_the_errors_cover(tmp_path, capsys):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("run_ga", Path(__file__).parent.parent / "scripts" / "run_ga.py")
-    run_ga_cli = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(run_ga_cli)
+    run_ga_cli = _fit_command()
     out = tmp_path / "run"
     args = ["--gait", "straight", "--population", "6", "--generations", "1", "--out", str(out), "--no-progress", "--no-figures"]
     assert run_ga_cli.main(args + ["--fit-window", "4", "7"]) == 0
@@ -534,16 +535,13 @@ def test_gray_code_neighbouring_levels_differ_in_one_bit_and_round_trip():
 
 
 def test_stage_spread_variants_name_ga_settings_and_reject_unknown_ones():
-    import importlib.util
+    from optimizers import stage_spread as module
 
-    spec = importlib.util.spec_from_file_location("stage_spread", Path(__file__).parent.parent / "scripts" / "stage_spread.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
     kw = module.parse_variant("gray,pressure=1.5,generations=100,per-chromosome")
     assert kw == {"coding": "gray", "selective_pressure": 1.5, "generations": 100, "mutation_mode": "per-chromosome"}
     assert isinstance(kw["generations"], int)
     GASettings(**kw)
-    with pytest.raises(SystemExit, match="'elitism' is not a GA setting"):
+    with pytest.raises(ValueError, match="'elitism' is not a GA setting"):
         module.parse_variant("elitism=2")
     # the CMA-ES variants get the default GA's budget of evaluations per stage
     optimiser, settings = module.stage_optimiser("cmaes-ipop", None)
@@ -552,16 +550,12 @@ def test_stage_spread_variants_name_ga_settings_and_reject_unknown_ones():
 
 
 def test_reproduce_paper_aggregates_the_per_seed_runs(tmp_path, monkeypatch):
-    import importlib.util
-    import sys
+    from optimizers.commands import main as nao_cpg
 
-    spec = importlib.util.spec_from_file_location("reproduce_paper", Path(__file__).parent.parent / "scripts" / "reproduce_paper.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
     out = tmp_path / "repro"
-    monkeypatch.setattr(sys, "argv", ["reproduce_paper.py", "--population", "20", "--generations", "2", "--seeds", "0", "1",
-                                      "--compare", "--no-walk", "--out", str(out)])
-    assert module.main() == 0
+    argv = ["reproduce", "--population", "20", "--generations", "2", "--seeds", "0", "1", "--compare", "--no-walk",
+            "--out", str(out)]
+    assert nao_cpg(argv) == 0
     summary = json.loads((out / "reproduction.json").read_text())
     net = paper_network("straight")
     runs = [json.loads((out / "straight" / f"seed_{s}" / "result.json").read_text()) for s in (0, 1)]
@@ -578,27 +572,19 @@ def test_reproduce_paper_aggregates_the_per_seed_runs(tmp_path, monkeypatch):
     old = json.loads(path.read_text())
     recorded = old.pop("limit_cycle")
     path.write_text(json.dumps(old))
-    monkeypatch.setattr(sys, "argv", sys.argv + ["--reuse"])
-    assert module.main() == 0
+    assert nao_cpg(argv + ["--reuse"]) == 0
     again = json.loads((out / "reproduction.json").read_text())["variants"]["straight"]["limit_cycle"]["0"]
     assert again["period"] == recorded["period"] and again["relative_error_late_mean"] == recorded["relative_error_late_mean"]
     assert (out / "straight_limit_cycle.png").is_file() and (out / "circular" / "seed_1" / "limit_cycle.png").is_file()
 
 
 def test_stage_spread_reruns_several_stages_and_counts_runs_at_or_below_the_paper(tmp_path):
-    import importlib.util
-
     from nao_cpg_env.paper import STAGE_ERRORS
+    from optimizers.commands import stage_spread as module
 
-    scripts = Path(__file__).parent.parent / "scripts"
-    spec = importlib.util.spec_from_file_location("run_ga", scripts / "run_ga.py")
-    run_ga_cli = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(run_ga_cli)
+    run_ga_cli = _fit_command()
     assert run_ga_cli.main(["--population", "20", "--generations", "2", "--out", str(tmp_path / "run"),
                             "--no-progress", "--no-figures"]) == 0
-    spec = importlib.util.spec_from_file_location("stage_spread", scripts / "stage_spread.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
     report = module.main(["--result", str(tmp_path / "run" / "result.json"), "--stage", "4", "5", "--seeds", "0", "1",
                           "--variant", "population=12,generations=2", "--json", str(tmp_path / "spread.json")])
     assert json.loads((tmp_path / "spread.json").read_text()) == json.loads(json.dumps(report))

@@ -34,13 +34,13 @@ def test_search_from_the_fit_optimum_never_ends_below_it_and_spends_the_budget(t
 
 
 def test_summary_counts_only_walks_that_neither_fall_nor_fail():
-    from optimizers.reward_search import summarise
+    from optimizers.reward_search import summarise_rewards
 
     def rec(seed, reward, fell, failed=False):
         return {"start": "fit", "optimiser": "ga", "seed": seed, "reward": reward, "evaluations": 10, "seconds": 1.0,
                 "figures": {"fell": fell, "failed": failed, "forward_distance": 0.1, "fit_error": 0.07}}
 
-    row = summarise([rec(0, 1.0, False), rec(1, 2.0, True), rec(2, 0.5, False, failed=True)])["rows"][0]
+    row = summarise_rewards([rec(0, 1.0, False), rec(1, 2.0, True), rec(2, 0.5, False, failed=True)])["rows"][0]
     assert row["walking"] == 1 and row["best_run_seed"] == 1
     assert row["reward_mean"] == pytest.approx(3.5 / 3) and row["fit_error_percent_mean"] == pytest.approx(7.0)
 

@@ -7,7 +7,7 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import importlib.util
+import importlib
 import json
 from pathlib import Path
 
@@ -26,11 +26,8 @@ METRIC_KEYS = ("forward_distance", "falls", "survival_time", "energy", "lateral_
 SHORT_STEPS = int(round((0.5 + 1.0 + 3.0) / 0.02))
 
 
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def _command(name: str):
+    return importlib.import_module(f"optimizers.commands.{name}")
 
 
 # ------------------------------------------------------------------ hyperparameters
@@ -81,7 +78,7 @@ def test_unknown_hyperparameter_is_named():
 def ppo_run(tmp_path_factory):
     """A 1024-step PPO run of scripts/train_residual.py with 2 subprocess envs, evaluation and checkpoints."""
     out = tmp_path_factory.mktemp("ppo")
-    summary = _script("train_residual").main([
+    summary = _command("train_residual").main([
         "--algo", "ppo", "--timesteps", "1024", "--n-envs", "2", "--seed", "3", "--out", str(out), "--push",
         "--eval-freq", "1024", "--eval-episodes", "1", "--checkpoint-freq", "512",
         "--hyperparams", "n_steps=256", "batch_size=128", "n_epochs=1"])
@@ -144,7 +141,7 @@ def test_missing_model_or_statistics_are_named(ppo_run, tmp_path):
 
 def test_evaluate_residual_json_schema_and_determinism(ppo_run, tmp_path):
     out, _ = ppo_run
-    ev = _script("evaluate_residual")
+    ev = _command("evaluate_residual")
     args = ["--model", str(out / "model.zip"), "--episodes", "2", "--push", "--n-cycles", "1", "--seed", "7"]
     first = ev.main(args + ["--json", str(tmp_path / "a.json"), "--video", str(tmp_path / "a.mp4"), "--video-fps", "1"])
     second = json.loads((tmp_path / "a.json").read_text())
@@ -164,7 +161,7 @@ def test_evaluate_residual_json_schema_and_determinism(ppo_run, tmp_path):
             assert 0 < e["survival_time"] <= SHORT_STEPS * 0.02 + 1e-9
             assert (e["falls"] == 1.0) == (e["steps"] < SHORT_STEPS)  # a walk ends early only by falling
             assert e["energy"] >= 0
-    assert second["settings"]["push"] is True and second["settings"]["push_magnitude"] == wt.PUSH_MAGNITUDE
+    assert second["settings"]["push"] is True and second["settings"]["push_magnitude"] == wt.TABLE_PUSH_MAGNITUDE
     assert first["cpg"]["forward_distance"] == second["cpg"]["forward_distance"]
     import imageio.v2 as imageio
 
@@ -173,7 +170,7 @@ def test_evaluate_residual_json_schema_and_determinism(ppo_run, tmp_path):
 
 
 def test_sac_smoke_trains_saves_and_reloads(tmp_path):
-    summary = _script("train_residual").main([
+    summary = _command("train_residual").main([
         "--algo", "sac", "--timesteps", "400", "--n-envs", "1", "--out", str(tmp_path), "--eval-freq", "0",
         "--checkpoint-freq", "0", "--no-tensorboard",
         "--hyperparams", "learning_starts=200", "batch_size=32", "train_freq=4", "gradient_steps=1", "buffer_size=1000"])
@@ -200,14 +197,14 @@ def test_walk_settings_reject_bad_input():
     with pytest.raises(ValueError, match="episodes"):
         wt.walk(None, episodes=0)
     with pytest.raises(ValueError, match="figure 'speed'"):
-        wt.summarise([{"forward_distance": 1.0}], metrics=("speed",))
+        wt.summarise_episodes([{"forward_distance": 1.0}], metrics=("speed",))
 
 
 # ----------------------------------------------------------------- RL over the genome
 def test_train_genome_rl_result_is_a_walkable_genome_with_its_true_reward(tmp_path):
     import gymnasium
 
-    run = _script("train_genome_rl")
+    run = _command("train_genome_rl")
     args = ["--algo", "ppo", "--timesteps", "64", "--n-envs", "1", "--seed", "1", "--no-tensorboard",
             "--hyperparams", "n_steps=32", "batch_size=32", "n_epochs=2", "--history-every", "16"]
     out = run.main(args + ["--out", str(tmp_path / "a")])

@@ -28,17 +28,18 @@ HELP = "compare optimizers on equal evaluation budgets, same fitness and seeds"
 
 
 def configure(ap: argparse.ArgumentParser) -> None:
-    from optimizers.comparison import JOB_BACKENDS, OPTIMIZERS
+    from optimizers.backends import BACKENDS
+    from optimizers.jobs import optimizer_names
     from optimizers.protocol import FITNESSES, GAITS, PHASES
 
     ap.add_argument("--gait", choices=GAITS, default="straight")
     ap.add_argument("--reference", default=None, help="reference file or gait name (default: the gait's own)")
     ap.add_argument("--evaluations", type=int, default=20_000, help="total budget of every run")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    ap.add_argument("--optimizers", nargs="+", choices=OPTIMIZERS, default=["ga", "cmaes", "random"])
+    ap.add_argument("--optimizers", nargs="+", choices=optimizer_names(), default=["ga", "cmaes", "random"])
     ap.add_argument("--fitness", choices=FITNESSES, default="fit")
     ap.add_argument("--phase", choices=PHASES, default="free")
-    ap.add_argument("--backend", choices=JOB_BACKENDS, default="process", help="how runs are spread over cores")
+    ap.add_argument("--backend", choices=BACKENDS, default="process", help="how runs are spread over cores")
     ap.add_argument("--workers", type=int, default=None, help="parallel runs (default: the CPU count)")
     ap.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="OPT.KEY=VALUE",
@@ -57,7 +58,7 @@ def parse_overrides(items: list[str]) -> dict[str, dict]:
     """``["ga.population=50"]`` -> ``{"ga": {"population": 50}}`` (values read as YAML scalars)."""
     import yaml
 
-    from optimizers.comparison import BASE_OPTIMIZERS
+    from optimizers import registry
 
     out: dict[str, dict] = {}
     for item in items:
@@ -65,8 +66,8 @@ def parse_overrides(items: list[str]) -> dict[str, dict]:
         base, dot, field = key.partition(".")
         if not eq or not dot or not field:
             raise ValueError(f"--set {item!r}: expected OPT.KEY=VALUE, e.g. ga.population=50")
-        if base not in BASE_OPTIMIZERS:
-            raise ValueError(f"--set {item!r}: optimizer must be one of {BASE_OPTIMIZERS}")
+        if base not in registry.names():
+            raise ValueError(f"--set {item!r}: optimizer must be one of {registry.names()}")
         out.setdefault(base, {})[field] = yaml.safe_load(value)
     return out
 
@@ -78,8 +79,10 @@ def main(argv: list[str] | None = None) -> int:
 
 def run(args: argparse.Namespace) -> int:
     from nao_cpg_env import paper
-    from optimizers import comparison as cmp
+    from optimizers import jobs as runs
+    from optimizers import registry
     from optimizers.results import write_json
+    from optimizers.summaries import summarise_runs
 
     if args.replot:
         return replot(args.out)
@@ -89,10 +92,9 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--evaluations must be >= 5 (one per stage), got {args.evaluations}")
     overrides = parse_overrides(args.overrides)
     for o in args.optimizers:  # bad settings fail before any run
-        base, plan = cmp.split_name(o)
-        cmp.make_settings(base, cmp.stage_budget(args.evaluations, plan), overrides.get(base))
+        runs.job_settings(o, args.evaluations, overrides.get(registry.split_plan(o)[0]))
     jobs = [{"optimizer": o, "seed": s, "gait": args.gait, "reference": args.reference, "evaluations": args.evaluations,
-             "fitness": args.fitness, "phase": args.phase, "overrides": overrides.get(cmp.split_name(o)[0]),
+             "fitness": args.fitness, "phase": args.phase, "overrides": overrides.get(registry.split_plan(o)[0]),
              "out": str(args.out / "runs" / o / f"seed_{s}")}
             for o in args.optimizers for s in args.seeds]
     t0 = time.perf_counter()
@@ -102,9 +104,9 @@ def run(args: argparse.Namespace) -> int:
               f"{r['evaluations']} evaluations, {r['seconds']:.1f} s", flush=True)
 
     print(f"{len(jobs)} runs ({args.gait}, {args.evaluations} evaluations each, fitness {args.fitness})", flush=True)
-    records = cmp.run_jobs(jobs, args.backend, args.workers, args.address, on_done=done)
+    records = runs.run_jobs(jobs, args.backend, args.workers, args.address, on_done=done)
     wall = time.perf_counter() - t0
-    summary = cmp.summarise(records)
+    summary = summarise_runs(records)
     command = _args.recorded_command(args)
     payload = {"gait": args.gait, "evaluations": args.evaluations, "seeds": args.seeds, "fitness": args.fitness,
                "overrides": overrides,
@@ -140,12 +142,13 @@ def write_walking_table(args, payload: dict) -> str:
 
 def write_figures(out: Path, payload: dict) -> str:
     """convergence.png and table.md of a summary payload; returns the table."""
-    from optimizers import comparison as cmp
+    from optimizers.comparison_plots import plot_convergence_bands
+    from optimizers.summaries import summary_table
 
     title = (f"{payload['gait']} gait, {payload['evaluations']} evaluations per run, seeds "
              f"{' '.join(map(str, payload['seeds']))} (median and interquartile band)")
-    cmp.plot_convergence(out / "convergence.png", payload["runs"], title)
-    table = cmp.summary_table(payload["optimizers"])
+    plot_convergence_bands(out / "convergence.png", payload["runs"], title)
+    table = summary_table(payload["optimizers"])
     (out / "table.md").write_text(f"# {title}\n\n`{payload['command']}`\n\n{table}\n\n"
                                   f"Wall time {payload['wall_seconds']:.0f} s for {len(payload['runs'])} runs "
                                   f"(backend {payload['backend']}, workers {payload['workers'] or 'all cores'}).\n")

@@ -27,12 +27,12 @@ HELP = "GA, CMA-ES, random search and PPO over the genome on the NaoCPG-v0 rewar
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    from optimizers.reward_search import REWARD_OPTIMIZERS, STARTS
+    from optimizers.reward_search import STARTS, reward_optimizers
 
     p.add_argument("--gait", choices=("straight", "circular"), default="straight")
     p.add_argument("--evaluations", type=int, default=1024, help="walks per run (every optimiser the same)")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--optimizers", nargs="+", choices=REWARD_OPTIMIZERS, default=list(REWARD_OPTIMIZERS))
+    p.add_argument("--optimizers", nargs="+", choices=reward_optimizers(), default=list(reward_optimizers()))
     p.add_argument("--starts", nargs="+", choices=STARTS, default=["fit"])
     p.add_argument("--start-genome", type=Path, default=None, help="genome JSON a 'fit' start searches around (default: the shipped one)")
     p.add_argument("--workers", type=int, default=2, help="physics threads of GA / CMA-ES / random search")
@@ -75,19 +75,19 @@ def execute(args: argparse.Namespace) -> dict:
                     continue
                 r = rs.run_search(name, start=start, budget=args.evaluations, seed=seed, gait=args.gait, out_dir=run_dir,
                                   start_path=args.start_genome, workers=args.workers)
-                print(f"{start:8s} {rs.LABELS[name]:20s} seed {seed}: reward {r['reward']:.2f} after {r['evaluations']} walks "
+                print(f"{start:8s} {rs.method_label(name):20s} seed {seed}: reward {r['reward']:.2f} after {r['evaluations']} walks "
                       f"({r['seconds']:.0f} s), fell {r['figures'].get('fell')}, forward {r['figures'].get('forward_distance', float('nan')):.3f} m",
                       flush=True)
     records = [r for r in rs.load_records(args.out) if r["start"] in args.starts and r["optimiser"] in args.optimizers
                and r["seed"] in args.seeds and r["budget"] == args.evaluations and r["gait"] == args.gait]
-    summary = rs.summarise(records)
+    summary = rs.summarise_rewards(records)
     summary.update({"gait": args.gait, "budget": args.evaluations, "seeds": args.seeds, "n_cycles": N_CYCLES,
                     "start_spread": rs.START_SPREAD, "cpu_count": os.cpu_count(),
                     "command": _args.recorded_command(args)})
     table = rs.summary_table(summary, N_CYCLES)
     title = f"{args.gait} gait: best NaoCPG-v0 reward, {args.evaluations} walks per run, seeds {args.seeds}"
     (args.out / "table.md").write_text(f"{title}\n\n{table}")
-    rs.plot_convergence(args.out / "convergence.png", records, title)
+    rs.plot_reward_convergence(args.out / "convergence.png", records, title)
     print(table)
 
     if args.walk_table:

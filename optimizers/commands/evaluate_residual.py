@@ -6,7 +6,7 @@
 Both controllers walk the CPG genome the policy was trained on, in ``NaoCPGResidual-v0``,
 for ``--n-cycles`` gait cycles (default 10) after stand + transition; episode ``i`` is
 reset with seed ``--seed + i`` for both, so with ``--push`` both meet the same pushes
-(:data:`optimizers.walking_table.PUSH_MAGNITUDE` N unless ``--push-magnitude``). Writes
+(:data:`optimizers.walking_table.TABLE_PUSH_MAGNITUDE` N unless ``--push-magnitude``). Writes
 ``{"cpg": {...}, "residual": {...}, "settings": {...}}``; each of ``cpg`` / ``residual``
 holds ``forward_distance``, ``falls``, ``survival_time``, ``energy``, ``lateral_drift``
 as ``{"mean", "sd"}`` over the episodes, plus the episodes themselves. ``--video``
@@ -30,13 +30,13 @@ HELP = "walk the pure CPG and the CPG + residual policy on the same seeds and co
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    from optimizers.walking_table import DEFAULT_SEED, PUSH_MAGNITUDE, TABLE_CYCLES
+    from optimizers.walking_table import DEFAULT_SEED, TABLE_PUSH_MAGNITUDE, TABLE_CYCLES
 
     p.add_argument("--model", type=Path, required=True, help="model.zip of nao-cpg train-residual")
     p.add_argument("--vecnormalize", type=Path, default=None, help="normalisation statistics (default: found beside the model)")
     p.add_argument("--episodes", type=int, default=10)
     p.add_argument("--push", action="store_true", help="random pushes on the torso")
-    p.add_argument("--push-magnitude", type=float, default=PUSH_MAGNITUDE, help="push force, N")
+    p.add_argument("--push-magnitude", type=float, default=TABLE_PUSH_MAGNITUDE, help="push force, N")
     p.add_argument("--n-cycles", type=int, default=TABLE_CYCLES, help="gait cycles walked after the transition")
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the first episode")
     p.add_argument("--json", type=Path, default=Path("results/evaluate_residual.json"))

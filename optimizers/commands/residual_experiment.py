@@ -31,7 +31,7 @@ HELP = "train residual policies over seeds and test them against the pure CPG, w
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    from optimizers.walking_table import DEFAULT_SEED, PUSH_MAGNITUDE, TABLE_CYCLES
+    from optimizers.walking_table import DEFAULT_SEED, TABLE_CYCLES, TABLE_PUSH_MAGNITUDE
 
     p.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -43,7 +43,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--genome", type=Path, default=None, help="genome JSON (default: the shipped one)")
     p.add_argument("--episodes", type=int, default=10, help="walks per condition and controller")
     p.add_argument("--n-cycles", type=int, default=TABLE_CYCLES)
-    p.add_argument("--push-magnitude", type=float, default=PUSH_MAGNITUDE)
+    p.add_argument("--push-magnitude", type=float, default=TABLE_PUSH_MAGNITUDE)
     p.add_argument("--eval-seed", type=int, default=DEFAULT_SEED)
     p.add_argument("--reuse", action="store_true", help="evaluate existing runs instead of retraining them")
     p.add_argument("--out", type=Path, default=Path("results") / "residual_experiment")

@@ -42,10 +42,10 @@ def load_config(path: Path) -> dict:
 
 
 def configure(ap: argparse.ArgumentParser) -> None:
-    from optimizers.comparison import JOB_BACKENDS
+    from optimizers.backends import BACKENDS
 
     ap.add_argument("--config", type=Path, required=True, help="sweep YAML (see configs/)")
-    ap.add_argument("--backend", choices=JOB_BACKENDS, default=None, help="default: the config's, else process")
+    ap.add_argument("--backend", choices=BACKENDS, default=None, help="default: the config's, else process")
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--address", default=None)
     ap.add_argument("--out", type=Path, default=None, help="default: the config's 'out', else results/sweep_<name>")
@@ -57,35 +57,38 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from optimizers import comparison as cmp
+    from optimizers import sweeps
+    from optimizers.comparison_plots import plot_sweep
+    from optimizers.jobs import run_jobs
     from optimizers.results import write_json
+    from optimizers.summaries import summarise_runs, summary_table
 
     config = load_config(args.config)
     name = str(config.get("name", args.config.stem))
     out = args.out or Path(config.get("out") or Path("results") / f"sweep_{name}")
-    points = cmp.sweep_points(config)
-    jobs = cmp.sweep_jobs(config, out)
+    points = sweeps.sweep_points(config)
+    jobs = sweeps.sweep_jobs(config, out)
     backend = args.backend or config.get("backend", "process")
     workers = args.workers or config.get("workers")
     print(f"{len(points)} settings points x {len(config.get('seeds', [0]))} seeds = {len(jobs)} runs", flush=True)
     t0 = time.perf_counter()
-    records = cmp.run_jobs(jobs, backend, workers, args.address or config.get("address"),
-                           on_done=lambda r: print(f"  {r['label']} seed {r['seed']}: {100 * r['final_error']:.2f} % "
-                                                   f"({r['seconds']:.1f} s)", flush=True))
+    records = run_jobs(jobs, backend, workers, args.address or config.get("address"),
+                       on_done=lambda r: print(f"  {r['label']} seed {r['seed']}: {100 * r['final_error']:.2f} % "
+                                               f"({r['seconds']:.1f} s)", flush=True))
     wall = time.perf_counter() - t0
     for r, job in zip(records, jobs):
         r["point"] = job["point"]
-    rows = cmp.sweep_rows(records, points)
+    rows = sweeps.sweep_rows(records, points)
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "sweep.csv", "w", newline="") as fh:
         writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
     command = _args.recorded_command(args)
-    summary = cmp.summarise(records)
+    summary = summarise_runs(records)
     write_json(out / "sweep.json", {"config": config, "command": command, "wall_seconds": wall,
                                     "points": points, "summary": summary, "rows": rows})
-    cmp.plot_sweep(out / "sweep.png", records, f"sweep {name}: {config.get('gait', 'straight')} gait, seeds {config.get('seeds', [0])}")
-    print(cmp.summary_table(summary))
+    plot_sweep(out / "sweep.png", records, f"sweep {name}: {config.get('gait', 'straight')} gait, seeds {config.get('seeds', [0])}")
+    print(summary_table(summary))
     print(f"wall {wall:.1f} s; wrote {out / 'sweep.csv'}, sweep.json, sweep.png")
     return 0

@@ -5,7 +5,7 @@
 Hyperparameters: ``configs/<algo>.yaml`` (block ``NaoCPGResidual-v0``), overridden by
 ``--hyperparams key=value ...`` (dotted keys: ``policy_kwargs.net_arch=[128,128]``,
 ``env_kwargs.residual_scale=0.1``). ``--push`` trains under random pushes of the walking
-test's size (:data:`optimizers.walking_table.PUSH_MAGNITUDE`) in ``--push-fraction`` of the
+test's size (:data:`optimizers.walking_table.TABLE_PUSH_MAGNITUDE`) in ``--push-fraction`` of the
 parallel envs (default half; at least one), the others walking undisturbed, so the policy
 learns both conditions it is tested in. ``--genome FILE`` walks
 that genome instead of the shipped one.
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
 def execute(args: argparse.Namespace) -> dict:
     os.environ.setdefault("MUJOCO_GL", "egl")
     from optimizers import rl
-    from optimizers.walking_table import PUSH_DURATION, PUSH_INTERVAL, PUSH_MAGNITUDE
+    from optimizers.walking_table import PUSH_DURATION, PUSH_INTERVAL, TABLE_PUSH_MAGNITUDE
 
     config = args.config or _args.config_file(f"{args.algo}.yaml")
     hp = rl.load_hyperparams(config, rl.RESIDUAL_ENV, args.hyperparams)
@@ -80,7 +80,7 @@ def execute(args: argparse.Namespace) -> dict:
     if args.push:
         if not 0 < args.push_fraction <= 1:
             raise ValueError(f"--push-fraction must be in (0, 1], got {args.push_fraction}")
-        push = dict(push_magnitude=args.push_magnitude if args.push_magnitude is not None else PUSH_MAGNITUDE,
+        push = dict(push_magnitude=args.push_magnitude if args.push_magnitude is not None else TABLE_PUSH_MAGNITUDE,
                     push_interval=env_kwargs.get("push_interval", PUSH_INTERVAL),
                     push_duration=env_kwargs.get("push_duration", PUSH_DURATION))
         n_push = min(max(int(round(args.push_fraction * n_envs)), 1), n_envs)

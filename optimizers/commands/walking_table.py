@@ -29,7 +29,7 @@ HELP = "walk the best genomes and residual policies 10 cycles with and without p
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    from optimizers.walking_table import DEFAULT_SEED, PUSH_MAGNITUDE, TABLE_CYCLES
+    from optimizers.walking_table import DEFAULT_SEED, TABLE_PUSH_MAGNITUDE, TABLE_CYCLES
 
     p.add_argument("--compare", type=Path, default=None, help="summary.json of nao-cpg compare")
     p.add_argument("--genome", nargs="*", default=[], metavar="NAME=FILE", help="extra genome files")
@@ -38,7 +38,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gait", choices=("straight", "circular"), default="straight")
     p.add_argument("--episodes", type=int, default=5)
     p.add_argument("--n-cycles", type=int, default=TABLE_CYCLES)
-    p.add_argument("--push-magnitude", type=float, default=PUSH_MAGNITUDE)
+    p.add_argument("--push-magnitude", type=float, default=TABLE_PUSH_MAGNITUDE)
     p.add_argument("--seed", type=int, default=DEFAULT_SEED)
     p.add_argument("--out", type=Path, default=Path("results") / "walking_table")
 

@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from nao_cpg_env.cpg import CPGNetwork, paper_genome, paper_network
+from nao_cpg_env.cpg import CPGNetwork
+from nao_cpg_env.networks import paper_genome, paper_network
 from nao_cpg_env.jsonio import write_json
 from nao_cpg_env.paths import asset_path
 

@@ -11,7 +11,7 @@ pattern generator:
   to the torso).
 - **AnkleRoll** of each leg = the angle that keeps that sole's lateral axis
   horizontal given the leg's HipYawPitch, HipRoll and pitch sum
-  (:func:`~nao_cpg_env.reference.kinematics.sole_level_ankle_roll`; with
+  (:func:`~nao_cpg_env.kinematics.sole_level_ankle_roll`; with
   HipYawPitch = 0 and a level foot this is exactly ``-HipRoll``), plus a
   periodic offset looked up by the gait phase: the reference's servo
   feed-forward for that joint (:mod:`nao_cpg_env.reference.feedforward`; the
@@ -38,7 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 from .paths import asset_path
 from .joints import CPG_JOINTS, LEG_JOINTS
 from .paper import GAIT_PERIOD
-from .reference.kinematics import sole_level_roll_closed_form
+from .kinematics import sole_level_roll_closed_form
 
 _CPG_INDEX = {name: i for i, name in enumerate(CPG_JOINTS)}
 #: Per leg: (offset column, side sign, CPG indices of HipRoll/HipPitch/KneePitch/AnklePitch,

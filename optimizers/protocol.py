@@ -76,7 +76,7 @@ class RunConfig:
 
 
 def network_for(gait: str):
-    from nao_cpg_env.cpg import paper_network
+    from nao_cpg_env.networks import paper_network
 
     return paper_network(gait)
 
@@ -87,7 +87,7 @@ def base_genome(cfg: RunConfig, net) -> tuple[NDArray[np.float64], NDArray[np.in
     Straight: the paper's genome (its values only matter for genes not yet optimised, which
     a stage never simulates). Circular: the paper's circular genome with every inhibition gene
     taken from the straight genome and frozen."""
-    from nao_cpg_env.cpg import paper_genome, paper_network
+    from nao_cpg_env.networks import paper_genome, paper_network
 
     genome = np.clip(paper_genome(cfg.gait), net.lower, net.upper)
     if cfg.gait == "straight":

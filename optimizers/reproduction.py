@@ -145,7 +145,7 @@ def reproduce(out_dir: Path, *, quick: bool = False, seeds: list[int] | None = N
     in every result.json and the summary."""
     from nao_cpg_env.genomes import ship_genome
     from nao_cpg_env import paper
-    from nao_cpg_env.cpg import paper_network
+    from nao_cpg_env.networks import paper_network
     from optimizers.fitness import FitWindow, load_periodic_reference
     from optimizers.ga import GASettings
     from optimizers.protocol import RunConfig, array_digest, run_protocol, walk_genome

@@ -116,7 +116,7 @@ def run_search(name: str, *, start: str, budget: int, seed: int, gait: str, out_
     returns ``out_dir/result.json`` (the best genome in the ``assets/genomes`` format, its walk figures,
     the best-reward-so-far history, evaluations and seconds)."""
     from nao_cpg_env import evaluate_population
-    from nao_cpg_env.cpg import paper_network
+    from nao_cpg_env.networks import paper_network
     from nao_cpg_env.genomes import genome_record, resolve_genome
 
     from .backends import SerialBackend
@@ -167,16 +167,10 @@ def run_search(name: str, *, start: str, budget: int, seed: int, gait: str, out_
 
 
 def _run_ppo(out: Path, *, budget: int, seed: int, gait: str, start: str, anchor_path) -> tuple:
-    """PPO through ``scripts/train_genome_rl.py`` (its YAML block ``NaoCPG-v0``); budget - 1 training
+    """PPO through ``nao-cpg train-genome-rl`` (its YAML block ``NaoCPG-v0``); budget - 1 training
     steps, the last evaluation being the policy's mean genome."""
-    import importlib.util
-
-    script = Path(__file__).resolve().parent.parent / "scripts" / "train_genome_rl.py"
-    if not script.is_file():
-        raise FileNotFoundError(f"PPO over the genome runs scripts/train_genome_rl.py, not found at {script}")
-    spec = importlib.util.spec_from_file_location("train_genome_rl", script)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    from .commands import train_genome_rl as module
+    from .config_files import config_file
     argv = ["--algo", "ppo", "--timesteps", str(max(budget - 1, 1)), "--seed", str(seed), "--n-envs", str(PPO_N_ENVS),
             "--gait", gait, "--out", str(out / "ppo"), "--no-tensorboard", "--history-every", "16"]
     if start == "fit":
@@ -185,7 +179,7 @@ def _run_ppo(out: Path, *, budget: int, seed: int, gait: str, start: str, anchor
         # the mean genome by many stds (measured: every walk after the first update then failed)
         from . import rl
 
-        hp = rl.load_hyperparams(script.parent.parent / "configs" / "ppo.yaml", rl.GENOME_ENV)
+        hp = rl.load_hyperparams(config_file("ppo.yaml"), rl.GENOME_ENV)
         std0 = math.exp(float(hp["policy_kwargs"]["log_std_init"]))
         lr = float(hp["learning_rate"]) * (2 * START_SPREAD) / std0
         argv += ["--anchor", str(anchor_path) if anchor_path else "shipped",

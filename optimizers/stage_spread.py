@@ -68,7 +68,7 @@ def stage_spread(result: Path, stages: list[int], seeds: list[int], variants: li
     """Rerun ``stages`` of the finished straight run ``result`` alone, per seed and variant; the
     report (also written to ``json_path`` after every variant)."""
     from nao_cpg_env import paper
-    from nao_cpg_env.cpg import paper_network
+    from nao_cpg_env.networks import paper_network
     from optimizers.backends import make_backend
     from nao_cpg_env.genomes import read_genome
     from optimizers.results import result_window, write_json

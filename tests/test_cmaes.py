@@ -207,7 +207,7 @@ def _run(out, evaluations=60, plan="staged", optimiser=None, resume=False):
 
 
 def test_staged_run_writes_the_ga_result_schema(tmp_path):
-    from nao_cpg_env.cpg import paper_network
+    from nao_cpg_env.networks import paper_network
 
     result = _run(tmp_path)
     net = paper_network("straight")

@@ -8,9 +8,8 @@ import re
 import numpy as np
 import pytest
 
-from nao_cpg_env.cpg import (
-    CPGDivergenceError, CPGNetwork, CPGState, Coupling, Topology, paper_genome, paper_network,
-)
+from nao_cpg_env.cpg import CPGDivergenceError, CPGNetwork, CPGState, Coupling, Topology
+from nao_cpg_env.networks import paper_genome, paper_network
 from nao_cpg_env.joints import CPG_JOINTS
 
 GAITS = ("straight", "circular")

@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nao_cpg_env.cpg import kernel, paper_genome, paper_network
+from nao_cpg_env.cpg import kernel
+from nao_cpg_env.networks import paper_genome, paper_network
 
 GAITS = ("straight", "circular")
 

@@ -18,7 +18,7 @@ import pytest
 
 import nao_cpg_env  # noqa: F401  (registers the environments)
 from nao_cpg_env import evaluate_population, robot
-from nao_cpg_env.cpg import paper_genome, paper_network
+from nao_cpg_env.networks import paper_genome, paper_network
 from nao_cpg_env.envs import rollout, walking
 from nao_cpg_env.envs.evaluation import _FitWindow, half_cosine_ramp
 from nao_cpg_env.envs.gaits import reference_cycle

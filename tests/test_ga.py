@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nao_cpg_env.cpg import paper_network
+from nao_cpg_env.networks import paper_network
 from nao_cpg_env.joints import CPG_JOINTS
 from nao_cpg_env.metrics import relative_error, relative_error_shifted
 from optimizers.backends import make_backend

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nao_cpg_env.cpg import CPGState, paper_genome, paper_network
+from nao_cpg_env.cpg import CPGState
 from nao_cpg_env.joints import CPG_JOINTS, LEG_JOINTS
-from nao_cpg_env.reference.kinematics import hip_yaw_pitch_rotation, rot_x, rot_y, sole_level_ankle_roll
+from nao_cpg_env.kinematics import hip_yaw_pitch_rotation, rot_x, rot_y, sole_level_ankle_roll
+from nao_cpg_env.networks import paper_genome, paper_network
 from nao_cpg_env.targets import estimate_phase, rule_for_gait
 
 GAITS = ("straight", "circular")

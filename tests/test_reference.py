@@ -13,7 +13,7 @@ from nao_cpg_env.reference import load_reference
 from nao_cpg_env.reference.footsteps import foot_polygon
 from nao_cpg_env.reference.generator import GAIT_PARAMS, generate_walk
 from nao_cpg_env.reference.harmonics import harmonic_reproduction, upward_mean_crossing_phase
-from nao_cpg_env.reference.kinematics import (
+from nao_cpg_env.kinematics import (
     FOOT_HEIGHT, HIP_OFFSET_Y, HIP_OFFSET_Z, THIGH_LENGTH, TIBIA_LENGTH,
     leg_fk, leg_ik, rot_y, rot_z, sole_level_ankle_roll,
 )

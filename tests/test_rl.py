@@ -96,10 +96,10 @@ def test_train_residual_saves_model_normalisation_logs_and_record(ppo_run):
     config = json.loads((out / "config.json").read_text())
     # --push: half of the 2 envs push, the other walks undisturbed
     assert config["push"] is True and summary["push_envs"] == 1
-    assert config["env_overrides"] == [{"push_magnitude": wt.PUSH_MAGNITUDE, "push_interval": wt.PUSH_INTERVAL,
+    assert config["env_overrides"] == [{"push_magnitude": wt.TABLE_PUSH_MAGNITUDE, "push_interval": wt.PUSH_INTERVAL,
                                         "push_duration": wt.PUSH_DURATION}, {}]
     assert "push_magnitude" not in config["env_kwargs"]
-    from nao_cpg_env.cpg import paper_network
+    from nao_cpg_env.networks import paper_network
 
     net = paper_network("straight")
     assert config["gene_names"] == list(net.gene_names)
@@ -228,7 +228,7 @@ def test_walking_table_has_every_entry_and_condition(ppo_run, tmp_path):
     out, _ = ppo_run
     genome_file = tmp_path / "g.json"
     policy_genome = json.loads((out / "config.json").read_text())["genome"]
-    from nao_cpg_env.cpg import paper_network
+    from nao_cpg_env.networks import paper_network
 
     genome_file.write_text(json.dumps({"gene_names": list(paper_network("straight").gene_names), "genome": policy_genome}))
     entries = {"GA": wt.genome_entry(genome_file), "CPG + residual": wt.residual_entry(out / "model.zip")}

@@ -38,7 +38,7 @@ REPO = Path(__file__).resolve().parents[2]  # the folder holding nao_cpg_env/ (s
 _PROBE = """
 import time, json
 t0 = time.perf_counter()
-from nao_cpg_env.cpg import paper_network, paper_genome
+from nao_cpg_env.networks import paper_network, paper_genome
 net = paper_network("straight"); g = paper_genome("straight")
 t1 = time.perf_counter()
 net.simulate(g, 1.0)
@@ -198,7 +198,7 @@ def main(argv: list[str] | None = None, c_source: Path | None = None) -> dict:
 
     import numba
 
-    from nao_cpg_env.cpg import paper_genome, paper_network
+    from nao_cpg_env.networks import paper_genome, paper_network
 
     net = paper_network("straight")
     rng = np.random.default_rng(args.seed)

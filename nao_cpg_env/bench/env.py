@@ -32,7 +32,7 @@ import numpy as np
 
 import nao_cpg_env  # noqa: F401  (registers the environments)
 from nao_cpg_env import evaluate_population, robot
-from nao_cpg_env.cpg import paper_genome, paper_network
+from nao_cpg_env.networks import paper_genome, paper_network
 from nao_cpg_env.population import evaluator_for
 
 NO_FALLS = dict(min_torso_height=-np.inf, max_torso_tilt=np.inf)

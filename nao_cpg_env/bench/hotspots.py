@@ -50,7 +50,10 @@ def measure(population: int, cycles: int, env_steps: int, eval_genomes: int) -> 
     import numpy as np
 
     import nao_cpg_env  # noqa: F401  (registers the environments)
-    from nao_cpg_env.cpg import paper_genome, paper_network
+    try:
+        from nao_cpg_env.networks import paper_genome, paper_network
+    except ImportError:  # a baseline tree from before nao_cpg_env.networks
+        from nao_cpg_env.cpg import paper_genome, paper_network
     from nao_cpg_env.paper import GAIT_PERIOD
     from nao_cpg_env.reference.loader import load_reference
     from nao_cpg_env.targets import estimate_phase, rule_for_gait
@@ -102,7 +105,10 @@ def outcomes(n_genomes: int, env_steps: int) -> dict:
 
     import nao_cpg_env  # noqa: F401  (registers the environments)
     from nao_cpg_env import evaluate_population
-    from nao_cpg_env.cpg import paper_genome, paper_network
+    try:
+        from nao_cpg_env.networks import paper_genome, paper_network
+    except ImportError:  # a baseline tree from before nao_cpg_env.networks
+        from nao_cpg_env.cpg import paper_genome, paper_network
 
     out = {}
     for gait in ("straight", "circular"):

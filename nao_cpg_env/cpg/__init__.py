@@ -1,8 +1,9 @@
 """Matsuoka CPG network of Zhang et al. (ROBIO 2013): 8 two-neuron oscillators, batched Heun integration.
 
-Quick use::
+Generic machinery only (numpy and numba, no robot names): the NAO networks of the paper, with the
+joint each oscillator drives, are built in :mod:`nao_cpg_env.networks`::
 
-    from nao_cpg_env.cpg import paper_network, paper_genome
+    from nao_cpg_env.networks import paper_network, paper_genome
     net = paper_network("straight")              # 99 genes; "circular": 105; "full": 288
     y = net.simulate(paper_genome("straight"), duration=20.0)   # (1, 2000, 8), radians
     t = net.times(20.0)                          # 0.01, 0.02, ..., 20.0 (t = 0 not included)
@@ -57,54 +58,13 @@ Fig. 5; see :mod:`nao_cpg_env.cpg.paper_values`.
 
 from __future__ import annotations
 
-from functools import lru_cache
-
-import numpy as np
-from numpy.typing import NDArray
-
 from nao_cpg_env.cpg.network import (
     DEFAULT_DT, DIVERGENCE_BOUND, INITIAL_KICK, CPGDivergenceError, CPGNetwork, CPGParams, CPGState,
 )
 from nao_cpg_env.cpg.paper_values import APPENDIX_W, TABLE1, TABLE2
-from nao_cpg_env.cpg.topology import NEURONS, OSCILLATORS, TOPOLOGIES, Coupling, Topology
+from nao_cpg_env.cpg.topology import NEURONS, OSCILLATORS, PAPER_NETWORKS, Coupling, Topology, paper_topologies
 
 __all__ = [
-    "paper_network", "paper_genome", "CPGNetwork", "CPGParams", "CPGState", "CPGDivergenceError",
+    "paper_topologies", "PAPER_NETWORKS", "APPENDIX_W", "TABLE1", "TABLE2", "CPGNetwork", "CPGParams", "CPGState", "CPGDivergenceError",
     "DEFAULT_DT", "DIVERGENCE_BOUND", "INITIAL_KICK", "Topology", "Coupling", "OSCILLATORS", "NEURONS",
 ]
-
-
-@lru_cache(maxsize=None)
-def paper_network(name: str = "straight") -> CPGNetwork:
-    """The paper's network: ``"straight"`` (99 genes), ``"circular"`` (105) or ``"full"`` (288, count check)."""
-    if name not in TOPOLOGIES:
-        raise ValueError(f"unknown network {name!r}; choose one of {sorted(TOPOLOGIES)}")
-    return CPGNetwork(TOPOLOGIES[name])
-
-
-def paper_genome(name: str = "straight") -> NDArray[np.float64]:
-    """Table 1 (``"straight"``) or Table 2 (``"circular"``) plus the reconstructed appendix W, as a genome.
-
-    The circular gait keeps the straight gait's inhibition (the paper's protocol).
-    Does not reproduce the paper's Fig. 5 (see :mod:`nao_cpg_env.cpg.paper_values`).
-    """
-    tables = {"straight": TABLE1, "circular": TABLE2}
-    if name not in tables:
-        raise ValueError(f"the paper gives values for {sorted(tables)} only, not {name!r}")
-    net, table = paper_network(name), tables[name]
-    values = []
-    for gene in net.genes:
-        if gene.kind == "inhibition":
-            candidates = {float(APPENDIX_W[i, j]) for i, j in gene.connections}
-        else:
-            candidates = {table[o][gene.param] for o in gene.oscillators}
-        if len(candidates) != 1:
-            raise ValueError(f"paper values of tied gene {gene.name!r} disagree: {sorted(candidates)}")
-        values.append(candidates.pop())
-    on_pattern = np.zeros_like(APPENDIX_W, dtype=bool)
-    on_pattern[net._layout.connections[:, 0], net._layout.connections[:, 1]] = True
-    if np.any(APPENDIX_W[~on_pattern] != 0):
-        raise ValueError("appendix W has weights outside the network's connections")
-    genome = np.array(values)
-    net.validate(genome)
-    return genome

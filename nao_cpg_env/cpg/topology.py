@@ -25,15 +25,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from nao_cpg_env.joints import CPG_JOINTS
-
-#: The paper's oscillator short names in network order (one per entry of ``CPG_JOINTS``).
+#: The paper's oscillator short names in network order: left / right hip pitch, left knee and
+#: ankle pitch, right knee and ankle pitch, left / right hip roll (Fig. 3). The robot's joint
+#: each one drives is given to :func:`paper_topologies` by the caller.
 OSCILLATORS: tuple[str, ...] = ("lhp", "rhp", "lkp", "lap", "rkp", "rap", "lhr", "rhr")
-_JOINT_OF = {
-    "lhp": "LHipPitch", "rhp": "RHipPitch", "lkp": "LKneePitch", "lap": "LAnklePitch",
-    "rkp": "RKneePitch", "rap": "RAnklePitch", "lhr": "LHipRoll", "rhr": "RHipRoll",
-}
-assert tuple(_JOINT_OF[o] for o in OSCILLATORS) == CPG_JOINTS
 
 def neuron_names(oscillators: tuple[str, ...]) -> tuple[str, ...]:
     """Neuron names in network order: extensor then flexor of each oscillator."""
@@ -95,7 +90,7 @@ class Topology:
     equal_inputs: bool
     couplings: tuple[Coupling, ...]
     oscillators: tuple[str, ...] = OSCILLATORS
-    joints: tuple[str, ...] = CPG_JOINTS
+    joints: tuple[str, ...] = ()
     stages: tuple[tuple[str, ...], ...] = STAGE_OSCILLATORS
     description: str = ""
 
@@ -248,22 +243,32 @@ def _paper_couplings() -> tuple[Coupling, ...]:
     )
 
 
-STRAIGHT = Topology(
-    "straight", shared=(("lhp", "rhp"),), equal_inputs=True, couplings=_paper_couplings(),
-    description="straight walking (Table 1): hip pitches share internal parameters and input; 99 genes",
-)
-CIRCULAR = Topology(
-    "circular", shared=(), equal_inputs=True, couplings=_paper_couplings(),
-    description="circular walking (Table 2): every oscillator has its own parameters; 105 genes",
-)
-FULL = Topology(
-    "full", shared=(), equal_inputs=False,
-    couplings=tuple(Coupling("w", (o,), (o,), ("transpose",)) for o in OSCILLATORS)
-    + tuple(Coupling("inter", (a,), (b,)) for a in OSCILLATORS for b in OSCILLATORS if a != b),
-    description=(
-        "fully coupled (the paper's 40 + 16 + 232 count): Matsuoka's symmetric within-oscillator "
-        "inhibition w (8) + all four neuron pairs between every ordered pair of oscillators (56 x 4)"
-    ),
-)
+def paper_topologies(joints: tuple[str, ...]) -> dict[str, Topology]:
+    """The paper's networks, ``"straight"``, ``"circular"`` and ``"full"`` (the count check), with
+    oscillator ``k`` of :data:`OSCILLATORS` driving ``joints[k]``."""
+    joints = tuple(joints)
+    if len(joints) != len(OSCILLATORS):
+        raise ValueError(f"the paper's network drives {len(OSCILLATORS)} joints ({', '.join(OSCILLATORS)}), "
+                         f"got {len(joints)} joint names")
+    straight = Topology(
+        "straight", shared=(("lhp", "rhp"),), equal_inputs=True, couplings=_paper_couplings(), joints=joints,
+        description="straight walking (Table 1): hip pitches share internal parameters and input; 99 genes",
+    )
+    circular = Topology(
+        "circular", shared=(), equal_inputs=True, couplings=_paper_couplings(), joints=joints,
+        description="circular walking (Table 2): every oscillator has its own parameters; 105 genes",
+    )
+    full = Topology(
+        "full", shared=(), equal_inputs=False, joints=joints,
+        couplings=tuple(Coupling("w", (o,), (o,), ("transpose",)) for o in OSCILLATORS)
+        + tuple(Coupling("inter", (a,), (b,)) for a in OSCILLATORS for b in OSCILLATORS if a != b),
+        description=(
+            "fully coupled (the paper's 40 + 16 + 232 count): Matsuoka's symmetric within-oscillator "
+            "inhibition w (8) + all four neuron pairs between every ordered pair of oscillators (56 x 4)"
+        ),
+    )
+    return {t.name: t for t in (straight, circular, full)}
 
-TOPOLOGIES: dict[str, Topology] = {t.name: t for t in (STRAIGHT, CIRCULAR, FULL)}
+
+#: The paper's network names.
+PAPER_NETWORKS: tuple[str, ...] = ("straight", "circular", "full")

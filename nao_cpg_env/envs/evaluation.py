@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env import robot
-from nao_cpg_env.cpg import paper_network
+from nao_cpg_env.networks import paper_network
 from nao_cpg_env.cpg.network import DEFAULT_DT
 from nao_cpg_env.envs import rollout
 from nao_cpg_env.envs.gaits import GaitSpec, cpg_phase, gait_spec, reference_cycle

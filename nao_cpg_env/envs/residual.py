@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env import robot
 from nao_cpg_env.paths import asset_path
-from nao_cpg_env.cpg import paper_genome, paper_network
+from nao_cpg_env.networks import paper_genome, paper_network
 from nao_cpg_env.envs.evaluation import (
     ALIVE_REWARD,
     CPG_DT,

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from ..joints import CPG_JOINTS, LEG_JOINTS
 from ..targets import LegTargetRule
 from .harmonics import upward_mean_crossing_phase
-from .kinematics import sole_level_ankle_roll
+from ..kinematics import sole_level_ankle_roll
 
 _CPG_COLUMNS = [LEG_JOINTS.index(j) for j in CPG_JOINTS]
 

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from ..joints import LEG_JOINTS
 from ..robot import ACTUATOR_NAMES, HIP_YAW_PITCH_MASTER, HIP_YAW_PITCH_SLAVE, L_SOLE_SITE, LEG_QPOS_START, LEG_QVEL_START, R_SOLE_SITE
 from .generator import Walk
-from .kinematics import rot_y, rot_z
+from ..kinematics import rot_y, rot_z
 
 
 def _qpos_trajectory(walk: Walk) -> NDArray[np.float64]:

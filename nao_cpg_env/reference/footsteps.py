@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..nao_facts import foot_outline
-from .kinematics import rot_z
+from ..kinematics import rot_z
 
 #: Foot outline relative to the ankle/sole frame, metres (Aldebaran's documentation, read from
 #: the shipped facts): x from -0.047 to +0.110; inner edge 0.038 m, outer edge 0.050 m from the ankle.

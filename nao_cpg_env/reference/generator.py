@@ -18,7 +18,7 @@ from ..cpg.network import DEFAULT_DT
 from ..joints import LEG_JOINTS
 from ..paper import FORWARD_PER_CYCLE, GAIT_PERIOD, YAW_PER_STEP
 from .footsteps import BLEND_PROFILES, Trajectories, plan_footsteps, sample_plan
-from .kinematics import leg_ik, rot_y, rot_z
+from ..kinematics import leg_ik, rot_y, rot_z
 from .preview import preview_com
 
 #: ``com_fn(torso_position (T, 3), torso_rotation (T, 3, 3), leg_angles (T, 12)) -> CoM (T, 3)``, world frame.

@@ -37,7 +37,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=Path("results") / "bench_ga.json")
     args = ap.parse_args()
 
-    from nao_cpg_env.cpg import paper_network
+    from nao_cpg_env.networks import paper_network
     from optimizers.fitness import CPGObjective, FitWindow, load_periodic_reference
     from optimizers.ga import GASettings
     from optimizers.protocol import RunConfig, base_genome, run_protocol

@@ -65,7 +65,7 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--backend", choices=BACKENDS, default="serial")
     ap.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
-    ap.add_argument("--resume", action="store_true", help="continue DIR/checkpoint.pkl")
+    ap.add_argument("--resume", action="store_true", help="continue the run from DIR/checkpoint.npz")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--no-figures", action="store_true")
 

@@ -90,7 +90,7 @@ def execute(args: argparse.Namespace) -> dict:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from nao_cpg_env.cpg import paper_genome, paper_network
+    from nao_cpg_env.networks import paper_genome, paper_network
 
     net = paper_network(args.gait)
     t = net.times(args.duration, args.dt)

@@ -4,7 +4,7 @@
     nao-cpg fit --gait circular --seed 0 --out runs/circular_s0 --straight-genome runs/straight_s0/result.json
     nao-cpg fit --optimizer cmaes --evaluations 50000 --set restarts=bipop --out runs/cmaes_s0
     nao-cpg fit --gait straight --reference my_nao_log.csv --period 3.0 --seed 1 --out runs/mylog
-    nao-cpg fit ... --resume                                                          # continue DIR/checkpoint.pkl
+    nao-cpg fit ... --resume                                                          # continue DIR/checkpoint.npz
 
 ``--optimizer`` picks a registered optimizer (``ga``: the paper's settings, population 200,
 500 generations, 10-bit genes, generation gap 0.9, ranking + SUS, crossover 0.7, mutation
@@ -12,7 +12,7 @@ rate 0.5 per gene); ``--set KEY=VALUE`` changes one field of its settings (repea
 fields are listed in docs/optimizers.md); ``--evaluations`` is the budget of the whole run,
 split equally over its stages (five staged, one joint); without it each optimizer runs its
 own defaults. Writes DIR/result.json, table.md/.csv, inhibition.csv, fit.png, convergence.png,
-limit_cycle.png and DIR/checkpoint.pkl (after every generation and on SIGINT/SIGTERM;
+limit_cycle.png and DIR/checkpoint.npz (after every generation and on SIGINT/SIGTERM;
 ``--resume`` continues it bit-identically). ``--walk`` also walks the best genome in MuJoCo
 for 10 cycles into walk.json (``--video``: walk.mp4). See docs/ga.md.
 """
@@ -29,6 +29,14 @@ ORDER = 20
 HELP = "fit a CPG network to a reference gait with a registered optimizer (staged or joint)"
 
 
+#: ``--FLAG VALUE`` -> ``--set FIELD=VALUE`` (the flags of the paper's GA; any optimizer with that field takes them).
+SHORTHANDS: dict[str, str] = {
+    "population": "population", "generations": "generations", "bits": "bits_per_gene",
+    "generation-gap": "generation_gap", "crossover-rate": "crossover_rate", "mutation-rate": "mutation_rate",
+    "mutation-mode": "mutation_mode", "coding": "coding", "stall": "stall_generations",
+}
+
+
 def configure(ap: argparse.ArgumentParser) -> None:
     from optimizers import registry
 
@@ -38,8 +46,10 @@ def configure(ap: argparse.ArgumentParser) -> None:
                     help="budget of the whole run, split equally over its stages (default: the optimizer's own settings)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="one setting of the optimizer, e.g. population=50, mutation_mode=per-bit, sigma0=0.1 (repeatable)")
-    ap.add_argument("--population", type=int, default=None, help="shorthand for --set population=N")
-    ap.add_argument("--generations", type=int, default=None, help="shorthand for --set generations=N")
+    shorthands = ap.add_argument_group("shorthands for --set (the GA's usual settings)")
+    for flag, field in SHORTHANDS.items():
+        shorthands.add_argument(f"--{flag}", dest=f"set_{field}", default=None, metavar="VALUE",
+                                help=f"--set {field}=VALUE")
     ap.add_argument("--walk", action="store_true", help="walk the best genome in MuJoCo (walk.json)")
     ap.add_argument("--walk-cycles", type=int, default=10)
     ap.add_argument("--video", action="store_true", help="with the walk: record walk.mp4")
@@ -57,9 +67,9 @@ def settings_of(args: argparse.Namespace):
     from optimizers.staging import N_STAGES
 
     overrides = dict(_args.parse_key_values(args.overrides, "--set"))
-    for key in ("population", "generations"):
-        if getattr(args, key) is not None:
-            overrides[key] = getattr(args, key)
+    for field in SHORTHANDS.values():
+        if getattr(args, f"set_{field}", None) is not None:
+            overrides[field] = getattr(args, f"set_{field}")
     per_stage = None
     if args.evaluations is not None:
         stages = 1 if args.plan == "joint" else N_STAGES

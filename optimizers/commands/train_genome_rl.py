@@ -61,7 +61,7 @@ def execute(args: argparse.Namespace) -> dict:
     import numpy as np
 
     from nao_cpg_env import evaluate_population
-    from nao_cpg_env.cpg import paper_network
+    from nao_cpg_env.networks import paper_network
     from nao_cpg_env.envs.nao_cpg import action_to_genome, genome_to_action
     from optimizers import rl
     from nao_cpg_env.genomes import genome_record

@@ -1,0 +1,92 @@
+"""Loading a trained policy back: a deterministic ``obs -> action`` callable, normalisation included."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from .hyperparams import ALGOS, algorithm_class
+from .training import CONFIG_FILE, VECNORMALIZE_FILE
+
+
+@dataclass
+class LoadedPolicy:
+    """A trained SB3 model as a deterministic ``obs -> action`` function, its observation
+    normalisation applied; ``config`` is the run's ``config.json``."""
+
+    model: Any
+    config: dict[str, Any]
+    normalizer: Any | None = None
+    path: Path | None = None
+
+    def __call__(self, obs: NDArray) -> NDArray[np.float32]:
+        o = np.asarray(obs, dtype=np.float64)
+        if self.normalizer is not None:
+            o = self.normalizer.normalize_obs(o)
+        action, _ = self.model.predict(o, deterministic=True)
+        return np.asarray(action, dtype=np.float32)
+
+    @property
+    def genome(self) -> NDArray[np.float64] | None:
+        """The CPG genome the residual policy was trained on (``None`` for other envs)."""
+        g = self.config.get("genome")
+        return None if g is None else np.asarray(g, dtype=float)
+
+    def env_kwargs_for_walks(self) -> dict[str, Any]:
+        """The training env's keywords a walk must share (residual bound, timing, thresholds), without the
+        ones a walking test sets itself (genome, gait, pushes, reset noise, rendering)."""
+        own = {"genome", "gait", "push_magnitude", "push_interval", "push_duration", "reset_noise_scale",
+               "render_mode", "width", "height"}
+        return {k: v for k, v in (self.config.get("env_kwargs") or {}).items() if k not in own}
+
+
+def find_config(model_path: Path) -> Path:
+    """``config.json`` beside the model, or one folder up (``best/``, ``checkpoints/``)."""
+    for folder in (model_path.parent, model_path.parent.parent):
+        if (folder / CONFIG_FILE).is_file():
+            return folder / CONFIG_FILE
+    raise FileNotFoundError(f"no {CONFIG_FILE} beside {model_path} or one folder up (the run's record is needed)")
+
+
+def find_vecnormalize(model_path: Path) -> Path | None:
+    """The normalisation statistics saved with ``model_path``: ``vecnormalize.pkl`` beside it, or a
+    checkpoint's ``<prefix>_vecnormalize_<n>_steps.pkl``; ``None`` if there is none."""
+    beside = model_path.parent / VECNORMALIZE_FILE
+    if beside.is_file():
+        return beside
+    m = re.fullmatch(r"(.+)_(\d+)_steps", model_path.stem)
+    if m:
+        ck = model_path.parent / f"{m.group(1)}_vecnormalize_{m.group(2)}_steps.pkl"
+        if ck.is_file():
+            return ck
+    return None
+
+
+def load_policy(model_path: str | Path, vecnormalize: str | Path | None = None) -> LoadedPolicy:
+    """Load ``model.zip`` (or a best / checkpoint model) of :func:`train` with its normalisation."""
+    torch.set_num_threads(1)
+    path = Path(model_path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no model file at {path}")
+    config = json.loads(find_config(path).read_text())
+    if config.get("algo") not in ALGOS:
+        raise ValueError(f"{find_config(path)}: 'algo' must be one of {ALGOS}, got {config.get('algo')!r}")
+    model = algorithm_class(config["algo"]).load(str(path), device="cpu")
+    normalizer = None
+    if config.get("normalize") is not None and config["normalize"].get("norm_obs", True):
+        norm_path = Path(vecnormalize) if vecnormalize is not None else find_vecnormalize(path)
+        if norm_path is None or not norm_path.is_file():
+            raise FileNotFoundError(f"{path} was trained with observation normalisation but no statistics were found "
+                                    f"(looked for {norm_path or path.parent / VECNORMALIZE_FILE})")
+        with open(norm_path, "rb") as fh:
+            normalizer = pickle.load(fh)
+        normalizer.training = False
+    return LoadedPolicy(model=model, config=config, normalizer=normalizer, path=path)

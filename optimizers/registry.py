@@ -173,7 +173,8 @@ def parse_overrides(name: str, overrides: Mapping[str, Any] | None) -> dict[str,
     parsed = {}
     for key, value in dict(overrides or {}).items():
         if key not in kinds:
-            raise ValueError(f"{spec.label} has no setting(s) [{key!r}]; known: {sorted(kinds)}")
+            raise ValueError(f"{key!r} is not a {spec.label} setting (the {spec.label} has no setting of that name; "
+                             f"known: {sorted(kinds)})")
         parsed[key] = _parse(name, key, kinds[key], value)
     return parsed
 

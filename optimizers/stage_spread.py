@@ -5,13 +5,15 @@ finished straight run, each alone with everything before it fixed, over many see
         --seeds 0 1 2 3 4 5 --variant binary --variant gray --variant pressure=1.5 --variant generations=100 \
         --json results/stage_spread_s4.json
 
-A variant is ``binary`` (the default GA), ``gray`` (Gray-coded genes), ``per-chromosome``
-(the other mutation reading) or ``KEY=VALUE`` over ``GASettings`` fields (``pressure`` means
-``selective_pressure``), several joined with ``,``; or ``cmaes`` / ``cmaes-ipop`` (pycma's
-defaults, no restarts / IPOP restarts) at the default GA's evaluations. Each stage starts from
+A variant is a registered optimizer's settings (:mod:`optimizers.registry`), parts joined with
+``,``: a part naming an optimizer picks it (default the GA), ``binary`` / ``gray`` (the gene
+code), ``per-gene`` / ``per-chromosome`` / ``per-bit`` (the mutation reading) or ``KEY=VALUE``
+over its settings fields (``pressure`` means ``selective_pressure``); ``cmaes`` / ``cmaes-ipop``
+are pycma's defaults without / with IPOP restarts. A budget a variant does not set is the
+default GA's evaluations per stage. Each stage starts from
 the run's genome and reference shift (stage 1 searches its shift afresh). Prints per stage and
 variant the error of every seed and how many are at or below the paper's figure, and writes
-them as JSON with the history at generations 0, 50, 100, 200, ... (GA variants).
+them as JSON with the best after steps 0, 50, 100, 200, ... (generations of the GA).
 """
 
 from __future__ import annotations
@@ -25,42 +27,76 @@ import numpy as np
 
 
 
-def parse_variant(text: str) -> dict:
-    """``"gray,pressure=1.5"`` -> GASettings keywords."""
-    from optimizers.ga import GASettings
+#: Variant parts that stand for one setting (the GA's codings and mutation readings).
+SHORTHANDS: dict[str, tuple[str, str]] = {
+    "binary": ("coding", "binary"), "gray": ("coding", "gray"), "per-gene": ("mutation_mode", "per-gene"),
+    "per-chromosome": ("mutation_mode", "per-chromosome"), "per-bit": ("mutation_mode", "per-bit"),
+}
+#: Short setting names of a ``KEY=VALUE`` part.
+KEY_ALIASES: dict[str, str] = {"pressure": "selective_pressure"}
+#: Whole variants that stand for others.
+VARIANT_ALIASES: dict[str, str] = {"cmaes-ipop": "cmaes,restarts=ipop", "cmaes": "cmaes,restarts=none"}
+#: The optimizer of a variant that names none.
+DEFAULT_OPTIMIZER: str = "ga"
 
-    names = {f.name for f in fields(GASettings)}
-    out: dict = {}
-    for part in filter(None, (p.strip() for p in text.split(","))):
-        if part in ("binary", "gray"):
-            out["coding"] = part
-        elif part in ("per-gene", "per-chromosome", "per-bit"):
-            out["mutation_mode"] = part
+
+def variant_spec(text: str) -> tuple[str, dict[str, str]]:
+    """``"gray,pressure=1.5"`` -> (``"ga"``, ``{"coding": "gray", "selective_pressure": "1.5"}``): a part
+    naming a registered optimizer picks it (default :data:`DEFAULT_OPTIMIZER`), the others are
+    :data:`SHORTHANDS` or ``KEY=VALUE`` settings of that optimizer."""
+    from optimizers import registry
+
+    name, raw = DEFAULT_OPTIMIZER, {}
+    for part in filter(None, (p.strip() for p in VARIANT_ALIASES.get(text, text).split(","))):
+        if part in registry.names():
+            name = part
+        elif part in SHORTHANDS:
+            key, value = SHORTHANDS[part]
+            raw[key] = value
         elif "=" in part:
             key, value = part.split("=", 1)
-            key = {"pressure": "selective_pressure"}.get(key, key)
-            if key not in names:
-                raise ValueError(f"variant {text!r}: {key!r} is not a GA setting ({sorted(names)})")
-            out[key] = type(getattr(GASettings(), key) or 0.0)(float(value)) if key != "coding" else value
+            raw[KEY_ALIASES.get(key.strip(), key.strip())] = value.strip()
         else:
-            raise ValueError(f"variant {text!r}: {part!r} is not binary, gray, a mutation reading or KEY=VALUE")
-    return out
+            raise ValueError(f"variant {text!r}: {part!r} is not an optimizer ({', '.join(registry.names())}), "
+                             f"a shorthand ({', '.join(SHORTHANDS)}) or KEY=VALUE")
+    return name, raw
 
 
-CMAES_VARIANTS: dict[str, str] = {"cmaes": "none", "cmaes-ipop": "ipop"}
+def parse_variant(text: str) -> dict:
+    """The settings keywords of variant ``text``, parsed into the optimizer's field types."""
+    from optimizers import registry
+
+    name, raw = variant_spec(text)
+    try:
+        return registry.parse_overrides(name, raw)
+    except ValueError as exc:
+        raise ValueError(f"variant {text!r}: {exc}") from None
+
+
+def variant_settings(text: str):
+    """(optimizer name, settings) of variant ``text``: a budget of evaluations per stage that the
+    variant does not set is the default GA's."""
+    import dataclasses
+
+    from optimizers import registry
+    from optimizers.ga import GASettings
+
+    name, _ = variant_spec(text)
+    keywords = parse_variant(text)
+    if "evaluations" in {f.name for f in dataclasses.fields(registry.get(name).settings_type)}:
+        keywords.setdefault("evaluations", GASettings().evaluations)
+    try:
+        return name, registry.settings_from(name, overrides=keywords)
+    except ValueError as exc:
+        raise ValueError(f"variant {text!r}: {exc}") from None
 
 
 def stage_optimiser(text: str, pool):
-    """(the optimiser of variant ``text``, its settings as a dict)."""
-    from optimizers.ga import GASettings, GAStageOptimiser
+    """(the optimizer of variant ``text``, its settings as a dict)."""
+    from optimizers import registry
 
-    if text in CMAES_VARIANTS:
-        from optimizers.cmaes import CMAESSettings, CMAESStageOptimiser
-
-        settings = CMAESSettings(evaluations=GASettings().evaluations, restarts=CMAES_VARIANTS[text])
-        return CMAESStageOptimiser(settings, pool, progress=False), settings.to_dict()
-    settings = GASettings(**parse_variant(text))
-    return GAStageOptimiser(settings, pool, progress=False), settings.to_dict()
+    name, settings = variant_settings(text)
+    return registry.create(name, settings, pool, progress=False), settings.to_dict()
 
 
 def stage_spread(result: Path, stages: list[int], seeds: list[int], variants: list[str] | None = None,
@@ -85,8 +121,7 @@ def stage_spread(result: Path, stages: list[int], seeds: list[int], variants: li
             raise ValueError(f"stage {stage}: the stages are 1 to 5")
     variants = variants or ["binary"]
     for text in variants:
-        if text not in CMAES_VARIANTS:
-            parse_variant(text)  # fail before any stage runs
+        variant_settings(text)  # fail before any stage runs
     net = paper_network("straight")
     genome = read_genome(result, net)
     shift = float(run["stages"][0]["shift"])
@@ -114,8 +149,8 @@ def stage_spread(result: Path, stages: list[int], seeds: list[int], variants: li
                         continue
                     errors.append(float(res[0].relative_error))
                     h = res[0].history
-                    if text not in CMAES_VARIANTS:
-                        histories.append({g: float(h[g]) for g in sorted({0, 50, 100, 200, 300, 400, len(h) - 1}) if g < len(h)})
+                    # the best after steps 0, 50, 100, ... (generations of the GA)
+                    histories.append({g: float(h[g]) for g in sorted({0, 50, 100, 200, 300, 400, len(h) - 1}) if g < len(h)})
                 e = np.array(errors)
                 hits = int(np.sum(e <= target))
                 finite = lambda v: float(v) if np.isfinite(v) else None  # noqa: E731  (a failed run: null in JSON)

@@ -274,7 +274,8 @@ def test_loader_rejects_bad_dt_and_period(tmp_path):
 def test_ik_dimensions_are_the_published_ones():
     # NAO H25 V5 leg (Aldebaran documentation, as quoted in the issue): hip offset 0.05 / 0.085 m,
     # thigh 0.100, tibia 0.1029, foot height 0.04511; sole outline x -0.047..+0.110, 0.088 m wide
-    from nao_cpg_env.reference import footsteps, kinematics
+    from nao_cpg_env import kinematics
+    from nao_cpg_env.reference import footsteps
 
     assert (kinematics.HIP_OFFSET_Y, kinematics.HIP_OFFSET_Z) == (0.05, 0.085)
     assert (kinematics.THIGH_LENGTH, kinematics.TIBIA_LENGTH, kinematics.FOOT_HEIGHT) == (0.100, 0.1029, 0.04511)

@@ -28,6 +28,7 @@ from nao_cpg_env.envs.evaluation import (
     SETTLE_TIME,
     TRANSITION_TIME,
     UPRIGHT_COST_WEIGHT,
+    RewardWeights,
     half_cosine_ramp,
 )
 from nao_cpg_env.envs.gaits import gait_spec
@@ -201,14 +202,13 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         self.cpg_dt = float(cpg_dt)
         self.residual_scale = float(residual_scale)
         self.settle_time, self.transition_time = float(settle_time), float(transition_time)
-        self.w = dict(forward=forward_reward_weight, heading=heading_cost_weight, alive=alive_reward,
-                      fall=fall_penalty, failure=failure_penalty, upright=upright_cost_weight,
-                      energy=energy_cost_weight, residual=residual_cost_weight)
-        keywords = ("forward_reward_weight", "heading_cost_weight", "alive_reward", "fall_penalty", "failure_penalty",
-                    "upright_cost_weight", "energy_cost_weight", "residual_cost_weight")
-        for keyword, value in zip(keywords, self.w.values()):
-            if not np.isfinite(value):
-                raise ValueError(f"reward weight {keyword} must be finite, got {value!r}")
+        # the weights NaoCPG-v0 shares (one dataclass, validated there), and the residual's own
+        self.weights = RewardWeights(forward_reward_weight=forward_reward_weight, heading_cost_weight=heading_cost_weight,
+                                     alive_reward=alive_reward, fall_penalty=fall_penalty, failure_penalty=failure_penalty,
+                                     upright_cost_weight=upright_cost_weight, energy_cost_weight=energy_cost_weight)
+        if not np.isfinite(residual_cost_weight):
+            raise ValueError(f"reward weight residual_cost_weight must be finite, got {residual_cost_weight!r}")
+        self.residual_cost_weight = residual_cost_weight
         self.min_torso_height, self.max_torso_tilt = check_fall_thresholds(min_torso_height, max_torso_tilt)
         self.push_magnitude, self.push_interval, self.push_duration = float(push_magnitude), float(push_interval), float(push_duration)
         self.reset_noise_scale = float(reset_noise_scale)
@@ -288,7 +288,7 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         t_walk = self.data.time - self.settle_time
         psi_star = self._psi0 + self._yaw_rate * max(t_walk, 0.0)
         if failed:
-            terms = dict(reward_forward=0.0, reward_heading=0.0, reward_alive=-float(self.w["failure"]),
+            terms = dict(reward_forward=0.0, reward_heading=0.0, reward_alive=-float(self.weights.failure_penalty),
                          reward_upright=0.0, reward_energy=0.0)
         else:
             dx, dy = self.data.qpos[self._root_adr] - x0, self.data.qpos[self._root_adr + 1] - y0
@@ -296,13 +296,13 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
             progress = float(np.clip(dx * np.cos(psi_star) + dy * np.sin(psi_star), -cap, cap))
             heading_error = float(np.angle(np.exp(1j * (float(quat_yaw(quat)) - psi_star))))
             terms = dict(
-                reward_forward=self.w["forward"] * progress / self.spec_gait.forward_per_cycle,
-                reward_heading=-self.w["heading"] * c * abs(heading_error),
-                reward_alive=-float(self.w["fall"]) if fell else self.w["alive"] * c,
-                reward_upright=-self.w["upright"] * c * tilt,
-                reward_energy=-self.w["energy"] * c * energy / self.control_dt,
+                reward_forward=self.weights.forward_reward_weight * progress / self.spec_gait.forward_per_cycle,
+                reward_heading=-self.weights.heading_cost_weight * c * abs(heading_error),
+                reward_alive=-float(self.weights.fall_penalty) if fell else self.weights.alive_reward * c,
+                reward_upright=-self.weights.upright_cost_weight * c * tilt,
+                reward_energy=-self.weights.energy_cost_weight * c * energy / self.control_dt,
             )
-        terms["reward_residual"] = -self.w["residual"] * c * float(np.mean(a * a))
+        terms["reward_residual"] = -self.residual_cost_weight * c * float(np.mean(a * a))
         reward = float(sum(terms.values()))
         info = self._info(energy / self.control_dt, fell, failed, n_clipped)
         info.update({k: float(v) for k, v in terms.items()})

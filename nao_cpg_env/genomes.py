@@ -22,8 +22,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env.cpg import CPGNetwork
-from nao_cpg_env.networks import paper_genome, paper_network
 from nao_cpg_env.jsonio import write_json
+from nao_cpg_env.networks import paper_genome, paper_network
 from nao_cpg_env.paths import asset_path
 
 __all__ = ["read_genome", "default_genome", "resolve_genome", "genome_record", "write_genome", "ship_genome"]

@@ -32,3 +32,16 @@ def test_assets_are_mapped_into_the_wheel():
     globs = cfg["package-data"]["nao_cpg_env.assets"]
     missing = {s for s in suffixes if f"**/*{s}" not in globs}
     assert not missing, f"asset file types not shipped by package-data: {sorted(missing)}"
+
+
+def test_configs_ship_as_package_data():
+    cfg = _config()
+    assert cfg["package-dir"]["optimizers.configs"] == "configs" and "optimizers.configs" in cfg["packages"]
+    assert {p.suffix for p in (ROOT / "configs").iterdir() if p.is_file()} <= {".yaml"}
+    assert cfg["package-data"]["optimizers.configs"] == ["*.yaml"]
+
+
+def test_the_nao_cpg_command_is_declared():
+    with open(ROOT / "pyproject.toml", "rb") as f:
+        project = tomllib.load(f)["project"]
+    assert project["scripts"]["nao-cpg"] == "optimizers.commands:main"

@@ -26,6 +26,12 @@ ORDER = 70
 HELP = "GA, CMA-ES, random search and PPO over the genome on the NaoCPG-v0 reward at equal budgets"
 
 
+def resume_hint(args: argparse.Namespace) -> str:
+    """Finished runs are kept on disk; ``--resume`` skips them."""
+    command = _args.recorded_command(args)
+    return command if " --resume" in command else f"{command} --resume"
+
+
 def configure(p: argparse.ArgumentParser) -> None:
     from optimizers.reward_search import STARTS, reward_optimizers
 

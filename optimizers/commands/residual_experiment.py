@@ -30,6 +30,12 @@ ORDER = 63
 HELP = "train residual policies over seeds and test them against the pure CPG, with and without pushes"
 
 
+def resume_hint(args: argparse.Namespace) -> str:
+    """Finished runs are kept on disk; ``--reuse`` skips them."""
+    command = _args.recorded_command(args)
+    return command if " --reuse" in command else f"{command} --reuse"
+
+
 def configure(p: argparse.ArgumentParser) -> None:
     from optimizers.walking_table import DEFAULT_SEED, TABLE_CYCLES, TABLE_PUSH_MAGNITUDE
 

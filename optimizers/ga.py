@@ -256,8 +256,7 @@ class _DecodeEvaluate:
 
 class DedupEvaluate:
     """Wraps an evaluation of chromosomes so that identical chromosomes (copies of parents
-    that crossover and mutation left unchanged, about a fifth of the offspring with the
-    paper's settings) are simulated once; results are unchanged because the objective is
+    that crossover and mutation left unchanged) are simulated once; results are unchanged because the objective is
     deterministic. ``simulations`` counts the rows actually evaluated."""
 
     def __init__(self, evaluate_chromosomes: Callable[[NDArray[np.uint8]], NDArray[np.float64]], max_size: int = 1_000_000):

@@ -238,7 +238,7 @@ def write_walk_video(gait: str, genome, path: str | Path, cycles: int = 10, fps:
     import imageio.v2 as imageio
 
     from nao_cpg_env.rendering import TrackingView
-    from nao_cpg_env.population import evaluator_for
+    from nao_cpg_env import evaluator_for
 
     evaluator = evaluator_for(gait, n_cycles=int(cycles))
     every = max(1, int(round(1.0 / (fps * evaluator.dt))))

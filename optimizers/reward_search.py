@@ -34,9 +34,8 @@ from numpy.typing import NDArray
 PPO: str = "ppo"
 PPO_LABEL: str = "PPO over the genome"
 STARTS: tuple[str, ...] = ("fit", "scratch")
-#: Initial spread around the start genome, as a fraction of each gene's range (sd). The reward is
-#: sharp there: around the shipped straight genome, 0.2 % perturbations all walk (9 of 40 beat it),
-#: 1 % make 45 % of walks fall and 3 % make 85 % fall (40 random samples each).
+#: Initial spread around the start genome, as a fraction of each gene's range (sd): the reward is
+#: sharp around the shipped genome (docs/rl.md, "RL over the genome", has the measured fall rates).
 START_SPREAD: float = 0.005
 #: GA population of the reward search (the paper's 200 would leave ~4 generations of a 1000-walk budget).
 REWARD_GA_POPULATION: int = 40
@@ -176,7 +175,7 @@ def _run_ppo(out: Path, *, budget: int, seed: int, gait: str, start: str, anchor
     if start == "fit":
         # offsets from the start genome, initial std START_SPREAD of each gene's range (2 START_SPREAD in [-1, 1]
         # units); the learning rate scaled down by as much as the std, or the first update's Adam steps move
-        # the mean genome by many stds (measured: every walk after the first update then failed)
+        # the mean genome by many stds (docs/rl.md)
         from . import rl
 
         hp = rl.load_hyperparams(config_file("ppo.yaml"), rl.GENOME_ENV)

@@ -343,3 +343,46 @@ def test_interrupted_pickles_across_a_process_boundary():
 
     exc = pickle.loads(pickle.dumps(Interrupted(signal.SIGINT)))
     assert isinstance(exc, Interrupted) and exc.signum == signal.SIGINT and "--resume" in str(exc)
+
+
+# ------------------------------------------------------------------ the optional Nevergrad optimizer
+def test_nevergrad_optimizer_finds_a_sphere_and_resumes_from_its_checkpoint(tmp_path):
+    pytest.importorskip("nevergrad")
+    from optimizers.backends import SerialBackend
+    from optimizers.base import FunctionObjective
+
+    assert "nevergrad" in registry.names()
+    lower, upper = np.zeros(4), np.ones(4)
+
+    def sphere(x):
+        return ((x - 0.7) ** 2).sum(axis=1)
+
+    settings = registry.settings_from("nevergrad", 200, {"method": "TwoPointsDE", "batch": "10"})
+    objective = FunctionObjective(sphere, lower, upper)
+
+    def run(state=None, on_step=None, rng=None):
+        opt = registry.create("nevergrad", settings, SerialBackend())
+        opt.bind(objective)
+        return opt.run(rng if rng is not None else np.random.default_rng(5), state, on_step)
+
+    full = run()
+    assert full.evaluations == 200 and full.best_objective < 0.05
+    assert np.all((full.best_values >= 0) & (full.best_values <= 1))
+    rng = np.random.default_rng(5)
+
+    def save_then_stop(state, n=[0]):
+        n[0] += 1
+        if n[0] == 7:
+            save_checkpoint(tmp_path / "c.npz", {"state": state, "rng": rng.bit_generator.state})
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(on_step=save_then_stop, rng=rng)
+    ck = load_checkpoint(tmp_path / "c.npz")
+    rng2 = np.random.default_rng(0)
+    rng2.bit_generator.state = ck["rng"]
+    resumed = run(state=ck["state"], rng=rng2)
+    assert resumed.history == full.history
+    np.testing.assert_array_equal(resumed.best_values, full.best_values)
+    with pytest.raises(ValueError, match="method"):
+        registry.settings_from("nevergrad", 100, {"method": "NoSuchOptimizer"})

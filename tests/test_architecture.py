@@ -221,3 +221,20 @@ def test_no_branch_on_an_optimizer_name_outside_the_registry():
 ])
 def test_the_optimizer_name_check_sees_branches_on_names(source, expected):
     assert bool(_name_branches(ast.parse(source), {"ga", "cmaes", "random", "cmaes-joint"})) is expected
+
+
+def test_optimizers_use_only_public_names_of_nao_cpg_env():
+    bad = []
+    for name, path in MODULES.items():
+        if _top(name) != "optimizers":
+            continue
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            if isinstance(node, ast.ImportFrom) and node.module and _top(node.module) == "nao_cpg_env":
+                private = [a.name for a in node.names if a.name.startswith("_") and not a.name.endswith("__")]
+                private += [part for part in node.module.split(".") if part.startswith("_")]
+                if private:
+                    bad.append(f"{name}:{node.lineno} imports {private} from {node.module}")
+            elif isinstance(node, ast.Import):
+                bad += [f"{name}:{node.lineno} imports {a.name}" for a in node.names
+                        if _top(a.name) == "nao_cpg_env" and any(p.startswith("_") for p in a.name.split("."))]
+    assert not bad, "\n".join(bad)

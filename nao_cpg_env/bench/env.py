@@ -10,8 +10,8 @@ Falls are switched off in (a) and (b) (thresholds at -inf / +inf) so that both s
 simulate every step; (b) also reports the population with the default fall thresholds,
 where fallen genomes stop early. Prints the figures and writes ``results/bench_env.json``.
 
-    python scripts/bench_env.py                      # full (about 2-3 minutes on 2 cores)
-    python scripts/bench_env.py --population 20 --repeats 2   # quick look
+    python scripts/bench/bench_env.py                      # full (about 2-3 minutes on 2 cores)
+    python scripts/bench/bench_env.py --population 20 --repeats 2   # quick look
 """
 
 from __future__ import annotations

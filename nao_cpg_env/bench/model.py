@@ -8,7 +8,7 @@ real-time factor at the model's timestep.
 Sensitivity (``--sensitivity``): 10 s of stepping in place for each friction
 cone and contact time constant; prints torso drift, yaw and height.
 
-    python scripts/bench_model.py [--seconds 10] [--repeats 3] [--sensitivity]
+    python scripts/bench/bench_model.py [--seconds 10] [--repeats 3] [--sensitivity]
 
 Writes ``results/bench_model.json``.
 """

@@ -7,7 +7,7 @@ uncertain (rows: inhibited neuron, columns: source, neuron order of
 (A4, last row), is unreadable; the extracted text shows a 0 there and 0.0 is used.
 
 These values do **not** reproduce the paper's Fig. 5. Integrated from this
-package's initial state (``scripts/demo_cpg.py``), the straight genome settles
+package's initial state (``nao-cpg demo-cpg``), the straight genome settles
 on a 4.9 s cycle (paper: 3 s) with the hip pitches in anti-phase but swinging
 about +0.19 rad with amplitude 0.91 rad (Fig. 5: about -0.6 to -0.2 rad); the
 circular genome happens to give a 3.0 s cycle, again with other ranges than

@@ -4,7 +4,7 @@ Holds the ``stand`` keyframe for ``--seconds`` and prints the torso height drift
 the worst torso tilt, the HipYawPitch pair's largest gap, the summed vertical
 contact force against the weight, the FSR readings and MuJoCo's warnings.
 
-    python scripts/check_model.py [--seconds 10]
+    python scripts/dev/check_model.py [--seconds 10]
 
 Writes ``results/check_model.json``.
 """

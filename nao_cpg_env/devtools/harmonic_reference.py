@@ -1,7 +1,7 @@
 """Write the K-harmonic version of a reference gait as a CSV the GA can fit (``run_ga.py --reference``).
 
-    python scripts/harmonic_reference.py --gait straight --k 2 --out results/harmonic/straight_k2.csv
-    python scripts/run_ga.py --gait straight --reference results/harmonic/straight_k2.csv --period 3.0 --seed 0 --out runs/k2_s0
+    python scripts/build/harmonic_reference.py --gait straight --k 2 --out results/harmonic/straight_k2.csv
+    nao-cpg fit --gait straight --reference results/harmonic/straight_k2.csv --period 3.0 --seed 0 --out runs/k2_s0
 
 Every joint column of the reference becomes the mean plus its first K harmonics over the
 reference's period (``nao_cpg_env.reference.harmonics.harmonic_reproduction`` of its folded

@@ -1,6 +1,6 @@
 """Harmonic content of the reference gaits: the error floor of a K-harmonic reproduction, and whether it walks.
 
-    python scripts/reference_report.py [--refs straight circular straight_measured circular_measured] [--k 1 2 3 4] [--cycles 10]
+    python scripts/dev/reference_report.py [--refs straight circular straight_measured circular_measured] [--k 1 2 3 4] [--cycles 10]
 
 For each reference and K: the mean + first K harmonics of each CPG joint over one
 cycle, its relative error (``nao_cpg_env.metrics.relative_error``) against the

@@ -5,7 +5,7 @@ while every other joint holds the stand pose. Prints delay (time to 10 % of the
 step), rise time (10 % -> 90 %), overshoot (% of the step) and the final error,
 and writes them to ``results/step_response.json``.
 
-    python scripts/step_response.py [--steps 0.05 0.2] [--duration 0.6]
+    python scripts/dev/step_response.py [--steps 0.05 0.2] [--duration 0.6]
 
 A 0.05 rad step stays inside the servo's linear range (kp * 0.05 = 2.5 N*m < the
 3.0-3.35 N*m effort limit); a 0.2 rad step saturates the torque at first.

@@ -1,6 +1,6 @@
 """Generate the shipped reference gaits (commanded and measured) into assets/reference/.
 
-    python scripts/make_reference.py [--gaits straight circular] [--out-dir assets/reference]
+    python scripts/build/make_reference.py [--gaits straight circular] [--out-dir assets/reference]
 
 For each gait: generate the walk (whole-body CoM of the MuJoCo model), take a
 steady cycle, add the servo feed-forward from inverse dynamics and express its

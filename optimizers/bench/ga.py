@@ -1,6 +1,6 @@
 """Speed of the staged GA: the whole straight protocol, the staged-simulation speed-up, the naive loop.
 
-    python scripts/bench_ga.py [--population 200 --generations 500] [--repeats 20] [--out results/bench_ga.json]
+    python scripts/bench/bench_ga.py [--population 200 --generations 500] [--repeats 20] [--out results/bench_ga.json]
 
 1. Wall time of the whole straight protocol (5 stages x population x generations, the
    paper's settings by default; serial backend, no figures) on the default reference.

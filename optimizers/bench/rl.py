@@ -1,7 +1,7 @@
 """Training throughput of the SB3 baselines: env steps per second of PPO and SAC on ``NaoCPGResidual-v0``
 and genome evaluations per second of PPO on ``NaoCPG-v0``, next to the bare env's steps per second.
 
-    python scripts/bench_rl.py [--timesteps 4096] [--n-envs 1 2] [--out results/bench_rl.json]
+    python scripts/bench/bench_rl.py [--timesteps 4096] [--n-envs 1 2] [--out results/bench_rl.json]
 
 Each figure is one short training run (the shipped hyperparameters, evaluation and
 checkpoints off, no TensorBoard) timed inside ``model.learn``; the bare env is stepped with
@@ -76,7 +76,7 @@ def main(argv=None) -> dict:
     print(f"{rl.RESIDUAL_ENV} bare env (zero actions): {bare:.0f} steps/s")
     out = {"training": rows, "bare_env_steps_per_second": bare, "cpu_count": os.cpu_count(),
            "load_average": list(os.getloadavg()), "python": platform.python_version(),
-           "command": " ".join(["scripts/bench_rl.py"] + (argv if argv is not None else sys.argv[1:]))}
+           "command": " ".join(["scripts/bench/bench_rl.py"] + (argv if argv is not None else sys.argv[1:]))}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(out, indent=2) + "\n")
     print(f"wrote {args.out}")

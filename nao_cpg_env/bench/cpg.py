@@ -187,7 +187,9 @@ def main(argv: list[str] | None = None, c_source: Path | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--population", type=int, default=200)
     ap.add_argument("--duration", type=float, default=20.0)
-    ap.add_argument("--dt", type=float, default=0.01)
+    from nao_cpg_env.cpg import DEFAULT_DT
+
+    ap.add_argument("--dt", type=float, default=DEFAULT_DT)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--naive-subset", type=int, default=5, help="genomes timed with the naive loop (extrapolated)")
     ap.add_argument("--stage-population", type=int, default=180, help="offspring per stage-kernel call")

@@ -16,7 +16,7 @@ from stable_baselines3.common.logger import configure as configure_logger
 from stable_baselines3.common.vec_env import VecNormalize
 
 import nao_cpg_env
-from nao_cpg_env.jsonio import jsonable
+from nao_cpg_env.jsonio import jsonable, write_json
 from nao_cpg_env.networks import paper_network
 
 from ..results import package_versions
@@ -130,7 +130,7 @@ def train(algo: str, env_id: str, hyperparams: Mapping[str, Any], out_dir: str |
         if env_id == RESIDUAL_ENV:
             config["gene_names"] = list(paper_network(env_kwargs.get("gait", "straight")).gene_names)
             config["genome"] = env_kwargs["genome"]
-        (out / CONFIG_FILE).write_text(json.dumps(config, indent=2) + "\n")
+        write_json(out / CONFIG_FILE, config)
         return TrainResult(out, model_path, int(model.num_timesteps), seconds, config["steps_per_second"], config)
     finally:
         venv.close()

@@ -257,3 +257,22 @@ def test_best_runs_of_compare_and_of_genome_rl_pick_the_best(tmp_path):
     assert wt.best_genome_rl_result(files) == files[1]
     with pytest.raises(FileNotFoundError, match="missing.json"):
         wt.best_genome_rl_result([tmp_path / "missing.json"])
+
+
+def test_a_changed_model_or_normalisation_file_is_refused_before_unpickling(ppo_run, tmp_path):
+    import shutil
+
+    out, _ = ppo_run
+    copy = tmp_path / "run"
+    shutil.copytree(out, copy)
+    config = json.loads((copy / "config.json").read_text())
+    assert set(config["files_sha256"]) == {"model.zip", "vecnormalize.pkl"}
+    rl.load_policy(copy / "model.zip")  # intact: loads
+    for name in ("vecnormalize.pkl", "model.zip"):
+        shutil.copy(out / name, copy / name)
+        with open(copy / name, "ab") as fh:
+            fh.write(b"\0")
+        with pytest.raises(ValueError, match="SHA-256") as info:
+            rl.load_policy(copy / "model.zip")
+        assert str(copy / name) in str(info.value)
+        shutil.copy(out / name, copy / name)

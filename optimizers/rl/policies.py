@@ -14,7 +14,7 @@ import torch
 from numpy.typing import NDArray
 
 from .hyperparams import ALGOS, algorithm_class
-from .training import CONFIG_FILE, VECNORMALIZE_FILE
+from .training import CONFIG_FILE, VECNORMALIZE_FILE, file_sha256
 
 
 @dataclass
@@ -70,15 +70,30 @@ def find_vecnormalize(model_path: Path) -> Path | None:
     return None
 
 
+def check_recorded_digest(path: Path, config_path: Path, config: dict[str, Any]) -> None:
+    """``ValueError`` naming ``path`` when ``config.json`` recorded a SHA-256 for it (a file
+    :func:`~optimizers.rl.training.train` wrote beside it) and the file no longer has it. Model and
+    normalisation files are pickles: load only files you made (best / checkpoint models carry no
+    recorded digest)."""
+    recorded = (config.get("files_sha256") or {}).get(path.name)
+    if recorded is None or path.resolve().parent != config_path.resolve().parent:
+        return
+    if file_sha256(path) != recorded:
+        raise ValueError(f"{path} does not match the SHA-256 recorded in {config_path} when it was written "
+                         "(changed or damaged); it is a pickle, so it is not loaded")
+
+
 def load_policy(model_path: str | Path, vecnormalize: str | Path | None = None) -> LoadedPolicy:
     """Load ``model.zip`` (or a best / checkpoint model) of :func:`train` with its normalisation."""
     torch.set_num_threads(1)
     path = Path(model_path)
     if not path.is_file():
         raise FileNotFoundError(f"no model file at {path}")
-    config = json.loads(find_config(path).read_text())
+    config_path = find_config(path)
+    config = json.loads(config_path.read_text())
     if config.get("algo") not in ALGOS:
-        raise ValueError(f"{find_config(path)}: 'algo' must be one of {ALGOS}, got {config.get('algo')!r}")
+        raise ValueError(f"{config_path}: 'algo' must be one of {ALGOS}, got {config.get('algo')!r}")
+    check_recorded_digest(path, config_path, config)
     model = algorithm_class(config["algo"]).load(str(path), device="cpu")
     normalizer = None
     if config.get("normalize") is not None and config["normalize"].get("norm_obs", True):
@@ -86,6 +101,7 @@ def load_policy(model_path: str | Path, vecnormalize: str | Path | None = None) 
         if norm_path is None or not norm_path.is_file():
             raise FileNotFoundError(f"{path} was trained with observation normalisation but no statistics were found "
                                     f"(looked for {norm_path or path.parent / VECNORMALIZE_FILE})")
+        check_recorded_digest(norm_path, config_path, config)
         with open(norm_path, "rb") as fh:
             normalizer = pickle.load(fh)
         normalizer.training = False

@@ -125,6 +125,8 @@ def train(algo: str, env_id: str, hyperparams: Mapping[str, Any], out_dir: str |
             "torch_threads": torch.get_num_threads(), "tensorboard": bool(tb),
             "eval_freq": eval_freq, "checkpoint_freq": checkpoint_freq, "versions": package_versions(RL_PACKAGES),
             "code_digest": digest, "anchor_genome": anchor,
+            # SB3's model.zip and VecNormalize are pickles: load_policy checks these digests before loading
+            "files_sha256": {p.name: file_sha256(p) for p in (model_path, out / VECNORMALIZE_FILE) if p.is_file()},
             **dict(extra_config or {}),
         }
         if env_id == RESIDUAL_ENV:
@@ -164,6 +166,17 @@ def code_digest() -> str:
     for f in files:
         h.update(f.name.encode())
         h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
     return h.hexdigest()
 
 

@@ -11,9 +11,9 @@ from nao_cpg_env.joints import CPG_JOINTS, LEG_JOINTS
 from nao_cpg_env.paper import FIT_WINDOW, GAIT_PERIOD
 from nao_cpg_env.reference import load_reference
 from nao_cpg_env.reference.footsteps import foot_polygon
-from nao_cpg_env.reference.generator import GAITS, generate_walk
+from nao_cpg_env.reference.generator import GAIT_PARAMS, generate_walk
 from nao_cpg_env.reference.harmonics import harmonic_reproduction, upward_mean_crossing_phase
-from nao_cpg_env.reference.kinematics import (
+from nao_cpg_env.kinematics import (
     FOOT_HEIGHT, HIP_OFFSET_Y, HIP_OFFSET_Z, THIGH_LENGTH, TIBIA_LENGTH,
     leg_fk, leg_ik, rot_y, rot_z, sole_level_ankle_roll,
 )
@@ -27,7 +27,7 @@ def walks():
     from nao_cpg_env.reference.model_com import model_com_function
 
     com_fn = model_com_function()
-    return {g: generate_walk(p, com_fn=com_fn) for g, p in GAITS.items()}
+    return {g: generate_walk(p, com_fn=com_fn) for g, p in GAIT_PARAMS.items()}
 
 
 # --- kinematics -------------------------------------------------------------------------------
@@ -274,7 +274,8 @@ def test_loader_rejects_bad_dt_and_period(tmp_path):
 def test_ik_dimensions_are_the_published_ones():
     # NAO H25 V5 leg (Aldebaran documentation, as quoted in the issue): hip offset 0.05 / 0.085 m,
     # thigh 0.100, tibia 0.1029, foot height 0.04511; sole outline x -0.047..+0.110, 0.088 m wide
-    from nao_cpg_env.reference import footsteps, kinematics
+    from nao_cpg_env import kinematics
+    from nao_cpg_env.reference import footsteps
 
     assert (kinematics.HIP_OFFSET_Y, kinematics.HIP_OFFSET_Z) == (0.05, 0.085)
     assert (kinematics.THIGH_LENGTH, kinematics.TIBIA_LENGTH, kinematics.FOOT_HEIGHT) == (0.100, 0.1029, 0.04511)
@@ -374,13 +375,9 @@ def test_feedforward_makes_the_sensors_follow_the_plan(walks):
 
 
 def test_harmonic_reference_csv_holds_only_k_harmonics_and_fits_through_the_loader(tmp_path):
-    import importlib.util
-
+    from nao_cpg_env.devtools import harmonic_reference as module
     from nao_cpg_env.reference import load_reference
 
-    spec = importlib.util.spec_from_file_location("harmonic_reference", Path(__file__).parent.parent / "scripts" / "harmonic_reference.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
     out = module.main(["--gait", "straight", "--k", "2", "--out", str(tmp_path / "k2.csv")])
     ref = load_reference(out, period=3.0)
     n = int(round(3.0 / ref.dt))

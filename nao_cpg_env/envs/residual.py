@@ -14,8 +14,8 @@ from gymnasium import spaces, utils
 from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env import robot
-from nao_cpg_env._assets import asset_path
-from nao_cpg_env.cpg import paper_genome, paper_network
+from nao_cpg_env.paths import asset_path
+from nao_cpg_env.networks import paper_genome, paper_network
 from nao_cpg_env.envs.evaluation import (
     ALIVE_REWARD,
     CPG_DT,
@@ -28,10 +28,13 @@ from nao_cpg_env.envs.evaluation import (
     SETTLE_TIME,
     TRANSITION_TIME,
     UPRIGHT_COST_WEIGHT,
+    RewardWeights,
     half_cosine_ramp,
 )
 from nao_cpg_env.envs.gaits import gait_spec
-from nao_cpg_env.envs.nao_cpg import RENDER_HEIGHT, RENDER_WIDTH, TrackingView, check_action, warn_no_render_mode
+from nao_cpg_env.genomes import resolve_genome
+from nao_cpg_env.envs.nao_cpg import check_action, warn_no_render_mode
+from nao_cpg_env.rendering import RENDER_HEIGHT, RENDER_WIDTH, TrackingView
 from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT, check_fall_thresholds, quat_tilt, quat_yaw
 from nao_cpg_env.joints import CPG_JOINTS, LEG_JOINTS
 from nao_cpg_env.targets import HipPhaseEstimator, rule_for_gait
@@ -53,44 +56,6 @@ PUSH_INTERVAL: float = 2.0
 PUSH_DURATION: float = 0.1
 
 _CPG_COLUMNS = np.array([LEG_JOINTS.index(j) for j in CPG_JOINTS])
-
-
-def default_genome(gait: str) -> NDArray[np.float64]:
-    """The shipped best genome ``assets/genomes/<gait>.json`` if there is one, else ``paper_genome(gait)``."""
-    net = paper_network(gait)
-    try:
-        path = asset_path("genomes", f"{gait}.json")
-    except FileNotFoundError:
-        return np.clip(paper_genome(gait), net.lower, net.upper)
-    return read_genome(path, gait)
-
-
-def resolve_genome(genome: str | Path | ArrayLike | None, gait: str) -> NDArray[np.float64]:
-    """A genome given as ``None`` (:func:`default_genome`), a genome file (:func:`read_genome`) or
-    gene values, checked against the network's bounds (``ValueError`` naming the gene)."""
-    if genome is None:
-        g = default_genome(gait)
-    elif isinstance(genome, (str, Path)):
-        g = read_genome(genome, gait)
-    else:
-        g = np.asarray(genome, dtype=float)
-    return paper_network(gait).validate(g, check_bounds=True)[0]
-
-
-def read_genome(path: str | Path, gait: str) -> NDArray[np.float64]:
-    """A genome from a JSON file with ``gene_names`` and ``genome`` lists (the shipped format)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"no genome file at {path}")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(data, dict) or "gene_names" not in data or "genome" not in data:
-        raise ValueError(f"{path}: a genome file needs 'gene_names' and 'genome' lists")
-    if len(data["gene_names"]) != len(data["genome"]):
-        raise ValueError(f"{path}: {len(data['gene_names'])} gene names but {len(data['genome'])} values")
-    return paper_network(gait).from_dict(dict(zip(data["gene_names"], data["genome"])))
 
 
 class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
@@ -237,14 +202,13 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         self.cpg_dt = float(cpg_dt)
         self.residual_scale = float(residual_scale)
         self.settle_time, self.transition_time = float(settle_time), float(transition_time)
-        self.w = dict(forward=forward_reward_weight, heading=heading_cost_weight, alive=alive_reward,
-                      fall=fall_penalty, failure=failure_penalty, upright=upright_cost_weight,
-                      energy=energy_cost_weight, residual=residual_cost_weight)
-        keywords = ("forward_reward_weight", "heading_cost_weight", "alive_reward", "fall_penalty", "failure_penalty",
-                    "upright_cost_weight", "energy_cost_weight", "residual_cost_weight")
-        for keyword, value in zip(keywords, self.w.values()):
-            if not np.isfinite(value):
-                raise ValueError(f"reward weight {keyword} must be finite, got {value!r}")
+        # the weights NaoCPG-v0 shares (one dataclass, validated there), and the residual's own
+        self.weights = RewardWeights(forward_reward_weight=forward_reward_weight, heading_cost_weight=heading_cost_weight,
+                                     alive_reward=alive_reward, fall_penalty=fall_penalty, failure_penalty=failure_penalty,
+                                     upright_cost_weight=upright_cost_weight, energy_cost_weight=energy_cost_weight)
+        if not np.isfinite(residual_cost_weight):
+            raise ValueError(f"reward weight residual_cost_weight must be finite, got {residual_cost_weight!r}")
+        self.residual_cost_weight = residual_cost_weight
         self.min_torso_height, self.max_torso_tilt = check_fall_thresholds(min_torso_height, max_torso_tilt)
         self.push_magnitude, self.push_interval, self.push_duration = float(push_magnitude), float(push_interval), float(push_duration)
         self.reset_noise_scale = float(reset_noise_scale)
@@ -324,7 +288,7 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         t_walk = self.data.time - self.settle_time
         psi_star = self._psi0 + self._yaw_rate * max(t_walk, 0.0)
         if failed:
-            terms = dict(reward_forward=0.0, reward_heading=0.0, reward_alive=-float(self.w["failure"]),
+            terms = dict(reward_forward=0.0, reward_heading=0.0, reward_alive=-float(self.weights.failure_penalty),
                          reward_upright=0.0, reward_energy=0.0)
         else:
             dx, dy = self.data.qpos[self._root_adr] - x0, self.data.qpos[self._root_adr + 1] - y0
@@ -332,13 +296,13 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
             progress = float(np.clip(dx * np.cos(psi_star) + dy * np.sin(psi_star), -cap, cap))
             heading_error = float(np.angle(np.exp(1j * (float(quat_yaw(quat)) - psi_star))))
             terms = dict(
-                reward_forward=self.w["forward"] * progress / self.spec_gait.forward_per_cycle,
-                reward_heading=-self.w["heading"] * c * abs(heading_error),
-                reward_alive=-float(self.w["fall"]) if fell else self.w["alive"] * c,
-                reward_upright=-self.w["upright"] * c * tilt,
-                reward_energy=-self.w["energy"] * c * energy / self.control_dt,
+                reward_forward=self.weights.forward_reward_weight * progress / self.spec_gait.forward_per_cycle,
+                reward_heading=-self.weights.heading_cost_weight * c * abs(heading_error),
+                reward_alive=-float(self.weights.fall_penalty) if fell else self.weights.alive_reward * c,
+                reward_upright=-self.weights.upright_cost_weight * c * tilt,
+                reward_energy=-self.weights.energy_cost_weight * c * energy / self.control_dt,
             )
-        terms["reward_residual"] = -self.w["residual"] * c * float(np.mean(a * a))
+        terms["reward_residual"] = -self.residual_cost_weight * c * float(np.mean(a * a))
         reward = float(sum(terms.values()))
         info = self._info(energy / self.control_dt, fell, failed, n_clipped)
         info.update({k: float(v) for k, v in terms.items()})

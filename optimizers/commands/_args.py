@@ -1,0 +1,126 @@
+"""Pieces shared by the ``nao-cpg`` subcommands: the run arguments of a fit, the recorded
+command line, the packaged hyperparameter files, the protocol call with its exit codes and the
+printed stage table."""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+from pathlib import Path
+from typing import Any, Callable
+
+from optimizers.config_files import config_file  # noqa: F401  (the commands' hyperparameter files)
+
+
+def parse(configure: Callable[[argparse.ArgumentParser], None], argv: list[str] | None,
+          prog: str = "nao-cpg") -> argparse.Namespace:
+    """``argv`` parsed by a parser that ``configure`` fills (a subcommand called from Python)."""
+    parser = argparse.ArgumentParser(prog=prog)
+    configure(parser)
+    args = parser.parse_args(argv)
+    if not hasattr(args, "command_line"):
+        args.command_line = f"{prog} " + " ".join(shlex.quote(a) for a in (sys.argv[1:] if argv is None else argv))
+    return args
+
+
+def recorded_command(args: argparse.Namespace) -> str:
+    """The ``nao-cpg ...`` line that reproduces this run (set by :func:`optimizers.commands.main`)."""
+    return getattr(args, "command_line", None) or "nao-cpg " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+
+
+def parse_key_values(items: list[str], flag: str) -> list[tuple[str, str]]:
+    """``["population=50"]`` -> ``[("population", "50")]``; a ``UserError`` names an item without ``=``."""
+    from optimizers.commands import UserError
+
+    pairs = []
+    for item in items:
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise UserError(f"{flag} {item!r}: expected KEY=VALUE, e.g. population=50")
+        pairs.append((key.strip(), value))
+    return pairs
+
+
+def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
+    """The arguments of every fit (reference, seed, staging, backend, resume)."""
+    from nao_cpg_env.paper import GAITS
+    from optimizers.backends import BACKENDS
+    from optimizers.protocol import FITNESSES, PHASES
+
+    ap.add_argument("--gait", choices=GAITS, default="straight")
+    ap.add_argument("--reference", default=None, help="reference CSV (e.g. a NAO log) or shipped gait name; default: the gait's own")
+    ap.add_argument("--period", type=float, default=None, help="reference period in s (default: the shipped gait's, or detected)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=default_out)
+    ap.add_argument("--plan", choices=("staged", "joint"), default="staged", help="joint: all genes at once (the comparison)")
+    ap.add_argument("--phase", choices=PHASES, default="free",
+                    help="free: best global time shift of the reference, chosen in stage 1 and kept; fixed: none")
+    ap.add_argument("--fitness", choices=FITNESSES, default="fit",
+                    help="fit: trajectory fit only (the paper); walk / fit+walk: add a MuJoCo walking stage")
+    ap.add_argument("--fit-window", type=float, nargs=2, metavar=("START", "END"), default=None,
+                    help="seconds of CPG simulation the fitness (and every reported error) covers; default 10 15 (Fig. 5)")
+    ap.add_argument("--straight-genome", default=None,
+                    help="circular gait: result.json or genome JSON whose inhibition genes stay frozen (default: assets/genomes/straight.json)")
+    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--backend", choices=BACKENDS, default="serial")
+    ap.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
+    ap.add_argument("--resume", action="store_true", help="continue the run from DIR/checkpoint.npz")
+    ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--no-figures", action="store_true")
+
+
+def run_config(args: argparse.Namespace, settings):
+    """The :class:`optimizers.protocol.RunConfig` of the shared run arguments, with ``settings``
+    (the optimiser's); raises ``ValueError`` naming a bad value."""
+    from nao_cpg_env import paper
+    from optimizers.protocol import RunConfig
+
+    window = paper.FIT_WINDOW if args.fit_window is None else tuple(args.fit_window)
+    return RunConfig(gait=args.gait, reference=args.reference, period=args.period, seed=args.seed, plan=args.plan,
+                     phase=args.phase, fitness=args.fitness, window=window, straight_genome=args.straight_genome,
+                     settings=settings)
+
+
+def run_protocol_cli(cfg, args: argparse.Namespace, command: str,
+                     optimiser: Callable[[Any], Any] | None = None) -> dict | int:
+    """``run_protocol`` with the command's arguments; on SIGINT / SIGTERM (after the checkpoint)
+    prints the command that resumes and returns 128 + the signal instead of the result."""
+    from optimizers.checkpoint import Interrupted
+    from optimizers.protocol import run_protocol
+
+    try:
+        return run_protocol(cfg, args.out, resume=args.resume, backend=args.backend, workers=args.workers,
+                            address=args.address, progress=not args.no_progress, figures=not args.no_figures,
+                            command=command, optimiser=optimiser)
+    except Interrupted as exc:
+        import signal
+
+        print(f"\nstopped by {signal.Signals(exc.signum).name} after a checkpoint; resume with: {resume_command(command)}",
+              file=sys.stderr)
+        return 128 + exc.signum
+
+
+def resume_command(command: str) -> str:
+    """``command`` with ``--resume`` (once)."""
+    return command if " --resume" in f" {command}" else f"{command} --resume"
+
+
+def print_stage_table(result: dict, title: str) -> None:
+    """Each stage's relative error beside the paper's, and the whole-network mean."""
+    from nao_cpg_env.paper import STAGE_ERRORS
+
+    print(f"\n{title}: {result['evaluations']} evaluations in {result['seconds']:.1f} s")
+    print("| stage | genes | relative error | paper |")
+    print("|---|---|---|---|")
+    for s in result["stages"]:
+        paper_err = f"{100 * STAGE_ERRORS[s['stage'] - 1]:.1f} %" if s["stage"] else ""
+        print(f"| {s['stage'] or 'joint'} | {len(s['genes'])} | {100 * s['relative_error']:.2f} % | {paper_err} |")
+    print(f"mean over the 8 joints (whole network): {100 * result['relative_error_mean']:.2f} %")
+    lc = result.get("limit_cycle")
+    if lc:
+        period = "not periodic" if lc["period"] is None else f"period {lc['period']:.3f} s"
+        late, own = lc["relative_error_late_mean"], lc["relative_error_late_best_shift_mean"]
+        late = "-" if late is None else f"{100 * late:.2f} % ({100 * own:.2f} % at its own best shift)"
+        print(f"left running: {period} (reference {lc['reference_period']:.3f} s); mean error over "
+              f"{lc['late_window'][0]:.0f}-{lc['late_window'][1]:.0f} s {late}")

@@ -1,0 +1,168 @@
+"""How much of a stage's spread over seeds is that stage's own search? Rerun stages of a
+finished straight run, each alone with everything before it fixed, over many seeds and variants.
+
+    nao-cpg stage-spread --result results/reproduce/straight/seed_0/result.json --stage 4 \
+        --seeds 0 1 2 3 4 5 --variant binary --variant gray --variant pressure=1.5 --variant generations=100 \
+        --json results/stage_spread_s4.json
+
+A variant is a registered optimizer's settings (:mod:`optimizers.registry`), parts joined with
+``,``: a part naming an optimizer picks it (default the GA), ``binary`` / ``gray`` (the gene
+code), ``per-gene`` / ``per-chromosome`` / ``per-bit`` (the mutation reading) or ``KEY=VALUE``
+over its settings fields (``pressure`` means ``selective_pressure``); ``cmaes`` / ``cmaes-ipop``
+are pycma's defaults without / with IPOP restarts. A budget a variant does not set is the
+default GA's evaluations per stage. Each stage starts from
+the run's genome and reference shift (stage 1 searches its shift afresh). Prints per stage and
+variant the error of every seed and how many are at or below the paper's figure, and writes
+them as JSON with the best after steps 0, 50, 100, 200, ... (generations of the GA).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+
+
+
+#: Variant parts that stand for one setting (the GA's codings and mutation readings).
+SHORTHANDS: dict[str, tuple[str, str]] = {
+    "binary": ("coding", "binary"), "gray": ("coding", "gray"), "per-gene": ("mutation_mode", "per-gene"),
+    "per-chromosome": ("mutation_mode", "per-chromosome"), "per-bit": ("mutation_mode", "per-bit"),
+}
+#: Short setting names of a ``KEY=VALUE`` part.
+KEY_ALIASES: dict[str, str] = {"pressure": "selective_pressure"}
+#: Whole variants that stand for others.
+VARIANT_ALIASES: dict[str, str] = {"cmaes-ipop": "cmaes,restarts=ipop", "cmaes": "cmaes,restarts=none"}
+#: The optimizer of a variant that names none.
+DEFAULT_OPTIMIZER: str = "ga"
+
+
+def variant_spec(text: str) -> tuple[str, dict[str, str]]:
+    """``"gray,pressure=1.5"`` -> (``"ga"``, ``{"coding": "gray", "selective_pressure": "1.5"}``): a part
+    naming a registered optimizer picks it (default :data:`DEFAULT_OPTIMIZER`), the others are
+    :data:`SHORTHANDS` or ``KEY=VALUE`` settings of that optimizer."""
+    from optimizers import registry
+
+    name, raw = DEFAULT_OPTIMIZER, {}
+    for part in filter(None, (p.strip() for p in VARIANT_ALIASES.get(text, text).split(","))):
+        if part in registry.names():
+            name = part
+        elif part in SHORTHANDS:
+            key, value = SHORTHANDS[part]
+            raw[key] = value
+        elif "=" in part:
+            key, value = part.split("=", 1)
+            raw[KEY_ALIASES.get(key.strip(), key.strip())] = value.strip()
+        else:
+            raise ValueError(f"variant {text!r}: {part!r} is not an optimizer ({', '.join(registry.names())}), "
+                             f"a shorthand ({', '.join(SHORTHANDS)}) or KEY=VALUE")
+    return name, raw
+
+
+def parse_variant(text: str) -> dict:
+    """The settings keywords of variant ``text``, parsed into the optimizer's field types."""
+    from optimizers import registry
+
+    name, raw = variant_spec(text)
+    try:
+        return registry.parse_overrides(name, raw)
+    except ValueError as exc:
+        raise ValueError(f"variant {text!r}: {exc}") from None
+
+
+def variant_settings(text: str):
+    """(optimizer name, settings) of variant ``text``: a budget of evaluations per stage that the
+    variant does not set is the default GA's."""
+    import dataclasses
+
+    from optimizers import registry
+    from optimizers.ga import GASettings
+
+    name, _ = variant_spec(text)
+    keywords = parse_variant(text)
+    if "evaluations" in {f.name for f in dataclasses.fields(registry.get(name).settings_type)}:
+        keywords.setdefault("evaluations", GASettings().evaluations)
+    try:
+        return name, registry.settings_from(name, overrides=keywords)
+    except ValueError as exc:
+        raise ValueError(f"variant {text!r}: {exc}") from None
+
+
+def stage_optimiser(text: str, pool):
+    """(the optimizer of variant ``text``, its settings as a dict)."""
+    from optimizers import registry
+
+    name, settings = variant_settings(text)
+    return registry.create(name, settings, pool, progress=False), settings.to_dict()
+
+
+def stage_spread(result: Path, stages: list[int], seeds: list[int], variants: list[str] | None = None,
+                 json_path: Path | None = None) -> dict:
+    """Rerun ``stages`` of the finished straight run ``result`` alone, per seed and variant; the
+    report (also written to ``json_path`` after every variant)."""
+    from nao_cpg_env import paper
+    from nao_cpg_env.networks import paper_network
+    from optimizers.backends import make_backend
+    from nao_cpg_env.genomes import read_genome
+    from optimizers.results import result_window, write_json
+    from optimizers.staging import StagedRun, stage_plans
+
+    result = Path(result)
+    if not result.is_file():
+        raise FileNotFoundError(f"--result: no file at {result}")
+    run = json.loads(result.read_text())
+    if run.get("gait") != "straight" or run.get("plan", "staged") != "staged":
+        raise ValueError(f"{result} is not a staged straight run")
+    for stage in stages:
+        if stage not in range(1, 6):
+            raise ValueError(f"stage {stage}: the stages are 1 to 5")
+    variants = variants or ["binary"]
+    for text in variants:
+        variant_settings(text)  # fail before any stage runs
+    net = paper_network("straight")
+    genome = read_genome(result, net)
+    shift = float(run["stages"][0]["shift"])
+    window = result_window(net, run)  # the run's own
+    report = {"result": str(result), "seeds": list(seeds), "stages": {}}
+    plans = stage_plans(net)
+    with make_backend("serial") as pool:
+        for stage in stages:
+            plan = plans[stage - 1]
+            target = paper.STAGE_ERRORS[stage - 1]
+            entry = report["stages"][str(stage)] = {
+                "paper": target, "original_error": float(run["stages"][stage - 1]["relative_error"]), "variants": {}}
+            for text in variants:
+                optimiser, settings = stage_optimiser(text, pool)
+                errors, histories, t0 = [], [], time.perf_counter()
+                for seed in seeds:
+                    staged = StagedRun(net, window, genome, [plan], optimiser, seed, None,
+                                       phase_search=stage == 1, shift=shift)
+                    try:
+                        _, res = staged.run()
+                    except ValueError as exc:  # e.g. a variant whose best genome diverges: a failed run, not a lost sweep
+                        print(f"stage {stage}, {text}, seed {seed}: {exc}", flush=True)
+                        errors.append(float("inf"))
+                        histories.append({})
+                        continue
+                    errors.append(float(res[0].relative_error))
+                    h = res[0].history
+                    # the best after steps 0, 50, 100, ... (generations of the GA)
+                    histories.append({g: float(h[g]) for g in sorted({0, 50, 100, 200, 300, 400, len(h) - 1}) if g < len(h)})
+                e = np.array(errors)
+                hits = int(np.sum(e <= target))
+                finite = lambda v: float(v) if np.isfinite(v) else None  # noqa: E731  (a failed run: null in JSON)
+                entry["variants"][text] = {"settings": settings, "errors": [finite(v) for v in e], "history": histories,
+                                           "mean": finite(e.mean()), "median": finite(np.median(e)), "min": finite(e.min()),
+                                           "max": finite(e.max()), "at_or_below_paper": hits,
+                                           "seconds": time.perf_counter() - t0}
+                print(f"stage {stage}, {text:24s}: " + " ".join(f"{v:5.1f}" for v in 100 * e)
+                      + f" %  mean {100 * e.mean():.1f}, best {100 * e.min():.1f}; <= paper {100 * target:.1f} %: "
+                      f"{hits}/{e.size}  ({time.perf_counter() - t0:.0f} s)", flush=True)
+                if json_path:  # after every variant: a long sweep keeps what it has measured
+                    write_json(json_path, report)
+    if json_path:
+        print(f"wrote {json_path}")
+    return report

@@ -1,0 +1,287 @@
+"""The controller seam: sensors in, the 12 leg joint targets out, once per control period.
+
+A controller is stepped at its ``control_period`` (10 ms on NAO V5, 12 ms on V6; a
+parameter) over a whole population at once: every array has a leading population axis
+``P``. It reads :class:`Sensors` (named and laid out as NAOqi reports them, in SI units)
+and returns leg targets ``(P, 12)`` in :data:`~nao_cpg_env.joints.LEG_JOINTS` order.
+The same object drives the simulator, the dry-run command stream and the robot.
+
+- :class:`OpenLoopCPG`: the paper's CPG in its online form (:meth:`CPGNetwork.step`)
+  and the project's target rule (:mod:`nao_cpg_env.targets`), on the same time grid as
+  :class:`~nao_cpg_env.envs.evaluation.GenomeWalkEvaluator`: the CPG is integrated at
+  ``cpg_dt`` from its initial state, the robot follows it from ``cpg_warmup`` seconds of
+  CPG time on, and control ticks between two CPG samples get the linear interpolation of
+  the two samples' targets. With ``control_period`` a whole multiple of ``cpg_dt`` every
+  tick is a CPG sample, and the targets are bit-identical to the evaluator's.
+- :class:`StartBlend`: the simulator's start, around any controller: a half-cosine blend
+  from a start pose into the controller's targets over ``transition_time``.
+- :class:`PhaseTracker`: the online, population-wide form of
+  :func:`nao_cpg_env.targets.estimate_phase` with its exact arithmetic (bit-identical).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from nao_cpg_env.cpg import paper_network
+from nao_cpg_env.envs.evaluation import CPG_DT, CPG_WARMUP, TRANSITION_TIME, half_cosine_ramp
+from nao_cpg_env.joints import CPG_JOINTS, LEG_JOINTS
+from nao_cpg_env.paper import GAIT_PERIOD
+from nao_cpg_env.robot import FSR_NAMES
+from nao_cpg_env.targets import rule_for_gait
+
+#: NAO V5's motion cycle (DCM and ALMotion), seconds.
+CONTROL_PERIOD_V5: float = 0.010
+#: NAO V6's motion cycle, seconds.
+CONTROL_PERIOD_V6: float = 0.012
+#: Torso angles as NAOqi's inertial unit reports them: AngleX (roll), AngleY (pitch, forward lean positive).
+TORSO_ANGLE_NAMES: tuple[str, ...] = ("AngleX", "AngleY")
+#: Gyrometer axes of the torso inertial unit.
+GYRO_NAMES: tuple[str, ...] = ("GyroscopeX", "GyroscopeY", "GyroscopeZ")
+
+_LEFT_HIP = CPG_JOINTS.index("LHipPitch")
+
+
+@dataclass(frozen=True)
+class Sensors:
+    """One control cycle's sensor readings for a population, SI units.
+
+    ``joint_angles (P, 12)`` rad, LEG_JOINTS order; ``fsr (P, 8)`` N, in
+    :data:`nao_cpg_env.robot.FSR_NAMES` order (left foot FL, FR, RL, RR, then right);
+    ``gyro (P, 3)`` rad/s about the torso's x, y, z; ``torso_angles (P, 2)`` rad
+    (AngleX roll, AngleY pitch); ``time`` s since the controller's start.
+    """
+
+    joint_angles: NDArray[np.float64]
+    fsr: NDArray[np.float64]
+    gyro: NDArray[np.float64]
+    torso_angles: NDArray[np.float64]
+    time: float = 0.0
+
+    def __post_init__(self) -> None:
+        shapes = {"joint_angles": len(LEG_JOINTS), "fsr": len(FSR_NAMES), "gyro": len(GYRO_NAMES),
+                  "torso_angles": len(TORSO_ANGLE_NAMES)}
+        n = None
+        for name, width in shapes.items():
+            value = np.asarray(getattr(self, name), dtype=float)
+            if value.ndim == 1:
+                value = value[None, :]
+            if value.ndim != 2 or value.shape[1] != width:
+                raise ValueError(f"sensors.{name} must have shape (P, {width}), got {np.shape(getattr(self, name))}")
+            if n is not None and value.shape[0] != n:
+                raise ValueError(f"sensors.{name} has {value.shape[0]} rows, the others {n}")
+            n = value.shape[0]
+            object.__setattr__(self, name, value)
+
+    @property
+    def n_population(self) -> int:
+        return int(self.joint_angles.shape[0])
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What the simulator and the robot step: ``reset()``, then ``step(sensors)`` once per period."""
+
+    control_period: float
+    n_population: int
+
+    def reset(self) -> None:
+        """Back to the start (tick 0)."""
+
+    def step(self, sensors: Sensors | None) -> NDArray[np.float64]:
+        """Leg targets ``(P, 12)`` for this tick, from this tick's sensors (open-loop ones accept ``None``)."""
+
+
+class PhaseTracker:
+    """Gait phase of ``n`` left hip-pitch signals, fed one sample at a time.
+
+    The online form of :func:`nao_cpg_env.targets.estimate_phase` (same running mean over
+    the last nominal period, same crossing rule, same floating-point operations in the
+    same order), so its phases are bit-identical to the batch's. Memory is one window.
+    """
+
+    def __init__(self, n: int, dt: float, crossing_phase: float = 0.0, nominal_period: float = GAIT_PERIOD,
+                 initial_phase: float = 0.0):
+        if int(n) != n or n < 1:
+            raise ValueError(f"n must be a positive integer, got {n!r}")
+        if not dt > 0 or not nominal_period > 0:
+            raise ValueError(f"dt and nominal_period must be > 0, got {dt}, {nominal_period}")
+        self.n, self.dt = int(n), float(dt)
+        self.crossing_phase, self.nominal_period = float(crossing_phase), float(nominal_period)
+        self.initial_phase = float(initial_phase % 1.0)
+        self.window = max(int(round(self.nominal_period / self.dt)), 2)
+        self.reset()
+
+    def reset(self) -> None:
+        self._t = 0
+        self._csum: deque = deque([np.zeros(self.n)], maxlen=self.window + 1)
+        self._prev = np.zeros(self.n)
+        self._phase = np.full(self.n, self.initial_phase)
+        self._period = np.full(self.n, self.nominal_period)
+        self._last = np.full(self.n, np.nan)
+
+    def update(self, sample: ArrayLike) -> NDArray[np.float64]:
+        """Feed the next sample ``(n,)``; returns the phase ``(n,)`` in [0, 1) at it."""
+        x = np.asarray(sample, dtype=float).reshape(self.n)
+        t = self._t
+        self._csum.append(self._csum[-1] + x)
+        lo = max(t + 1 - self.window, 0)
+        value = x - (self._csum[-1] - self._csum[0]) / (t + 1 - lo)  # the deque starts at csum[lo]
+        if t > 0:
+            self._phase = (self._phase + self.dt / self._period) % 1.0
+            if t + 1 >= self.window:
+                prev, cur = self._prev, value
+                rising = (prev < 0) & (cur >= 0)
+                if rising.any():
+                    with np.errstate(divide="ignore", invalid="ignore"):
+                        frac = np.where(cur != prev, cur / (cur - prev), 0.0)
+                    t_cross = t * self.dt - self.dt * frac
+                    first = np.isnan(self._last)
+                    with np.errstate(invalid="ignore"):
+                        accept = rising & (first | (t_cross - self._last > 0.5 * self._period))
+                    update_period = accept & ~first
+                    lo_p, hi_p = 0.5 * self.nominal_period, 2 * self.nominal_period
+                    self._period = np.where(update_period, np.minimum(np.maximum(t_cross - self._last, lo_p), hi_p),
+                                            self._period)
+                    self._last = np.where(accept, t_cross, self._last)
+                    self._phase = np.where(accept, (self.crossing_phase + (t * self.dt - t_cross) / self._period) % 1.0,
+                                           self._phase)
+        self._prev = value
+        self._t = t + 1
+        return self._phase.copy()
+
+
+class OpenLoopCPG:
+    """The paper's open-loop CPG with the project's target rule, stepped online (see the module docstring).
+
+    ``genomes``: ``(n_genes,)`` or ``(P, n_genes)`` of ``gait``'s network, inside its
+    bounds. A row whose CPG diverges gives NaN targets from then on (the caller decides:
+    the simulator counts a failed rollout, the robot stops).
+    """
+
+    def __init__(self, genomes: ArrayLike, gait: str = "straight", *, control_period: float = CONTROL_PERIOD_V5,
+                 cpg_dt: float = CPG_DT, cpg_warmup: float = CPG_WARMUP):
+        for name, value in (("control_period", control_period), ("cpg_dt", cpg_dt)):
+            if not (np.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number of seconds, got {value!r}")
+        if not (np.isfinite(cpg_warmup) and cpg_warmup >= 0):
+            raise ValueError(f"cpg_warmup must be a finite number >= 0, got {cpg_warmup!r}")
+        self.gait = gait
+        self.net = paper_network(gait)
+        self.rule = rule_for_gait(gait)
+        self.genomes = self.net.validate(genomes, check_bounds=True)
+        self.params = self.net.decode(self.genomes)
+        self.n_population = int(self.genomes.shape[0])
+        self.control_period, self.cpg_dt, self.cpg_warmup = float(control_period), float(cpg_dt), float(cpg_warmup)
+        self.warmup_steps = int(round(self.cpg_warmup / self.cpg_dt))
+        if abs(self.warmup_steps * self.cpg_dt - self.cpg_warmup) > 1e-9:
+            raise ValueError(f"cpg_warmup {cpg_warmup!r} s is not a whole number of CPG steps of {cpg_dt!r} s")
+        ratio = self.control_period / self.cpg_dt
+        #: CPG steps per control tick when the period is a whole multiple of ``cpg_dt`` (no interpolation), else None.
+        self.steps_per_tick: int | None = int(round(ratio)) if abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1 else None
+        self.reset()
+
+    def reset(self) -> None:
+        self._state = self.net.initial_state(self.n_population)
+        self._phase = PhaseTracker(self.n_population, self.cpg_dt, self.rule.hip_crossing_phase)
+        self._samples: dict[int, NDArray[np.float64]] = {}  # CPG sample index k (time k * cpg_dt) -> targets (P, 12)
+        self._k = 0
+        self._diverged = np.zeros(self.n_population, dtype=bool)
+        self.tick = 0
+
+    @property
+    def diverged(self) -> NDArray[np.bool_]:
+        """Rows whose CPG has diverged (their targets are NaN)."""
+        return self._diverged.copy()
+
+    def _advance_to(self, k: int) -> None:
+        """Integrate the CPG until sample ``k`` exists; keeps only the last two samples' targets."""
+        while self._k < k:
+            state, y, div = self.net.step(self._state, self.params, self.cpg_dt, return_status=True)
+            self._diverged |= div
+            y = np.where(self._diverged[:, None], np.nan, y)
+            hip = np.where(self._diverged, 0.0, y[:, _LEFT_HIP])
+            phase = self._phase.update(hip)
+            targets = np.full((self.n_population, len(LEG_JOINTS)), np.nan)
+            rows = np.flatnonzero(~self._diverged)
+            if rows.size:
+                targets[rows] = self.rule(y[rows, None, :], phase[rows, None])[:, 0, :]
+            # a diverged row cannot be stepped on: restart its state (its targets stay NaN)
+            if div.any():
+                fresh = self.net.initial_state(self.n_population)
+                state = type(state)(np.where(self._diverged[:, None], fresh.x, state.x),
+                                    np.where(self._diverged[:, None], fresh.v, state.v))
+            self._state = state
+            self._k += 1
+            self._samples[self._k] = targets
+            self._samples.pop(self._k - 2, None)
+
+    def cpg_time(self, tick: int) -> float:
+        """CPG time (s) the control tick ``tick`` follows."""
+        return self.cpg_warmup + tick * self.control_period
+
+    def step(self, sensors: Sensors | None = None) -> NDArray[np.float64]:
+        """Leg targets ``(P, 12)`` of the next tick (sensors are not used: open loop)."""
+        n = self.tick
+        if self.steps_per_tick is not None:
+            k = self.warmup_steps + n * self.steps_per_tick
+            self._advance_to(k)
+            out = self._samples[k].copy()
+        else:
+            pos = (self.warmup_steps * self.cpg_dt + n * self.control_period) / self.cpg_dt
+            k0 = int(np.floor(pos + 1e-9))
+            w = max(pos - k0, 0.0)
+            self._advance_to(k0 + 1)
+            a = self._samples[k0] if k0 in self._samples else self._samples[k0 + 1]
+            out = (1.0 - w) * a + w * self._samples[k0 + 1]
+        self.tick = n + 1
+        return out
+
+
+class StartBlend:
+    """Half-cosine blend from ``start_pose`` into ``controller``'s targets over ``transition_time`` s
+    (the simulator's start: ``(1 - a) start + a target``, ``a`` from 0 at tick 0 to 1).
+
+    ``start_pose``: ``(12,)`` or ``(P, 12)``; :meth:`reset` may give a new one (the robot's
+    measured pose).
+    """
+
+    def __init__(self, controller: Controller, start_pose: ArrayLike, transition_time: float = TRANSITION_TIME):
+        if not (np.isfinite(transition_time) and transition_time >= 0):
+            raise ValueError(f"transition_time must be a finite number >= 0, got {transition_time!r}")
+        self.controller = controller
+        self.control_period = controller.control_period
+        self.n_population = controller.n_population
+        self.transition_time = float(transition_time)
+        self.start_pose = self._pose(start_pose)
+        self.tick = 0
+
+    def _pose(self, pose: ArrayLike) -> NDArray[np.float64]:
+        p = np.asarray(pose, dtype=float)
+        p = np.broadcast_to(p, (self.n_population, len(LEG_JOINTS))) if p.shape[-1:] == (len(LEG_JOINTS),) else None
+        if p is None or not np.all(np.isfinite(p)):
+            raise ValueError(f"start_pose must be finite leg angles of shape (12,) or ({self.n_population}, 12), got {np.shape(pose)}")
+        return p.copy()
+
+    def reset(self, start_pose: ArrayLike | None = None) -> None:
+        if start_pose is not None:
+            self.start_pose = self._pose(start_pose)
+        self.controller.reset()
+        self.tick = 0
+
+    def blend_weight(self, tick: int) -> float:
+        """``a`` at ``tick``."""
+        if self.transition_time == 0:
+            return 1.0
+        return float(half_cosine_ramp(tick * self.control_period / self.transition_time))
+
+    def step(self, sensors: Sensors | None = None) -> NDArray[np.float64]:
+        target = self.controller.step(sensors)
+        a = self.blend_weight(self.tick)
+        self.tick += 1
+        return target if a == 1.0 else (1.0 - a) * self.start_pose + a * target

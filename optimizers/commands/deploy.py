@@ -1,0 +1,113 @@
+"""Run a CPG genome on a NAO through NAOqi, after the sim-first check.
+
+The command stream (the CPG online at the control period, the target rule, joint-range
+clipping and velocity limits) is simulated in MuJoCo first and refused if the robot falls
+or a motor sits at its torque limit too long. ``--dry-run`` stops there: it prints the
+verdict and writes the stream. Otherwise the robot goes to StandInit (stiffness ramp),
+blends into the CPG and walks; a fall, Ctrl-C, a lost connection or a missed deadline
+stops the CPG, sends it to Crouch and lowers its stiffness. Needs the ``qi`` package for a
+real robot (pip install "nao-cpg[nao]"). Step by step: docs/deploy.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from optimizers.commands import UserError
+
+NAME = "deploy"
+ORDER = 80
+HELP = "run a genome on a real NAO through NAOqi (sim-first check; --dry-run: check and write the commands only)"
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--genome", required=True, help="genome JSON (e.g. assets/genomes/straight.json)")
+    parser.add_argument("--feedback", default=None, help="feedback-controller file (not available yet)")
+    parser.add_argument("--gait", choices=("straight", "circular"), default=None,
+                        help="gait of the genome (default: the genome file's 'topology')")
+    parser.add_argument("--ip", default=None, help="the robot's address (not needed with --dry-run)")
+    parser.add_argument("--port", type=int, default=9559, help="NAOqi port (default 9559)")
+    parser.add_argument("--dry-run", action="store_true", help="sim-first check and command stream only, no robot")
+    parser.add_argument("--robot", choices=("v5", "v6"), default="v5",
+                        help="control period: 10 ms (v5) or 12 ms (v6); --control-period overrides")
+    parser.add_argument("--control-period", type=float, default=None, help="control period, s")
+    parser.add_argument("--cycles", type=int, default=None, help="gait cycles to walk (default 4)")
+    parser.add_argument("--sender", choices=("almotion", "dcm"), default="almotion",
+                        help="ALMotion.setAngles (default) or timed DCM commands")
+    parser.add_argument("--margin", type=float, default=None, help="margin kept from each joint-range end, rad (default 0.05)")
+    parser.add_argument("--velocity-fraction", type=float, default=None,
+                        help="fraction of the joint velocity limits commands may use (default 0.5)")
+    parser.add_argument("--max-torso-angle", type=float, default=None, help="torso AngleX/AngleY that stops the run, rad (default 0.5)")
+    parser.add_argument("--max-saturated-fraction", type=float, default=None,
+                        help="sim first: largest fraction of the walk with a motor at its torque limit (default 0.2)")
+    parser.add_argument("--max-saturated-run", type=float, default=None,
+                        help="sim first: longest time one motor may stay at its torque limit, s (default 0.5)")
+    parser.add_argument("--out", default="results/deploy", help="folder for the command stream, verdict and log")
+
+
+def _config(args: argparse.Namespace, gait: str):
+    from nao_cpg_env.controllers import CONTROL_PERIOD_V5, CONTROL_PERIOD_V6
+    from nao_cpg_env.naoqi.deploy import DeployConfig
+
+    period = args.control_period or (CONTROL_PERIOD_V6 if args.robot == "v6" else CONTROL_PERIOD_V5)
+    given = {"n_cycles": args.cycles, "range_margin": args.margin, "velocity_fraction": args.velocity_fraction,
+             "max_torso_angle": args.max_torso_angle, "max_saturated_fraction": args.max_saturated_fraction,
+             "max_saturated_run": args.max_saturated_run}
+    return DeployConfig(gait=gait, control_period=period, sender=args.sender,
+                        **{k: v for k, v in given.items() if v is not None})
+
+
+def genome_gait(path: str, gait: str | None) -> str:
+    """The gait of a genome file: ``gait`` if given, else its ``topology`` entry."""
+    import json
+    from pathlib import Path
+
+    if gait is not None:
+        return gait
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"no genome file at {p}")
+    try:
+        topology = json.loads(p.read_text()).get("topology")
+    except (json.JSONDecodeError, AttributeError):
+        raise UserError(f"{p}: not a genome JSON file") from None
+    if topology not in ("straight", "circular"):
+        raise UserError(f"{p}: its 'topology' is {topology!r}; give --gait straight or circular")
+    return topology
+
+
+def run(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    if args.feedback is not None:
+        raise UserError("--feedback: feedback controllers are not built yet; deploy the open-loop genome "
+                        "without --feedback")
+    if not args.dry_run and not args.ip:
+        raise UserError("give the robot's address with --ip, or --dry-run to check without a robot")
+    gait = genome_gait(args.genome, args.gait)
+    from nao_cpg_env.envs.residual import read_genome
+    from nao_cpg_env.naoqi.deploy import command_stream, deploy, sim_first
+
+    genome = read_genome(args.genome, gait)
+    config = _config(args, gait)
+    out = Path(args.out)
+    stem = Path(args.genome).stem
+    stream = command_stream(genome, config)
+    stream_path = stream.write_csv(out / f"{stem}_commands.csv")
+    verdict = sim_first(stream, config)
+    (out / f"{stem}_sim_first.json").write_text(json.dumps(verdict.as_dict(), indent=2) + "\n")
+    print(verdict.summary())
+    print(f"command stream: {stream_path} ({stream.commands.shape[0]} commands every "
+          f"{1000 * config.control_period:g} ms; {stream.clipped} clipped to the joint ranges, "
+          f"{stream.rate_limited} rate-limited)")
+    if args.dry_run or not verdict.accepted:
+        return 0 if verdict.accepted else 1
+    from nao_cpg_env.naoqi.session import connect
+
+    session = connect(args.ip, args.port)
+    report = deploy(session, genome, config, log_path=out / f"{stem}_log.csv",
+                    reconnect=lambda: connect(args.ip, args.port), verdict=verdict)
+    print(f"stopped: {report.stop_reason} ({report.detail}) after {report.ticks_sent} commands; "
+          f"then {', '.join(report.stop_actions)}; log: {report.log}")
+    return 0 if report.stop_reason == "completed" else 1

@@ -235,6 +235,8 @@ class DeployReport:
     rate_limited: int
     max_lateness: float
     verdict: dict[str, Any]
+    #: The measured joint angles the blend started from (LEG_JOINTS order; empty if never read).
+    start_pose: list[float] = field(default_factory=list)
     log: str = ""
 
     def as_dict(self) -> dict[str, Any]:
@@ -276,7 +278,7 @@ def deploy(session: Session, genome: ArrayLike, config: DeployConfig = DeployCon
     rows: list[list[float]] = []
     filt = config.command_filter()
     period = config.control_period
-    tick, t0, max_late, last_command = 0, clock.now(), 0.0, None
+    tick, t0, max_late, last_command, start_pose = 0, clock.now(), 0.0, None, []
     reason, detail = "completed", f"{config.n_cycles} gait cycles"
     try:
         try:
@@ -284,6 +286,7 @@ def deploy(session: Session, genome: ArrayLike, config: DeployConfig = DeployCon
             posture.goToPosture(keys.STAND_POSTURE, POSTURE_SPEED)
             clock.sleep_until(clock.now() + config.settle_time)
             start = read_sensors(memory)
+            start_pose = start.joint_angles[0].tolist()
             controller = config.controller(genome, start.joint_angles[0])
             filt.reset(start.joint_angles[0])
             last_command = start.joint_angles[0].copy()
@@ -318,7 +321,7 @@ def deploy(session: Session, genome: ArrayLike, config: DeployConfig = DeployCon
         reason, detail = stop.reason, stop.detail
     actions = _stop_robot(session, sender, last_command, reconnect, reason)
     report = DeployReport(reason, detail, len(rows), clock.now() - t0, actions, filt.counts.clipped,
-                          filt.counts.rate_limited, max_late, verdict.as_dict())
+                          filt.counts.rate_limited, max_late, verdict.as_dict(), start_pose)
     if log_path is not None:
         report.log = str(write_log(log_path, rows, report))
     return report

@@ -76,6 +76,16 @@ def genome_gait(path: str, gait: str | None) -> str:
     return topology
 
 
+def _connect(ip: str, port: int):
+    """A NAOqi session; an unreachable robot or a missing ``qi`` is a one-line error."""
+    from nao_cpg_env.naoqi.session import connect
+
+    try:
+        return connect(ip, port)
+    except (RuntimeError, ConnectionError) as exc:
+        raise UserError(str(exc)) from None
+
+
 def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
@@ -103,11 +113,9 @@ def run(args: argparse.Namespace) -> int:
           f"{stream.rate_limited} rate-limited)")
     if args.dry_run or not verdict.accepted:
         return 0 if verdict.accepted else 1
-    from nao_cpg_env.naoqi.session import connect
-
-    session = connect(args.ip, args.port)
+    session = _connect(args.ip, args.port)
     report = deploy(session, genome, config, log_path=out / f"{stem}_log.csv",
-                    reconnect=lambda: connect(args.ip, args.port), verdict=verdict)
+                    reconnect=lambda: _connect(args.ip, args.port), verdict=verdict)
     print(f"stopped: {report.stop_reason} ({report.detail}) after {report.ticks_sent} commands; "
           f"then {', '.join(report.stop_actions)}; log: {report.log}")
     return 0 if report.stop_reason == "completed" else 1

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 
+from optimizers.commands import UserError
+
 NAME = "record"
 ORDER = 81
 HELP = "record a reference gait (joint sensors, FSRs) from a real NAO into a CSV"
@@ -24,12 +26,21 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--robot", choices=("v5", "v6"), default="v5", help="sample period 10 ms (v5) or 12 ms (v6)")
 
 
+def _connect(ip: str, port: int):
+    """A NAOqi session; an unreachable robot or a missing ``qi`` is a one-line error."""
+    from nao_cpg_env.naoqi.session import connect
+
+    try:
+        return connect(ip, port)
+    except (RuntimeError, ConnectionError) as exc:
+        raise UserError(str(exc)) from None
+
+
 def run(args: argparse.Namespace) -> int:
     from nao_cpg_env.controllers import CONTROL_PERIOD_V5, CONTROL_PERIOD_V6
     from nao_cpg_env.naoqi.record import record
-    from nao_cpg_env.naoqi.session import connect
 
-    session = connect(args.ip, args.port)
+    session = _connect(args.ip, args.port)
     rec = record(session, args.seconds, args.out, args.walk,
                  CONTROL_PERIOD_V6 if args.robot == "v6" else CONTROL_PERIOD_V5)
     print(f"recorded {rec.samples} samples over {rec.duration:.1f} s into {rec.path} "

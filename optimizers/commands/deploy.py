@@ -28,6 +28,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ip", default=None, help="the robot's address (not needed with --dry-run)")
     parser.add_argument("--port", type=int, default=9559, help="NAOqi port (default 9559)")
     parser.add_argument("--dry-run", action="store_true", help="sim-first check and command stream only, no robot")
+    parser.add_argument("--fake", action="store_true",
+                        help="rehearse the whole run on the fake NAOqi session (the MuJoCo model behind NAOqi's names)")
     parser.add_argument("--robot", choices=("v5", "v6"), default="v5",
                         help="control period: 10 ms (v5) or 12 ms (v6); --control-period overrides")
     parser.add_argument("--control-period", type=float, default=None, help="control period, s")
@@ -93,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     if args.feedback is not None:
         raise UserError("--feedback: feedback controllers are not built yet; deploy the open-loop genome "
                         "without --feedback")
-    if not args.dry_run and not args.ip:
+    if not args.dry_run and not args.fake and not args.ip:
         raise UserError("give the robot's address with --ip, or --dry-run to check without a robot")
     gait = genome_gait(args.genome, args.gait)
     from nao_cpg_env.envs.residual import read_genome
@@ -113,9 +115,15 @@ def run(args: argparse.Namespace) -> int:
           f"{stream.rate_limited} rate-limited)")
     if args.dry_run or not verdict.accepted:
         return 0 if verdict.accepted else 1
-    session = _connect(args.ip, args.port)
-    report = deploy(session, genome, config, log_path=out / f"{stem}_log.csv",
-                    reconnect=lambda: _connect(args.ip, args.port), verdict=verdict)
+    if args.fake:
+        from nao_cpg_env.naoqi.fake import FakeSession
+
+        session = FakeSession()
+        reconnect = session.reconnect
+    else:
+        session = _connect(args.ip, args.port)
+        reconnect = lambda: _connect(args.ip, args.port)  # noqa: E731
+    report = deploy(session, genome, config, log_path=out / f"{stem}_log.csv", reconnect=reconnect, verdict=verdict)
     print(f"stopped: {report.stop_reason} ({report.detail}) after {report.ticks_sent} commands; "
           f"then {', '.join(report.stop_actions)}; log: {report.log}")
     return 0 if report.stop_reason == "completed" else 1

@@ -21,6 +21,7 @@ The same object drives the simulator, the dry-run command stream and the robot.
 
 from __future__ import annotations
 
+import copy
 from collections import deque
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
@@ -184,14 +185,20 @@ class OpenLoopCPG:
         ratio = self.control_period / self.cpg_dt
         #: CPG steps per control tick when the period is a whole multiple of ``cpg_dt`` (no interpolation), else None.
         self.steps_per_tick: int | None = int(round(ratio)) if abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1 else None
+        self._warm = None
         self.reset()
 
     def reset(self) -> None:
-        self._state = self.net.initial_state(self.n_population)
-        self._phase = PhaseTracker(self.n_population, self.cpg_dt, self.rule.hip_crossing_phase)
-        self._samples: dict[int, NDArray[np.float64]] = {}  # CPG sample index k (time k * cpg_dt) -> targets (P, 12)
-        self._k = 0
-        self._diverged = np.zeros(self.n_population, dtype=bool)
+        """Back to tick 0: the CPG warmed up to ``cpg_warmup`` (integrated once, then restored from a copy)."""
+        if getattr(self, "_warm", None) is None:
+            self._state = self.net.initial_state(self.n_population)
+            self._phase = PhaseTracker(self.n_population, self.cpg_dt, self.rule.hip_crossing_phase)
+            self._samples: dict[int, NDArray[np.float64]] = {}  # CPG sample k (time k * cpg_dt) -> targets (P, 12)
+            self._k = 0
+            self._diverged = np.zeros(self.n_population, dtype=bool)
+            self._advance_to(self.warmup_steps)
+            self._warm = copy.deepcopy((self._state, self._phase, self._samples, self._k, self._diverged))
+        self._state, self._phase, self._samples, self._k, self._diverged = copy.deepcopy(self._warm)
         self.tick = 0
 
     @property

@@ -276,6 +276,7 @@ def deploy(session: Session, genome: ArrayLike, config: DeployConfig = DeployCon
     subscriber = memory.subscriber(keys.FALL_EVENT)
     subscriber.signal.connect(fall)
     rows: list[list[float]] = []
+    controller = config.controller(genome, robot.stand_pose_vector())  # warmed up before the robot moves
     filt = config.command_filter()
     period = config.control_period
     tick, t0, max_late, last_command, start_pose = 0, clock.now(), 0.0, None, []
@@ -287,7 +288,7 @@ def deploy(session: Session, genome: ArrayLike, config: DeployConfig = DeployCon
             clock.sleep_until(clock.now() + config.settle_time)
             start = read_sensors(memory)
             start_pose = start.joint_angles[0].tolist()
-            controller = config.controller(genome, start.joint_angles[0])
+            controller.reset(start.joint_angles[0])
             filt.reset(start.joint_angles[0])
             last_command = start.joint_angles[0].copy()
             sender.start()

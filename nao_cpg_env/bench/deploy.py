@@ -1,0 +1,71 @@
+"""Time the NAO deployment's control loop against its control period, and the sim-first check.
+
+Measured per gait (the shipped genome, defaults of ``nao-cpg deploy``):
+
+- ``reset_s``: the controller's start (the CPG's 10 s warm-up in the online form);
+- per control tick, the computer's share of the loop: ``OpenLoopCPG`` + ``StartBlend`` step
+  and the ``CommandFilter`` (median, 99th percentile, max, in ms, and the median as a
+  fraction of the control period); the network round trips to NAOqi come on top;
+- ``sim_first_s``: the whole sim-first check (stream + MuJoCo), wall time.
+
+Prints a table and writes ``results/bench_deploy.json``. Timings on a loaded machine are
+noisy: the control period is the baseline, quote ratios.
+
+    python scripts/bench/bench_deploy.py [--robot v5|v6]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def measure(gait: str, control_period: float) -> dict:
+    from nao_cpg_env import robot
+    from nao_cpg_env.envs.residual import default_genome
+    from nao_cpg_env.naoqi.deploy import DeployConfig, command_stream, sim_first
+
+    config = DeployConfig(gait=gait, control_period=control_period)
+    genome = default_genome(gait)
+    pose = robot.stand_pose_vector()
+    t = time.perf_counter()
+    controller = config.controller(genome, pose)
+    reset_s = time.perf_counter() - t
+    filt = config.command_filter()
+    filt.reset(pose)
+    ticks = np.empty(config.n_ticks)
+    for n in range(config.n_ticks):
+        t = time.perf_counter()
+        filt(controller.step(None)[0])
+        ticks[n] = time.perf_counter() - t
+    t = time.perf_counter()
+    verdict = sim_first(command_stream(genome, config), config)
+    sim_s = time.perf_counter() - t
+    ms = 1000 * ticks
+    return {"gait": gait, "control_period_ms": 1000 * control_period, "ticks": int(config.n_ticks),
+            "reset_s": reset_s, "tick_median_ms": float(np.median(ms)), "tick_p99_ms": float(np.percentile(ms, 99)),
+            "tick_max_ms": float(ms.max()), "tick_median_over_period": float(np.median(ticks) / control_period),
+            "sim_first_s": sim_s, "sim_first_accepted": bool(verdict.accepted)}
+
+
+def main(argv: list[str] | None = None) -> None:
+    from nao_cpg_env.controllers import CONTROL_PERIOD_V5, CONTROL_PERIOD_V6
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robot", choices=("v5", "v6"), default="v5")
+    ap.add_argument("--out", default="results/bench_deploy.json")
+    args = ap.parse_args(argv)
+    period = CONTROL_PERIOD_V6 if args.robot == "v6" else CONTROL_PERIOD_V5
+    rows = [measure(g, period) for g in ("straight", "circular")]
+    print(f"{'gait':9s} {'reset s':>8s} {'tick ms (median / p99 / max)':>30s} {'median/period':>14s} {'sim first s':>12s}")
+    for r in rows:
+        print(f"{r['gait']:9s} {r['reset_s']:8.2f} {r['tick_median_ms']:10.3f} / {r['tick_p99_ms']:6.3f} / "
+              f"{r['tick_max_ms']:7.3f} {r['tick_median_over_period']:14.3f} {r['sim_first_s']:12.2f}")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"robot": args.robot, "rows": rows}, indent=2) + "\n")
+    print(f"wrote {out}")

@@ -185,7 +185,7 @@ def test_fake_run_sends_the_command_stream_and_ends_crouched(tmp_path, one_cycle
     fake = FakeSession()
     report = deploy(fake, genome(), ONE_CYCLE, log_path=tmp_path / "log.csv", verdict=one_cycle_verdict)
     assert report.stop_reason == "completed" and report.ticks_sent == ONE_CYCLE.n_ticks
-    sent = np.array([c.args[1] for c in fake.calls_to("setAngles")])[:-1]  # the last is the stop's hold
+    sent = np.array([c.args[1] for c in fake.calls_to("setAngles")])[1:-1]  # first and last: the holds before and after
     expected = command_stream(genome(), ONE_CYCLE, start_pose=report.start_pose).commands
     np.testing.assert_array_equal(sent, robot.leg_targets_to_ctrl(expected))
     log = load_reference(tmp_path / "log.csv")  # its joint columns are the ALMemory sensor keys
@@ -243,7 +243,7 @@ def test_dcm_sender_walks_the_fake_with_timed_commands(one_cycle_verdict):
     report = deploy(fake, genome(), config, verdict=one_cycle_verdict)
     assert report.stop_reason == "completed"
     timed = fake.calls_to("setAlias")
-    assert len(timed) == config.n_ticks + 1 and timed[-1].args[0][1] == "ClearAll"
+    assert len(timed) == config.n_ticks + 2 and timed[-1].args[0][1] == "ClearAll"  # + the holds before and after
     assert all(c.args[0][4][0] > round(1000 * c.time) for c in timed[:-1])  # scheduled ahead of the DCM clock
     assert not fake.fallen
 
@@ -293,3 +293,22 @@ def test_cli_bad_input_is_one_line(tmp_path, capsys):
     assert main(["deploy", "--dry-run", "--genome", g, "--feedback", "x.json"]) == 2
     assert "feedback" in capsys.readouterr().err
     assert main(["deploy", "--dry-run", "--genome", str(tmp_path / "none.json")]) == 2
+
+
+def test_deploy_over_a_real_qi_connection_to_the_served_fake(one_cycle_verdict):
+    """LibQi's transport end to end (marshalling, the fall-event signal, futures); skipped without ``qi``."""
+    pytest.importorskip("qi")
+    from nao_cpg_env.naoqi.serve import serve
+    from nao_cpg_env.naoqi.session import connect
+
+    server, fake, url = serve()
+    try:
+        host, port = url[len("tcp://"):].rsplit(":", 1)
+        session = connect(host, int(port))
+        config = DeployConfig(n_cycles=1, max_late_periods=1e9)  # real time on a shared machine: no deadline stop
+        report = deploy(session, genome(), config, verdict=one_cycle_verdict)
+        assert report.stop_reason == "completed" and report.ticks_sent == config.n_ticks
+        _assert_crouched_and_limp(fake)
+    finally:
+        fake.stop()
+        server.close()

@@ -292,6 +292,9 @@ def deploy(session: Session, genome: ArrayLike, config: DeployConfig = DeployCon
             filt.reset(start.joint_angles[0])
             last_command = start.joint_angles[0].copy()
             sender.start()
+            sender.send(filt(start.joint_angles[0]))  # hold where it stands: the first call's set-up costs before the clock starts
+            filt.reset(start.joint_angles[0])
+            read_sensors(memory)
             t0 = clock.now()
             for tick in range(config.n_ticks):
                 deadline = t0 + tick * period

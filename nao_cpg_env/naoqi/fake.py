@@ -21,11 +21,17 @@ What the fake does with the calls (its own modelling, not NAOqi's exact behaviou
 Faults (:class:`Faults`): a push that topples the robot, a dropped connection (every call
 raises ``RuntimeError`` until :meth:`FakeSession.reconnect`), late replies (calls take
 ``late_by`` s), a Ctrl-C (``KeyboardInterrupt`` from the clock at a given time).
+
+``realtime=True`` runs the physics on a thread in step with the wall clock instead (for
+serving the fake over a real ``qi`` connection, :mod:`nao_cpg_env.naoqi.serve`): callers
+then keep their own clock, and blocking calls wait for the simulated time to pass.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import threading
+import time as _time
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import mujoco
@@ -133,8 +139,12 @@ class _Proxy:
 class FakeSession:
     """A simulated NAO behind NAOqi's service names (see the module docstring)."""
 
-    def __init__(self, faults: Faults | None = None, *, fall_tilt: float = MAX_TORSO_TILT):
+    def __init__(self, faults: Faults | None = None, *, fall_tilt: float = MAX_TORSO_TILT, realtime: bool = False):
         self.faults = faults or Faults()
+        self.realtime = bool(realtime)
+        self._lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+        self._running = False
         self.fall_tilt = float(fall_tilt)
         self.model = robot.load_model()
         self.data = mujoco.MjData(self.model)
@@ -143,7 +153,7 @@ class FakeSession:
         self.time = 0.0
         self.connected = True
         self.calls: list[Call] = []
-        self.clock = FakeClock(self)
+        self.clock = None if self.realtime else FakeClock(self)
         self._torso = self.model.body(robot.TORSO_BODY).id
         self._adr = {j: int(self.model.joint(j).qposadr[0]) for j in LEG_JOINTS}
         self._force_range = self.model.actuator_forcerange.copy()
@@ -184,11 +194,42 @@ class FakeSession:
 
     # ---------------------------------------------------------------- physics
     def run_until(self, t: float) -> None:
-        """Step the physics until simulated time ``t``."""
+        """Step the physics until simulated time ``t`` (real time: wait until the physics thread is there)."""
+        if self.realtime:
+            while self.time + 0.5 * self.dt <= t and self._running:
+                _time.sleep(0.001)
+            return
         while self.time + 0.5 * self.dt <= t:
             self._physics_step()
 
+    def start(self) -> None:
+        """Real time: start the physics thread (simulated time follows the wall clock from now)."""
+        if not self.realtime or self._thread is not None:
+            return
+        self._running = True
+        start = _time.monotonic() - self.time
+
+        def loop() -> None:
+            while self._running:
+                target = _time.monotonic() - start
+                while self._running and self.time + 0.5 * self.dt <= target:
+                    self._physics_step()
+                _time.sleep(0.001)
+
+        self._thread = threading.Thread(target=loop, name="fake-naoqi-physics", daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._running = False
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
     def _physics_step(self) -> None:
+        with self._lock:
+            self._physics_step_locked()
+
+    def _physics_step_locked(self) -> None:
         d = self.data
         d.ctrl[:] = np.clip(self._task(self.time), self.model.actuator_ctrlrange[:, 0], self.model.actuator_ctrlrange[:, 1])
         f = self.faults
@@ -250,7 +291,11 @@ class FakeSession:
         self._task = task
 
     def sensor_values(self) -> dict[str, float]:
-        d, m = self.data, self.model
+        with self._lock:
+            return self._sensor_values()
+
+    def _sensor_values(self) -> dict[str, float]:
+        d = self.data
         values = {keys.joint_sensor_key(j): float(d.qpos[self._adr[j]]) for j in LEG_JOINTS}
         ctrl = {a: float(d.ctrl[i]) for i, a in enumerate(robot.ACTUATOR_NAMES)}
         ctrl[robot.HIP_YAW_PITCH_SLAVE] = ctrl[robot.HIP_YAW_PITCH_MASTER]
@@ -264,7 +309,6 @@ class FakeSession:
         values[keys.inertial_key("AngleX")] = float(np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)))
         values[keys.inertial_key("AngleY")] = float(np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0)))
         values[keys.FALL_EVENT] = float(self.fallen)
-        del m
         return values
 
 
@@ -286,7 +330,11 @@ class _Motion:
         s = self.s
         idx = s._motor_indices(names)
         start, t0, goal, duration = s.stiffness[idx].copy(), s.time, float(np.asarray(stiffness).reshape(-1)[0]), float(duration)
-        while s.time < t0 + duration - 1e-12:
+        while s.realtime and s.time < t0 + duration - 1e-12 and s._running:
+            a = min((s.time - t0) / duration, 1.0)
+            s.set_stiffness([robot.ACTUATOR_NAMES[i] for i in idx], start + (goal - start) * a)
+            _time.sleep(0.005)
+        while not s.realtime and s.time < t0 + duration - 1e-12:
             a = min((s.time + s.dt - t0) / duration, 1.0)
             s.set_stiffness([robot.ACTUATOR_NAMES[i] for i in idx], start + (goal - start) * a)
             s._physics_step()

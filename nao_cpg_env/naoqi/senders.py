@@ -45,7 +45,15 @@ def _motor_values(command: ArrayLike) -> list[float]:
     return [float(c[i]) for i in _COLUMNS]
 
 
+def _is_qi(session: Any) -> bool:
+    """Whether ``session`` is a LibQi session (whose calls take ``_async=True`` and return futures)."""
+    return type(session).__module__.split(".")[0] == "qi"
+
+
 class ALMotionSender:
+    """``setAngles`` once per tick; over ``qi`` without waiting for the reply (a future), whose
+    error, if any, is raised at the next tick (a lost connection shows one tick later)."""
+
     name = "almotion"
 
     def __init__(self, session: Any, speed_fraction: float = SPEED_FRACTION):
@@ -53,14 +61,27 @@ class ALMotionSender:
             raise ValueError(f"speed_fraction must be in (0, 1], got {speed_fraction!r}")
         self.motion = session.service("ALMotion")
         self.speed_fraction = float(speed_fraction)
+        self.asynchronous = _is_qi(session)
+        self._pending: Any = None
 
     def start(self) -> None:
-        pass
+        self._pending = None
+
+    def _check_pending(self) -> None:
+        pending, self._pending = self._pending, None
+        if pending is not None and pending.isFinished() and pending.hasError():
+            raise RuntimeError(f"ALMotion.setAngles failed: {pending.error()}")
 
     def send(self, command: ArrayLike) -> None:
-        self.motion.setAngles(list(COMMAND_JOINTS), _motor_values(command), self.speed_fraction)
+        args = (list(COMMAND_JOINTS), _motor_values(command), self.speed_fraction)
+        if self.asynchronous:
+            self._check_pending()
+            self._pending = self.motion.setAngles(*args, _async=True)
+        else:
+            self.motion.setAngles(*args)
 
     def stop(self, hold: ArrayLike) -> None:
+        self._pending = None
         self.motion.setAngles(list(COMMAND_JOINTS), _motor_values(hold), self.speed_fraction)
 
 

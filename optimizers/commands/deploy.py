@@ -40,6 +40,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--velocity-fraction", type=float, default=None,
                         help="fraction of the joint velocity limits commands may use (default 0.5)")
     parser.add_argument("--max-torso-angle", type=float, default=None, help="torso AngleX/AngleY that stops the run, rad (default 0.5)")
+    parser.add_argument("--max-late-periods", type=float, default=None,
+                        help="a command sent more than this many periods after its period ended stops the run (default 2)")
     parser.add_argument("--max-saturated-fraction", type=float, default=None,
                         help="sim first: largest fraction of the walk with a motor at its torque limit (default 0.2)")
     parser.add_argument("--max-saturated-run", type=float, default=None,
@@ -53,7 +55,8 @@ def _config(args: argparse.Namespace, gait: str):
 
     period = args.control_period or (CONTROL_PERIOD_V6 if args.robot == "v6" else CONTROL_PERIOD_V5)
     given = {"n_cycles": args.cycles, "range_margin": args.margin, "velocity_fraction": args.velocity_fraction,
-             "max_torso_angle": args.max_torso_angle, "max_saturated_fraction": args.max_saturated_fraction,
+             "max_torso_angle": args.max_torso_angle, "max_late_periods": args.max_late_periods,
+             "max_saturated_fraction": args.max_saturated_fraction,
              "max_saturated_run": args.max_saturated_run}
     return DeployConfig(gait=gait, control_period=period, sender=args.sender,
                         **{k: v for k, v in given.items() if v is not None})

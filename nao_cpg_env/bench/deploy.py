@@ -78,6 +78,14 @@ def measure_qi_loopback(control_period: float, n_cycles: int = 2, port: int = 19
     try:
         server.stdout.readline()  # "fake NAOqi at ..."
         session = connect("127.0.0.1", port)
+        memory = session.service("ALMemory")
+        from nao_cpg_env.naoqi.keys import SENSOR_KEYS
+
+        round_trip = []
+        for _ in range(200):
+            t = time.perf_counter()
+            memory.getListData(list(SENSOR_KEYS))
+            round_trip.append(time.perf_counter() - t)
         with tempfile.TemporaryDirectory() as tmp:
             report = deploy(session, default_genome("straight"), config, log_path=Path(tmp) / "log.csv")
             with open(Path(tmp) / "log.csv") as fh:
@@ -86,7 +94,9 @@ def measure_qi_loopback(control_period: float, n_cycles: int = 2, port: int = 19
         server.terminate()
         server.wait()
     late = 1000 * (sent - control_period * (np.arange(sent.size) + 1))
-    return {"qi_ticks": int(sent.size), "qi_stop": report.stop_reason, "qi_late_median_ms": float(np.median(late)),
+    rt = 1000 * np.array(round_trip)
+    return {"qi_read_sensors_median_ms": float(np.median(rt)), "qi_read_sensors_p99_ms": float(np.percentile(rt, 99)),
+            "qi_ticks": int(sent.size), "qi_stop": report.stop_reason, "qi_late_median_ms": float(np.median(late)),
             "qi_late_p99_ms": float(np.percentile(late, 99)), "qi_late_max_ms": float(late.max()),
             "qi_fraction_beyond_bound": float(np.mean(late > 1000 * MAX_LATE_PERIODS * control_period))}
 
@@ -108,6 +118,8 @@ def main(argv: list[str] | None = None) -> None:
     payload = {"robot": args.robot, "rows": rows}
     if args.qi:
         payload["qi_loopback"] = q = measure_qi_loopback(period)
+        print(f"over qi to the fake NAOqi: one sensor read {q['qi_read_sensors_median_ms']:.2f} ms median, "
+              f"{q['qi_read_sensors_p99_ms']:.2f} ms p99")
         print(f"over qi to the fake NAOqi ({q['qi_ticks']} ticks, {q['qi_stop']}): command sent after its period ended "
               f"by {q['qi_late_median_ms']:.1f} ms median, {q['qi_late_p99_ms']:.1f} ms p99, {q['qi_late_max_ms']:.1f} ms max; "
               f"{100 * q['qi_fraction_beyond_bound']:.1f} % of ticks beyond the 2-period bound")

@@ -312,3 +312,15 @@ def test_deploy_over_a_real_qi_connection_to_the_served_fake(one_cycle_verdict):
     finally:
         fake.stop()
         server.close()
+
+
+def test_record_without_a_walk_starts_nothing_and_still_writes_a_reference(tmp_path):
+    from nao_cpg_env.naoqi.record import record
+
+    fake = FakeSession()
+    record(fake, 1.0, tmp_path / "still.csv", "none")
+    assert not fake.calls_to("moveToward") and not fake.calls_to("stopMove")
+    ref = load_reference(tmp_path / "still.csv", period=3.0)
+    np.testing.assert_allclose(ref.angles[0], robot.stand_pose_vector(), atol=0.05)  # it stood still
+    with pytest.raises(ValueError, match="csv"):
+        record(fake, 1.0, tmp_path / "x.txt", "none")

@@ -15,7 +15,7 @@ import numpy as np
 
 from nao_cpg_env.controllers import Sensors
 from nao_cpg_env.joints import LEG_JOINTS
-from nao_cpg_env.naoqi.keys import DEFAULT_PORT, FSR_KEYS, GRAVITY, SENSOR_KEYS
+from nao_cpg_env.naoqi.keys import DEFAULT_PORT, GRAVITY, SENSOR_KEYS
 from nao_cpg_env.robot import FSR_NAMES
 
 
@@ -79,5 +79,3 @@ def read_sensors(memory: Any, time_s: float = 0.0) -> Sensors:
     return Sensors(joint_angles=v[:n_j], fsr=v[n_j:n_j + n_f] * GRAVITY, gyro=v[n_j + n_f:n_j + n_f + 3],
                    torso_angles=v[n_j + n_f + 3:], time=float(time_s))
 
-
-__all__ = ["Session", "Clock", "WallClock", "clock_of", "connect", "read_sensors", "FSR_KEYS"]

@@ -129,4 +129,8 @@ def run(args: argparse.Namespace) -> int:
     report = deploy(session, genome, config, log_path=out / f"{stem}_log.csv", reconnect=reconnect, verdict=verdict)
     print(f"stopped: {report.stop_reason} ({report.detail}) after {report.ticks_sent} commands; "
           f"then {', '.join(report.stop_actions)}; log: {report.log}")
+    if args.fake:
+        x, y = session.data.qpos[0:2]
+        print(f"the fake robot's torso moved {x:+.3f} m forward, {y:+.3f} m left; "
+              f"{'it fell' if session.fallen else 'no fall'}")
     return 0 if report.stop_reason == "completed" else 1

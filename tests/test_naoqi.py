@@ -229,6 +229,23 @@ def test_lost_connection_without_reconnect_reports_what_failed(one_cycle_verdict
     assert "Crouch" not in report.stop_actions and any(a.startswith("failed") for a in report.stop_actions)
 
 
+def test_stream_from_the_measured_pose_is_simulated_again_before_it_is_sent(one_cycle_verdict):
+    """The first check passed (given); the exact stream from where the fake stands fails a strict bound."""
+    fake = FakeSession()
+    strict = DeployConfig(n_cycles=1, max_saturated_fraction=0.0)
+    report = deploy(fake, genome(), strict, verdict=one_cycle_verdict)
+    assert report.stop_reason == "sim first" and report.ticks_sent == 0
+    assert not fake.calls_to("setAngles")
+    _assert_crouched_and_limp(fake)
+
+
+def test_fake_run_is_checked_on_its_own_stream(one_cycle_verdict):
+    fake = FakeSession()
+    report = deploy(fake, genome(), ONE_CYCLE, verdict=one_cycle_verdict)
+    exact = sim_first(command_stream(genome(), ONE_CYCLE, start_pose=report.start_pose), ONE_CYCLE)
+    assert report.verdict == exact.as_dict() and report.verdict != one_cycle_verdict.as_dict()
+
+
 def test_refused_stream_sends_nothing():
     fake = FakeSession()
     strict = DeployConfig(n_cycles=1, max_saturated_fraction=0.0)

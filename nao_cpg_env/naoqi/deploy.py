@@ -10,9 +10,12 @@ The pipeline (docs/deploy.md):
    the stream, linearly interpolated to the physics step); refused on a fall or when the leg
    motors sit at their torque limit for more than ``max_saturated_fraction`` of the walk;
 3. :func:`deploy`: on the robot: autonomous life off, stiffness ramp, ``StandInit``, a settle
-   pause, then the same controller blended from the *measured* pose, one command per control
+   pause; the stream from the *measured* pose is checked again in MuJoCo (sim first on the exact
+   stream the robot will get: open loop, it is known in advance; a refusal is a stop path);
+   then the same controller blended from the measured pose, one command per control
    tick through a sender (ALMotion or DCM); any stop path (a torso angle beyond the threshold
-   or NAOqi's fall event, Ctrl-C, a lost connection, a missed deadline, a diverged CPG) stops
+   or NAOqi's fall event, Ctrl-C, a lost connection, a missed deadline, a diverged CPG, the
+   second sim-first refusal) stops
    the CPG, sends ``Crouch`` and lowers the stiffness. Every tick's command and sensors are
    logged (a CSV the reference loader reads: its joint columns are ALMemory sensor keys).
 """
@@ -32,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env import robot
 from nao_cpg_env.controllers import CONTROL_PERIOD_V5, OpenLoopCPG, StartBlend
-from nao_cpg_env.envs.evaluation import SETTLE_TIME, TRANSITION_TIME
+from nao_cpg_env.envs.evaluation import SETTLE_TIME, TRANSITION_TIME, half_cosine_ramp
 from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT, fall_index, quat_tilt, walking_metrics
 from nao_cpg_env.joints import LEG_JOINTS
 from nao_cpg_env.naoqi import keys
@@ -53,6 +56,8 @@ MAX_SATURATED_RUN: float = 0.5
 #: Seconds of the stiffness ramp before ``StandInit``, and the speed of posture changes.
 STIFFNESS_RAMP_TIME: float = 1.0
 POSTURE_SPEED: float = 0.5
+#: Seconds the sim-first check takes to bring the model from its stand pose to a stream's start pose.
+START_POSE_BLEND: float = 1.0
 #: Stiffness the legs are lowered to after ``Crouch``, and how fast.
 REST_STIFFNESS: float = 0.0
 REST_STIFFNESS_TIME: float = 0.5
@@ -172,14 +177,21 @@ class SimVerdict:
 
 def sim_first(stream: CommandStream, config: DeployConfig = DeployConfig(),
               model: mujoco.MjModel | None = None) -> SimVerdict:
-    """Simulate ``stream`` in MuJoCo from the stand keyframe and judge it (see the module docstring)."""
+    """Simulate ``stream`` in MuJoCo from the stand keyframe and judge it (see the module docstring).
+
+    A stream that starts elsewhere than the model's stand pose (the robot's measured pose)
+    is reached first by a :data:`START_POSE_BLEND` s half-cosine blend from the stand pose;
+    the settle pause then holds the stream's first command.
+    """
     model = robot.load_model() if model is None else model
     data = mujoco.MjData(model)
     robot.reset_to_stand(model, data)
     dt = float(model.opt.timestep)
     stand_ctrl = data.ctrl.copy()
     ctrl_stream = robot.leg_targets_to_ctrl(stream.commands)
-    settle = int(round(config.settle_time / dt))
+    first = ctrl_stream[0]
+    blend = 0 if np.array_equal(first, stand_ctrl) else int(round(START_POSE_BLEND / dt))
+    pre = blend + int(round(config.settle_time / dt))
     walk = int(round(stream.time[-1] / dt)) + 1
     limit = np.abs(model.actuator_forcerange).min(axis=1) * (1 - 1e-6)
     pos = np.empty((walk + 1, 3))
@@ -188,21 +200,24 @@ def sim_first(stream: CommandStream, config: DeployConfig = DeployConfig(),
     saturated = 0
     run = np.zeros(model.nu, dtype=int)
     longest = 0
-    for k in range(settle + walk):
-        if k < settle:
-            data.ctrl[:] = stand_ctrl
+    for k in range(pre + walk):
+        if k < blend:
+            a = float(half_cosine_ramp((k + 1) / blend))
+            data.ctrl[:] = (1 - a) * stand_ctrl + a * first
+        elif k < pre:
+            data.ctrl[:] = first
         else:
-            u = (k - settle) * dt / config.control_period
+            u = (k - pre) * dt / config.control_period
             i = min(int(np.floor(u + 1e-9)), ctrl_stream.shape[0] - 1)
             j = min(i + 1, ctrl_stream.shape[0] - 1)
             w = min(max(u - i, 0.0), 1.0)
             data.ctrl[:] = (1 - w) * ctrl_stream[i] + w * ctrl_stream[j]
         mujoco.mj_step(model, data)
-        if k >= settle - 1:
-            r = k - settle + 1
+        if k >= pre - 1:
+            r = k - pre + 1
             pos[r], quat[r] = data.qpos[0:3], data.qpos[3:7]
             power[r] = float(np.sum(np.abs(data.actuator_force * data.actuator_velocity)))
-            if k >= settle:
+            if k >= pre:
                 at_limit = np.abs(data.actuator_force) >= limit
                 saturated += bool(at_limit.any())
                 run = np.where(at_limit, run + 1, 0)
@@ -288,6 +303,10 @@ def deploy(session: Session, genome: ArrayLike, config: DeployConfig = DeployCon
             clock.sleep_until(clock.now() + config.settle_time)
             start = read_sensors(memory)
             start_pose = start.joint_angles[0].tolist()
+            exact = sim_first(command_stream(genome, config, start_pose=start.joint_angles[0]), config)
+            if not exact.accepted:  # the stream from where the robot really stands
+                raise StopRun("sim first", exact.summary())
+            verdict = exact
             controller.reset(start.joint_angles[0])
             filt.reset(start.joint_angles[0])
             last_command = start.joint_angles[0].copy()

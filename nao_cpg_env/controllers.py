@@ -29,7 +29,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from nao_cpg_env.cpg import paper_network
+from nao_cpg_env.networks import paper_network
 from nao_cpg_env.envs.evaluation import CPG_DT, CPG_WARMUP, TRANSITION_TIME, half_cosine_ramp
 from nao_cpg_env.joints import CPG_JOINTS, LEG_JOINTS
 from nao_cpg_env.paper import GAIT_PERIOD

@@ -14,7 +14,7 @@ from nao_cpg_env import robot
 from nao_cpg_env.controllers import OpenLoopCPG, PhaseTracker, StartBlend
 from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
 from nao_cpg_env.envs.gaits import cpg_phase
-from nao_cpg_env.envs.residual import read_genome
+from nao_cpg_env.genomes import read_genome
 from nao_cpg_env.joints import LEG_JOINTS
 from nao_cpg_env.nao_facts import joint_fact
 from nao_cpg_env.naoqi import keys

@@ -22,7 +22,6 @@ noisy: the control period is the baseline, quote ratios.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -31,7 +30,7 @@ import numpy as np
 
 def measure(gait: str, control_period: float) -> dict:
     from nao_cpg_env import robot
-    from nao_cpg_env.envs.residual import default_genome
+    from nao_cpg_env.genomes import default_genome
     from nao_cpg_env.naoqi.deploy import DeployConfig, command_stream, sim_first
 
     config = DeployConfig(gait=gait, control_period=control_period)
@@ -65,7 +64,7 @@ def measure_qi_loopback(control_period: float, n_cycles: int = 2, port: int = 19
     import sys
     import tempfile
 
-    from nao_cpg_env.envs.residual import default_genome
+    from nao_cpg_env.genomes import default_genome
     from nao_cpg_env.naoqi.deploy import DeployConfig, deploy
     from nao_cpg_env.naoqi.safety import MAX_LATE_PERIODS
     from nao_cpg_env.naoqi.session import connect
@@ -123,7 +122,8 @@ def main(argv: list[str] | None = None) -> None:
         print(f"over qi to the fake NAOqi ({q['qi_ticks']} ticks, {q['qi_stop']}): command sent after its period ended "
               f"by {q['qi_late_median_ms']:.1f} ms median, {q['qi_late_p99_ms']:.1f} ms p99, {q['qi_late_max_ms']:.1f} ms max; "
               f"{100 * q['qi_fraction_beyond_bound']:.1f} % of ticks beyond the 2-period bound")
+    from nao_cpg_env.jsonio import write_json
+
     out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(payload, indent=2) + "\n")
+    write_json(out, payload)
     print(f"wrote {out}")

@@ -23,7 +23,6 @@ The pipeline (docs/deploy.md):
 from __future__ import annotations
 
 import csv
-import json
 import threading
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -38,6 +37,7 @@ from nao_cpg_env.controllers import CONTROL_PERIOD_V5, OpenLoopCPG, StartBlend
 from nao_cpg_env.envs.evaluation import SETTLE_TIME, TRANSITION_TIME, half_cosine_ramp
 from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT, fall_index, quat_tilt, walking_metrics
 from nao_cpg_env.joints import LEG_JOINTS
+from nao_cpg_env.jsonio import write_json
 from nao_cpg_env.naoqi import keys
 from nao_cpg_env.naoqi.safety import (
     MAX_LATE_PERIODS, MAX_TORSO_ANGLE, RANGE_MARGIN, VELOCITY_FRACTION, CommandFilter, StopRun, torso_fall,
@@ -392,5 +392,5 @@ def write_log(path: str | Path, rows: list[list[float]], report: DeployReport) -
         for row in rows:
             w.writerow([f"{row[0]:.4f}"] + [repr(float(v)) for v in row[1:]])
     report.log = str(path)
-    path.with_suffix(".json").write_text(json.dumps(report.as_dict(), indent=2, default=float) + "\n")
+    write_json(path.with_suffix(".json"), report.as_dict())
     return path

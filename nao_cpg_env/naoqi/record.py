@@ -14,7 +14,6 @@ really walks is measured from the log and written next to the CSV (``<stem>_para
 from __future__ import annotations
 
 import csv
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,13 +22,14 @@ import numpy as np
 
 from nao_cpg_env.controllers import CONTROL_PERIOD_V5
 from nao_cpg_env.joints import LEG_JOINTS
+from nao_cpg_env.jsonio import write_json
 from nao_cpg_env.naoqi import keys
 from nao_cpg_env.naoqi.session import Session, clock_of
-from nao_cpg_env.paper import FORWARD_PER_CYCLE, GAIT_PERIOD, YAW_PER_STEP
+from nao_cpg_env.paper import FORWARD_PER_CYCLE, GAIT_PERIOD, GAITS, YAW_PER_STEP
 from nao_cpg_env.reference.loader import estimate_period
 
 #: Walks ``record`` can start; ``none`` records while someone walks the robot.
-WALKS: tuple[str, ...] = ("straight", "circular", "none")
+WALKS: tuple[str, ...] = GAITS + ("none",)
 #: Keys recorded every sample: the leg joint sensors, then the FSRs (kg).
 RECORD_KEYS: tuple[str, ...] = keys.JOINT_SENSOR_KEYS + keys.FSR_KEYS
 #: Seconds NAOqi's walk runs before recording starts (its start-up steps are left out).
@@ -38,8 +38,8 @@ WALK_LEAD_IN: float = 2.0
 
 def move_config(walk: str) -> tuple[float, float, float, list[list[Any]]]:
     """``(x, y, theta, config)`` of ``ALMotion.moveToward`` for the paper's ``walk``."""
-    if walk not in ("straight", "circular"):
-        raise ValueError(f"NAOqi's walk is started for 'straight' or 'circular', got {walk!r}")
+    if walk not in GAITS:
+        raise ValueError(f"NAOqi's walk is started for one of {GAITS}, got {walk!r}")
     config = [["MaxStepX", FORWARD_PER_CYCLE], ["MaxStepTheta", YAW_PER_STEP], ["MaxStepFrequency", 0.0]]
     return 1.0, 0.0, (-1.0 if walk == "circular" else 0.0), config
 
@@ -107,5 +107,5 @@ def record(session: Session, seconds: float, out: str | Path, walk: str = "strai
     side = {"source": "NAOqi ALMemory joint sensors", "walk": walk, "sample_period": sample_period,
             "period": period, "period_measured": bool(period != GAIT_PERIOD),
             "move_config": None if walk == "none" else move_config(walk)[3], "missed_samples": missed}
-    out.with_name(out.stem + "_params.json").write_text(json.dumps(side, indent=2) + "\n")
+    write_json(out.with_name(out.stem + "_params.json"), side)
     return Recording(out, len(rows), float(data[-1, 0]), float(period), missed)

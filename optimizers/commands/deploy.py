@@ -21,9 +21,11 @@ HELP = "run a genome on a real NAO through NAOqi (sim-first check; --dry-run: ch
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    from nao_cpg_env.paper import GAITS
+
     parser.add_argument("--genome", required=True, help="genome JSON (e.g. assets/genomes/straight.json)")
     parser.add_argument("--feedback", default=None, help="feedback-controller file (not available yet)")
-    parser.add_argument("--gait", choices=("straight", "circular"), default=None,
+    parser.add_argument("--gait", choices=GAITS, default=None,
                         help="gait of the genome (default: the genome file's 'topology')")
     parser.add_argument("--ip", default=None, help="the robot's address (not needed with --dry-run)")
     parser.add_argument("--port", type=int, default=9559, help="NAOqi port (default 9559)")
@@ -76,8 +78,10 @@ def genome_gait(path: str, gait: str | None) -> str:
         topology = json.loads(p.read_text()).get("topology")
     except (json.JSONDecodeError, AttributeError):
         raise UserError(f"{p}: not a genome JSON file") from None
-    if topology not in ("straight", "circular"):
-        raise UserError(f"{p}: its 'topology' is {topology!r}; give --gait straight or circular")
+    from nao_cpg_env.paper import GAITS
+
+    if topology not in GAITS:
+        raise UserError(f"{p}: its 'topology' is {topology!r}; give --gait (one of {', '.join(GAITS)})")
     return topology
 
 
@@ -92,8 +96,9 @@ def _connect(ip: str, port: int):
 
 
 def run(args: argparse.Namespace) -> int:
-    import json
     from pathlib import Path
+
+    from nao_cpg_env.jsonio import write_json
 
     if args.feedback is not None:
         raise UserError("--feedback: feedback controllers are not built yet; deploy the open-loop genome "
@@ -101,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.dry_run and not args.fake and not args.ip:
         raise UserError("give the robot's address with --ip, or --dry-run to check without a robot")
     gait = genome_gait(args.genome, args.gait)
-    from nao_cpg_env.envs.residual import read_genome
+    from nao_cpg_env.genomes import read_genome
     from nao_cpg_env.naoqi.deploy import command_stream, deploy, sim_first
 
     genome = read_genome(args.genome, gait)
@@ -111,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
     stream = command_stream(genome, config)
     stream_path = stream.write_csv(out / f"{stem}_commands.csv")
     verdict = sim_first(stream, config)
-    (out / f"{stem}_sim_first.json").write_text(json.dumps(verdict.as_dict(), indent=2) + "\n")
+    write_json(out / f"{stem}_sim_first.json", verdict.as_dict())
     print(verdict.summary())
     print(f"command stream: {stream_path} ({stream.commands.shape[0]} commands every "
           f"{1000 * config.control_period:g} ms; {stream.clipped} clipped to the joint ranges, "

@@ -17,11 +17,13 @@ HELP = "record a reference gait (joint sensors, FSRs) from a real NAO into a CSV
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
+    from nao_cpg_env.paper import GAITS
+
     parser.add_argument("--ip", required=True, help="the robot's address")
     parser.add_argument("--port", type=int, default=9559, help="NAOqi port (default 9559)")
     parser.add_argument("--seconds", type=float, default=30.0, help="seconds to record (default 30)")
     parser.add_argument("--out", required=True, help="CSV to write (e.g. walk.csv)")
-    parser.add_argument("--walk", choices=("straight", "circular", "none"), default="straight",
+    parser.add_argument("--walk", choices=GAITS + ("none",), default="straight",
                         help="start NAOqi's walk with the paper's parameters, or 'none' to record as you walk it")
     parser.add_argument("--robot", choices=("v5", "v6"), default="v5", help="sample period 10 ms (v5) or 12 ms (v6)")
 

@@ -33,6 +33,14 @@ def joint_fact(name: str) -> dict[str, Any]:
     return dict(joints[name])
 
 
+def joint_velocity_limit(name: str) -> float:
+    """The published velocity limit of one joint, rad/s (the URDF ``velocity`` entry)."""
+    fact = joint_fact(name)
+    if "velocity" not in fact:
+        raise ValueError(f"nao_h25_v50.json gives no velocity limit for joint {name!r}")
+    return float(fact["velocity"])
+
+
 def foot_outline() -> dict[str, float]:
     """The published sole outline relative to the ankle frame, m (``x_min``, ``x_max``, ``left_y_min``,
     ``left_y_max``, ``width``, ``sole_below_ankle``)."""

@@ -22,6 +22,12 @@ The phase comes from the CPG's left hip-pitch output by :class:`HipPhaseEstimato
 (upward crossings of its running mean), so no second clock is needed. The
 reference gaits are generated under this same rule: their HipYawPitch and
 AnkleRoll columns are what this rule returns for their eight CPG columns.
+
+**Rate limit.** When the estimator resets at a crossing, the phase jumps, and so do
+the phase-looked-up HipYawPitch and AnkleRoll offsets. No target the robot is given
+may step by more than the joint's published velocity limit times the control period
+(:func:`velocity_limits`, :func:`limit_target_steps`, :class:`TargetRateLimiter`);
+the environments apply this after the rule.
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .paths import asset_path
 from .joints import CPG_JOINTS, LEG_JOINTS
+from .nao_facts import joint_velocity_limit
 from .paper import GAIT_PERIOD
 from .kinematics import sole_level_roll_closed_form
 
@@ -308,3 +315,75 @@ def _phase_rows(signal, dt, window, crossing_phase, nominal_period, phase0, out)
                             last = t_cross
                             phase = (crossing_phase + (t * dt - t_cross) / period) % 1.0
             out[row, t] = phase
+
+
+# ------------------------------------------------------------------ rate limit
+def velocity_limits(joints: tuple[str, ...] | list[str] = LEG_JOINTS) -> NDArray[np.float64]:
+    """The published velocity limit of each joint in ``joints``, rad/s (from :mod:`nao_cpg_env.nao_facts`)."""
+    return np.array([joint_velocity_limit(j) for j in joints])
+
+
+def limit_target_steps(targets: ArrayLike, previous: ArrayLike, max_step: ArrayLike) -> NDArray[np.float64]:
+    """Target sequences ``(..., T, J)`` with every step from the one before clipped to ``±max_step (J,)``.
+
+    ``previous`` ``(..., J)`` is the target in force before the first sample. The result
+    follows ``targets`` exactly wherever they move slower than the limit, and catches up
+    at the limit after a jump. A non-finite target passes through as NaN (the physics
+    then flags the rollout as failed).
+    """
+    x = np.asarray(targets, dtype=float)
+    prev = np.asarray(previous, dtype=float)
+    step = np.asarray(max_step, dtype=float)
+    if x.ndim < 2 or prev.shape != x.shape[:-2] + x.shape[-1:]:
+        raise ValueError(f"targets (..., T, J) and previous (..., J) do not match: {x.shape} vs {prev.shape}")
+    if step.shape != x.shape[-1:] or not np.all(step > 0):
+        raise ValueError(f"max_step must be {x.shape[-1:]} positive steps, got {step!r}")
+    flat = np.ascontiguousarray(x.reshape(-1, x.shape[-2], x.shape[-1]))
+    out = np.empty_like(flat)
+    _limit_rows(flat, np.ascontiguousarray(prev.reshape(-1, x.shape[-1])), step, out)
+    return out.reshape(x.shape)
+
+
+@njit(cache=True, fastmath=False)
+def _limit_rows(x, prev, step, out):
+    b, n_t, n_j = x.shape
+    for r in range(b):
+        for j in range(n_j):
+            last = prev[r, j]
+            s = step[j]
+            for t in range(n_t):
+                v = x[r, t, j]
+                if not np.isfinite(last):
+                    last = v
+                elif v > last + s:
+                    last = last + s
+                elif v < last - s:
+                    last = last - s
+                else:
+                    last = v
+                out[r, t, j] = last
+
+
+class TargetRateLimiter:
+    """Online form of :func:`limit_target_steps`: one target vector per control period.
+
+    ``max_step = velocity limits * control period``. The first target after :meth:`reset`
+    with no ``previous`` passes unchanged.
+    """
+
+    def __init__(self, max_step: ArrayLike):
+        self.max_step = np.asarray(max_step, dtype=float)
+        if self.max_step.ndim != 1 or not np.all(self.max_step > 0):
+            raise ValueError(f"max_step must be a vector of positive steps, got {max_step!r}")
+        self._last: NDArray[np.float64] | None = None
+
+    def reset(self, previous: ArrayLike | None = None) -> None:
+        self._last = None if previous is None else np.array(previous, dtype=float)
+
+    def __call__(self, target: ArrayLike) -> NDArray[np.float64]:
+        t = np.asarray(target, dtype=float)
+        if self._last is None or not np.all(np.isfinite(self._last)):
+            self._last = t.copy()
+        else:
+            self._last = self._last + np.clip(t - self._last, -self.max_step, self.max_step)
+        return self._last.copy()

@@ -41,7 +41,7 @@ from nao_cpg_env.envs.gaits import GaitSpec, cpg_phase, gait_spec, reference_cyc
 from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT, check_fall_thresholds, quat_tilt, walking_metrics
 from nao_cpg_env.joints import CPG_JOINTS
 from nao_cpg_env.metrics import overall, range_normalised_rmse, relative_error
-from nao_cpg_env.targets import rule_for_gait
+from nao_cpg_env.targets import limit_target_steps, rule_for_gait, velocity_limits
 from nao_cpg_env.paper import FIT_WINDOW, GAIT_PERIOD, YAW_PER_STEP
 
 # ----------------------------------------------------------------- schedule
@@ -175,6 +175,8 @@ class GenomeWalkEvaluator:
         ramp = half_cosine_ramp((t_phys - self.settle_time) / self.transition_time) if self.transition_time > 0 \
             else (t_phys >= self.settle_time).astype(float)
         self._blend = ramp[None, :, None]
+        #: Largest step of each ctrl entry between two physics steps: the joint's velocity limit x dt.
+        self.ctrl_max_step = velocity_limits(robot.ACTUATOR_NAMES) * self.dt
 
     # ------------------------------------------------------------------ API
     @property
@@ -256,9 +258,15 @@ class GenomeWalkEvaluator:
         simulations still running (a fallen genome costs no further targets); the rule
         works sample by sample, so this equals converting the whole output at once.
         Targets the rule cannot give (non-finite) become NaN controls, which MuJoCo flags
-        as an unstable simulation: a failed rollout.
+        as an unstable simulation: a failed rollout. The ctrl is rate-limited
+        (:func:`nao_cpg_env.targets.limit_target_steps`, ``ctrl_max_step`` per physics step,
+        from the stand ctrl on), so a phase-estimator reset cannot make a target jump; the
+        limiter's state is carried from chunk to chunk, so chunks must be asked for in order
+        per simulation (a chunk starting at step 0 restarts it).
         """
         phase = cpg_phase(self.rule, outputs, self.cpg_dt)
+        last_ctrl = np.tile(self.stand_ctrl, (outputs.shape[0], 1))
+        next_start = np.zeros(outputs.shape[0], dtype=np.intp)
 
         def controls(ids: NDArray[np.intp], start: int, stop: int) -> NDArray[np.float64]:
             i0 = self._i0[start:stop]
@@ -271,7 +279,14 @@ class GenomeWalkEvaluator:
             j, w = i0 - lo, self._w[:, start:stop]
             cpg = (1.0 - w) * c[:, j] + w * c[:, j + 1]
             a = self._blend[:, start:stop]
-            return (1.0 - a) * self.stand_ctrl + a * cpg
+            if start == 0:
+                last_ctrl[ids] = self.stand_ctrl
+            elif np.any(next_start[ids] != start):
+                raise ValueError(f"controls of steps {start}..{stop} asked for out of order")
+            limited = limit_target_steps((1.0 - a) * self.stand_ctrl + a * cpg, last_ctrl[ids], self.ctrl_max_step)
+            last_ctrl[ids] = limited[:, -1]
+            next_start[ids] = stop
+            return limited
 
         return controls
 

@@ -37,7 +37,7 @@ from nao_cpg_env.envs.nao_cpg import check_action, warn_no_render_mode
 from nao_cpg_env.rendering import RENDER_HEIGHT, RENDER_WIDTH, TrackingView
 from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT, check_fall_thresholds, quat_tilt, quat_yaw
 from nao_cpg_env.joints import CPG_JOINTS, LEG_JOINTS
-from nao_cpg_env.targets import HipPhaseEstimator, rule_for_gait
+from nao_cpg_env.targets import HipPhaseEstimator, TargetRateLimiter, rule_for_gait, velocity_limits
 
 #: Control step (one env step), seconds.
 CONTROL_DT: float = 0.02
@@ -237,6 +237,8 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         self._s_gyro = sensor(robot.IMU_SENSOR_NAMES[0])
         self._s_fsr = np.array([self.model.sensor(n).adr[0] for n in robot.FSR_NAMES])
         self.stand_ctrl = self.model.key(robot.STAND_KEYFRAME).ctrl.copy()
+        # no target steps by more than the joint's velocity limit x the control period
+        self._limiter = TargetRateLimiter(velocity_limits(robot.ACTUATOR_NAMES) * self.control_dt)
         self.action_space = spaces.Box(-1.0, 1.0, (len(CPG_JOINTS),), np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, (49,), np.float64)
         self._yaw_rate = 2.0 * self.spec_gait.yaw_per_step / self.spec_gait.period
@@ -260,7 +262,7 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         residual = self.residual_scale * a
         x0, y0 = self.data.qpos[self._root_adr : self._root_adr + 2].copy()
         targets = self.rule((self._y[0] + residual)[None, :], np.array([self._phase]))[0]
-        cpg_ctrl = robot.leg_targets_to_ctrl(targets)
+        cpg_ctrl = self._limiter(robot.leg_targets_to_ctrl(targets))
         energy = 0.0
         warnings_before = int(self.data.warning.number.sum())
         blending = self.data.time < self.settle_time + self.transition_time
@@ -324,6 +326,7 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         state, y, phase, estimator = self._cpg_start
         self._cpg_state, self._y, self._phase = state, y.copy(), phase
         self._estimator = copy.deepcopy(estimator)
+        self._limiter.reset()
         self._psi0 = float(quat_yaw(self.data.qpos[self._root_adr + 3 : self._root_adr + 7]))
         self._push_direction = None
 

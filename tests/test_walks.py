@@ -84,3 +84,124 @@ def test_residual_env_targets_step_at_most_velocity_limit_times_control_period()
             assert np.all(np.abs(u.data.ctrl - last) <= max_step * (1 + 1e-9))
         last = u.data.ctrl.copy()
     env.close()
+
+
+# ------------------------------------------------------------------ gait figures
+from nao_cpg_env.envs import walking  # noqa: E402
+from nao_cpg_env.paper import GAIT_PERIOD  # noqa: E402
+
+
+def _yaw_quat(psi):
+    return np.column_stack([np.cos(psi / 2), np.zeros_like(psi), np.zeros_like(psi), np.sin(psi / 2)])
+
+
+def test_kinematic_feet_give_the_analytic_slip_clearance_and_support():
+    """Two feet driven by formula over 4 cycles: the left one loaded all the time and sliding
+    forward at a known speed (and turning at a known rate), the right one loaded for the first
+    half of each cycle and lifted on a half-sine of 20 mm in the second half."""
+    dt, period, n_cycles = 0.002, GAIT_PERIOD, 4
+    n = int(round(n_cycles * period / dt)) + 1
+    t = dt * np.arange(n)
+    cycle_phase = np.mod(t, period) / period
+    slide_speed, turn_rate, lift = 0.004, 0.01, 0.020  # m/s, rad/s, m
+    swing = cycle_phase >= 0.5
+    low_z = np.zeros((n, 2))
+    low_z[:, 1] = np.where(swing, lift * np.sin(np.pi * (cycle_phase - 0.5) / 0.5), 0.0)
+    xy = np.zeros((n, 2, 2))
+    xy[:, 0, 0] = slide_speed * t
+    xy[:, 1, 1] = -0.1
+    yaw = np.column_stack([turn_rate * t, np.zeros(n)])
+    force = np.column_stack([np.full(n, 40.0), np.where(swing, 0.0, 12.0)])
+    touch = np.zeros(n)
+    touch[:100] = 1.0  # feet touch for the first 100 samples
+    g = walking.gait_figures(low_z, xy, yaw, force, touch, dt, gait_period=period)
+    T = (n - 1) * dt
+    assert g.slip_mm_per_cycle[0] == pytest.approx(1e3 * slide_speed * T / (T / period), rel=1e-9)
+    assert g.slip_mm_per_cycle[1] == pytest.approx(0.0, abs=1e-12)  # loaded right foot stands still
+    assert g.clearance_median_mm[1] == pytest.approx(20.0, abs=0.01)
+    assert g.clearance_min_mm[1] == pytest.approx(20.0, abs=0.01)
+    assert g.clearance_min_mm[0] == 0.0  # never unloaded, never lifted
+    assert g.swing_count == (0, n_cycles)
+    assert g.airborne_fraction[1] == pytest.approx(0.5, abs=2 / n)
+    assert g.double_support_fraction == pytest.approx(0.5, abs=2 / n)
+    assert g.single_support_fraction == pytest.approx(0.5, abs=2 / n)
+    assert g.stance_pivot[0] == pytest.approx(turn_rate * period, rel=1e-3)  # turns all cycle long, loaded
+    assert g.foot_contact_time == pytest.approx(99 * dt)
+    # the right foot lands 0.1 m right of the left one, behind it by the left foot's slide
+    land = np.array([int(round((c + 1) * period / dt)) for c in range(n_cycles)])
+    assert g.step_length[1] == pytest.approx(float(np.median(
+        -slide_speed * t[land] * np.cos(turn_rate * t[land] / 2) - 0.1 * np.sin(turn_rate * t[land] / 2))), abs=2e-5)
+
+
+def test_arc_drift_per_metre_and_heading_error_are_the_analytic_ones():
+    """Torso moved along a known arc at the circular gait's target turn rate."""
+    dt, radius = 0.002, 0.3
+    target = -0.349
+    rate = 2 * target / GAIT_PERIOD
+    t = dt * np.arange(int(round(5 * GAIT_PERIOD / dt)) + 1)
+    psi = rate * t
+    pos = np.column_stack([-radius * np.sin(psi), -radius + radius * np.cos(psi), np.full(t.size, 0.3)])
+    m = walking.walking_metrics(pos, _yaw_quat(psi), np.zeros(t.size), dt)
+    theta = abs(rate) * t[-1]
+    assert walking.lateral_drift_per_metre(m.lateral_drift, m.path_distance) == pytest.approx(
+        -(1 - np.cos(theta)) / theta, rel=1e-6)
+    assert walking.heading_error_per_cycle(m.yaw, m.duration, target) == pytest.approx(0.0, abs=1e-12)
+    assert walking.heading_error_per_cycle(m.yaw, m.duration, 0.0) == pytest.approx(2 * target, rel=1e-12)
+    assert walking.lateral_drift_per_metre(0.01, 0.0) == float("inf")
+
+
+def test_known_work_integral_saturation_and_speed():
+    """f = 2 sin(wt) clamped to +-1, v = 3 cos(wt): positive work, saturated share and peak speed by hand."""
+    dt, w = 1e-4, 2 * np.pi
+    t = np.arange(0.0, 5.0, dt)  # five whole periods
+    f = np.clip(2.0 * np.sin(w * t), -1.0, 1.0)[:, None]
+    v = (3.0 * np.cos(w * t))[:, None]
+    # int max(f v, 0) dt over one period: 4 quarter-lobes; on each, |f| = min(2|sin|, 1), |v| = 3|cos|
+    # quarter integral = int_0^{pi/6} 6 sin cos + int_{pi/6}^{pi/2} 3 cos, in phase; /w for time; two positive quarters
+    quarter = (3 * np.sin(np.pi / 6) ** 2 + 3 * (1 - np.sin(np.pi / 6))) / w
+    a = walking.actuator_figures(f, v, [1.0], [6.0], dt)
+    assert a["positive_work"] == pytest.approx(5 * 2 * quarter, rel=1e-3)
+    assert a["torque_saturation"][0] == pytest.approx(2 / 3, abs=1e-3)  # |sin| >= 1/2 two thirds of the time
+    assert a["peak_speed_ratio"][0] == pytest.approx(0.5, rel=1e-9)
+    assert walking.cost_of_transport(a["positive_work"], 5.0, 9.81, 2.0) == pytest.approx(
+        a["positive_work"] / (5.0 * 9.81 * 2.0))
+
+
+def test_probes_measure_the_foot_geometry_and_load():
+    """Stand pose: both feet flat on the floor (lowest corner at 0), FSRs carry the weight; lifting the
+    whole robot by 5 cm lifts the lowest corners by exactly 5 cm."""
+    import mujoco
+
+    from nao_cpg_env.envs import rollout
+
+    model = rollout.probed_model()
+    assert model.nq == robot.load_model().nq
+    data = mujoco.MjData(model)
+    robot.reset_to_stand(model, data)
+    for _ in range(250):
+        mujoco.mj_step(model, data)
+    probes = rollout._Probes(model)
+    low, xy, yaw, force, touch = probes.channels(data.sensordata[None, None])
+    assert np.all(np.abs(low) < 5e-4)
+    assert force.sum() == pytest.approx(float(np.sum(model.body_mass)) * 9.81, rel=0.02)
+    assert np.allclose(xy[0, 0, 0], data.site(robot.L_SOLE_SITE).xpos[:2])
+    assert touch[0, 0] == 0.0
+    data.qpos[2] += 0.05
+    mujoco.mj_forward(model, data)
+    low2 = probes.channels(data.sensordata[None, None])[0]
+    assert np.allclose(low2 - low, 0.05, atol=1e-12)
+
+
+def test_env_info_reports_the_gait_figures():
+    from nao_cpg_env.cpg import paper_genome, paper_network
+    from nao_cpg_env.population import evaluate_population
+
+    net = paper_network("straight")
+    r = evaluate_population(np.clip(paper_genome("straight"), net.lower, net.upper)[None], "straight",
+                            n_cycles=1, settle_time=0.2, transition_time=0.4)[0]
+    for key in ("clearance_min_mm_left", "slip_mm_per_cycle_right", "swing_count_left", "double_support_fraction",
+                "step_length_asymmetry", "foot_contact_time", "cost_of_transport", "lateral_drift_per_metre",
+                "heading_error_per_cycle", "torque_saturation_max", "peak_speed_ratio_max"):
+        assert key in r and np.isfinite(r[key]) or r[key] == float("inf")
+    assert set(r["torque_saturation"]) == set(robot.ACTUATOR_NAMES)
+    assert all(0 <= v <= 1 for v in r["torque_saturation"].values())

@@ -38,7 +38,10 @@ from nao_cpg_env.networks import paper_network
 from nao_cpg_env.cpg.network import DEFAULT_DT
 from nao_cpg_env.envs import rollout
 from nao_cpg_env.envs.gaits import GaitSpec, cpg_phase, gait_spec, reference_cycle
-from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT, check_fall_thresholds, quat_tilt, walking_metrics
+from nao_cpg_env.envs.walking import (
+    MAX_TORSO_TILT, MIN_TORSO_HEIGHT, check_fall_thresholds, cost_of_transport, gait_figures, heading_error_per_cycle,
+    lateral_drift_per_metre, quat_tilt, walking_metrics,
+)
 from nao_cpg_env.joints import CPG_JOINTS
 from nao_cpg_env.metrics import overall, range_normalised_rmse, relative_error
 from nao_cpg_env.targets import limit_target_steps, rule_for_gait, velocity_limits
@@ -148,7 +151,9 @@ class GenomeWalkEvaluator:
         self.min_torso_height, self.max_torso_tilt = check_fall_thresholds(min_torso_height, max_torso_tilt)
         self.weights = weights
 
-        self.model = robot.load_model()
+        self.model = rollout.probed_model()
+        self.mass = float(np.sum(self.model.body_mass))
+        self.gravity = float(np.linalg.norm(self.model.opt.gravity))
         self.keyframe = int(self.model.key(robot.STAND_KEYFRAME).id)
         self.stand_ctrl = self.model.key(robot.STAND_KEYFRAME).ctrl.copy()
         self.dt = float(self.model.opt.timestep)
@@ -207,7 +212,7 @@ class GenomeWalkEvaluator:
         if sims.size:
             traj = rollout.simulate(
                 self.model, self.keyframe, self._controls(outputs[sims]), sims.size, self.n_steps, workers=int(workers),
-                min_height=self.min_torso_height, max_tilt=self.max_torso_tilt,
+                min_height=self.min_torso_height, max_tilt=self.max_torso_tilt, window_start=self.walk_start_step,
             )
         states = np.tile(self.stand_state(), (n_pop, 1))
         if traj is not None:
@@ -316,6 +321,7 @@ class GenomeWalkEvaluator:
             figures = dict.fromkeys(
                 ("forward_distance", "lateral_drift", "path_distance", "yaw", "yaw_per_step", "energy",
                  "mean_torso_height", "mean_tilt", "duration"), 0.0)
+            quality = self.quality_figures(None, None, 0, 0)
             failure = "CPG diverged or gave non-finite targets" if cpg_failed else traj.failure[j]
         else:
             k = int(traj.fall_step[j])
@@ -326,6 +332,7 @@ class GenomeWalkEvaluator:
             start = min(max(self.walk_start_step - 1, 0), end)  # the sample at the end of settling
             m = walking_metrics(traj.position[j, start:end], traj.quat[j, start:end], traj.power[j, start:end], self.dt)
             figures = m.as_dict()
+            quality = self.quality_figures(traj, j, start, end)
             failure = ""
         target_distance = self.n_cycles * self.spec.forward_per_cycle
         survived = figures["duration"] / self.walk_time
@@ -349,7 +356,37 @@ class GenomeWalkEvaluator:
         out.update({k: float(v) for k, v in figures.items() if k != "duration"})
         out.update(walk_duration=float(figures["duration"]), fell=bool(fell), time_to_fall=float(time_to_fall),
                    failed=bool(failed), failure=failure)
+        out.update(quality)
         return out
+
+    def quality_figures(self, traj, j: int | None, start: int, end: int, *, mass: float | None = None) -> dict[str, Any]:
+        """The gait-quality figures of simulation ``j`` of a probed rollout over samples ``start..end-1``
+        (zeros for ``traj=None``): :func:`~nao_cpg_env.envs.walking.gait_figures`, lateral drift per metre,
+        heading error per cycle, cost of transport (``mass`` defaults to the model's), torque
+        saturation and peak speed / limit per actuator (dicts by name, and their maxima)."""
+        names = robot.ACTUATOR_NAMES
+        if traj is None or end - start < 2:
+            feet = gait_figures(np.zeros((1, 2)), np.zeros((1, 2, 2)), np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1), self.dt).as_dict()
+            zeros = dict.fromkeys(names, 0.0)
+            return {**feet, "lateral_drift_per_metre": 0.0, "heading_error_per_cycle": 0.0, "positive_work": 0.0,
+                    "cost_of_transport": 0.0, "torque_saturation": zeros, "torque_saturation_max": 0.0,
+                    "peak_speed_ratio": dict(zeros), "peak_speed_ratio_max": 0.0}
+        f = traj.feet.of(j, start, end)
+        feet = gait_figures(f.low_z, f.sole_xy, f.yaw, f.force, f.touch, self.dt, gait_period=self.spec.period).as_dict()
+        m = walking_metrics(traj.position[j, start:end], traj.quat[j, start:end], traj.power[j, start:end], self.dt)
+        act = traj.actuators.figures(j)
+        mass = self.mass if mass is None else float(mass)
+        return {
+            **feet,
+            "lateral_drift_per_metre": lateral_drift_per_metre(m.lateral_drift, m.path_distance),
+            "heading_error_per_cycle": heading_error_per_cycle(m.yaw, m.duration, self.spec.yaw_per_step, self.spec.period),
+            "positive_work": act["positive_work"],
+            "cost_of_transport": cost_of_transport(act["positive_work"], mass, self.gravity, m.path_distance),
+            "torque_saturation": dict(zip(names, map(float, act["torque_saturation"]))),
+            "torque_saturation_max": float(np.max(act["torque_saturation"])),
+            "peak_speed_ratio": dict(zip(names, map(float, act["peak_speed_ratio"]))),
+            "peak_speed_ratio_max": float(np.max(act["peak_speed_ratio"])),
+        }
 
 
 class _FitWindow:

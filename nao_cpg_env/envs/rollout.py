@@ -9,6 +9,12 @@ stepping. MuJoCo's batch keeps each simulation's full integration state
 (warm-start included) between chunks, so results are bit-identical to one
 uninterrupted ``mj_step`` loop per simulation, whatever the chunk size, the
 number of simulations per call and the number of threads.
+
+A model with the gait probes (:func:`add_gait_probes`: frame sensors on the foot
+boxes and soles, a foot-foot contact sensor) also records, per step, the
+channels the gait-quality figures need (:class:`FootChannels`), and tallies the
+actuator figures (:class:`~nao_cpg_env.envs.walking.ActuatorTally`) over the
+walking window, so nothing per joint and per step is kept.
 """
 
 from __future__ import annotations
@@ -21,13 +27,101 @@ import numpy as np
 from mujoco.batch import Batch, SimulationError
 from numpy.typing import NDArray
 
-from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT, fall_index, quat_tilt
+from nao_cpg_env import robot
+from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT, ActuatorTally, fall_index, quat_tilt, quat_yaw
+from nao_cpg_env.targets import velocity_limits
 
 #: Physics steps simulated between two fall checks.
 CHUNK_STEPS: int = 250
 
+#: ``pushes(ids, start, stop)`` -> force on the torso, N, ``(len(ids), stop-start, 3)``.
+PushFn = Callable[[NDArray[np.intp], int, int], NDArray[np.float64]]
 #: ``controls(ids, start, stop)`` -> ctrl of simulations ``ids`` for physics steps ``start..stop-1``, ``(len(ids), stop-start, nu)``.
 ControlFn = Callable[[NDArray[np.intp], int, int], NDArray[np.float64]]
+
+
+#: Sensors :func:`add_gait_probes` adds (measurement only: they do not change the physics).
+FEET_TOUCH_SENSOR: str = "probe_feet_touch"
+FOOT_GEOMS: tuple[str, str] = (robot.L_FOOT_GEOM, robot.R_FOOT_GEOM)
+SOLE_SITES: tuple[str, str] = (robot.L_SOLE_SITE, robot.R_SOLE_SITE)
+
+
+def add_gait_probes(spec: mujoco.MjSpec) -> mujoco.MjSpec:
+    """Add to a NAO model spec the sensors the gait figures read: pose of each foot box, position
+    of each sole site, and whether the two foot boxes touch. Returns ``spec``."""
+    touch = spec.add_sensor(name=FEET_TOUCH_SENSOR, type=mujoco.mjtSensor.mjSENS_CONTACT,
+                            objtype=mujoco.mjtObj.mjOBJ_GEOM, objname=FOOT_GEOMS[0],
+                            reftype=mujoco.mjtObj.mjOBJ_GEOM, refname=FOOT_GEOMS[1])
+    touch.intprm[0], touch.intprm[1], touch.intprm[2] = 1, 0, 1  # data "found", no reduction, one slot
+    for geom in FOOT_GEOMS:
+        spec.add_sensor(name=f"probe_{geom}_pos", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_GEOM, objname=geom)
+        spec.add_sensor(name=f"probe_{geom}_quat", type=mujoco.mjtSensor.mjSENS_FRAMEQUAT, objtype=mujoco.mjtObj.mjOBJ_GEOM, objname=geom)
+    for site in SOLE_SITES:
+        spec.add_sensor(name=f"probe_{site}_pos", type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=site)
+    return spec
+
+
+def probed_model() -> mujoco.MjModel:
+    """The NAO model (:func:`nao_cpg_env.robot.load_model`) with the gait probes."""
+    return add_gait_probes(mujoco.MjSpec.from_file(str(robot.model_path()))).compile()
+
+
+@dataclass
+class FootChannels:
+    """Per-step foot records of a probed rollout, ``[left, right]`` on the foot axis."""
+
+    #: Height of the lowest foot-box corner, m, ``(n, T, 2)``.
+    low_z: NDArray[np.float64]
+    #: Horizontal position of each sole site, m, ``(n, T, 2, 2)`` (foot, xy).
+    sole_xy: NDArray[np.float64]
+    #: Heading of each foot box, rad, ``(n, T, 2)``.
+    yaw: NDArray[np.float64]
+    #: Normal force read by each foot's four FSRs, N, ``(n, T, 2)``.
+    force: NDArray[np.float64]
+    #: 1 while the two foot boxes touch, else 0, ``(n, T)``.
+    touch: NDArray[np.float64]
+
+    def of(self, i: int, start: int, stop: int) -> "FootChannels":
+        """Simulation ``i``'s samples ``start..stop-1``."""
+        return FootChannels(*(getattr(self, f)[i, start:stop] for f in ("low_z", "sole_xy", "yaw", "force", "touch")))
+
+
+class _Probes:
+    """Sensor addresses and foot sizes of a probed model."""
+
+    def __init__(self, model: mujoco.MjModel):
+        adr = lambda name: int(model.sensor(name).adr[0])
+        self.touch = adr(FEET_TOUCH_SENSOR)
+        self.foot_pos = [adr(f"probe_{g}_pos") for g in FOOT_GEOMS]
+        self.foot_quat = [adr(f"probe_{g}_quat") for g in FOOT_GEOMS]
+        self.sole_pos = [adr(f"probe_{s}_pos") for s in SOLE_SITES]
+        self.fsr = [[adr(n) for n in robot.FSR_NAMES[4 * k : 4 * k + 4]] for k in range(2)]
+        self.half_size = [model.geom(g).size.copy() for g in FOOT_GEOMS]
+        self.force_limit = np.abs(model.actuator_forcerange[:, 1]).copy()
+        self.velocity_limit = velocity_limits([model.actuator(i).name for i in range(model.nu)])
+
+    @staticmethod
+    def of(model: mujoco.MjModel) -> "_Probes | None":
+        try:
+            model.sensor(FEET_TOUCH_SENSOR)
+        except KeyError:
+            return None
+        return _Probes(model)
+
+    def channels(self, sd: NDArray[np.float64]):
+        """Foot channels of sensordata ``(n, t, nsensordata)``."""
+        low, xy, yaw, force = [], [], [], []
+        for k in range(2):
+            p = sd[..., self.foot_pos[k] : self.foot_pos[k] + 3]
+            q = sd[..., self.foot_quat[k] : self.foot_quat[k] + 4]
+            w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+            r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)  # world-z row of R
+            sx, sy, sz = self.half_size[k]
+            low.append(p[..., 2] - (np.abs(r20) * sx + np.abs(r21) * sy + np.abs(r22) * sz))
+            xy.append(sd[..., self.sole_pos[k] : self.sole_pos[k] + 2])
+            yaw.append(quat_yaw(q))
+            force.append(np.sum(sd[..., self.fsr[k]], axis=-1))
+        return np.stack(low, -1), np.stack(xy, -2), np.stack(yaw, -1), np.stack(force, -1), (sd[..., self.touch] > 0).astype(float)
 
 
 @dataclass
@@ -53,6 +147,10 @@ class RolloutTrajectories:
     dt: float
     #: ``mjSTATE_INTEGRATION`` state of each simulation where it stopped, ``(n, nstate)``.
     final_state: NDArray[np.float64]
+    #: Foot records (probed models only, else ``None``).
+    feet: FootChannels | None = None
+    #: Actuator figures over the walking window (probed models only, else ``None``).
+    actuators: ActuatorTally | None = None
 
 
 def root_qpos_address(model: mujoco.MjModel) -> int:
@@ -75,13 +173,20 @@ def simulate(
     stop_on_fall: bool = True,
     min_height: float = MIN_TORSO_HEIGHT,
     max_tilt: float = MAX_TORSO_TILT,
+    window_start: int = 0,
+    batch: Batch | None = None,
+    pushes: "PushFn | None" = None,
 ) -> RolloutTrajectories:
     """Roll ``n_sims`` simulations out from ``keyframe`` for ``n_steps`` physics steps.
 
     ``controls`` gives each chunk's ctrl. ``workers`` threads (the calling one
     included) share the simulations. With ``stop_on_fall`` a simulation stops at
     the end of the chunk in which it fell; the records up to its fall are the
-    same either way.
+    same either way. ``window_start``: first step the actuator tally counts (a
+    probed model's; it ends at the fall). ``batch``: a prepared
+    :class:`mujoco.batch.Batch` of ``n_sims`` simulations of ``model`` (per-simulation
+    model fields set, e.g. by the robustness conditions) instead of a fresh one.
+    ``pushes(ids, start, stop)``: the torso's applied force ``(len(ids), stop-start, 3)``, N.
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -90,8 +195,26 @@ def simulate(
     if chunk_steps < 1:
         raise ValueError(f"chunk_steps must be >= 1, got {chunk_steps}")
     adr = root_qpos_address(model)
-    batch = Batch(model, nsim=n_sims, nthread=min(workers, n_sims))
+    if batch is None:
+        batch = Batch(model, nsim=n_sims, nthread=min(workers, n_sims))
+    elif batch.nsim != n_sims:
+        raise ValueError(f"the batch holds {batch.nsim} simulations, expected {n_sims}")
     batch.reset(keyframe=keyframe)
+    probes = _Probes.of(model)
+    feet = tally = None
+    if probes is not None:
+        feet = FootChannels(np.empty((n_sims, n_steps, 2)), np.empty((n_sims, n_steps, 2, 2)), np.empty((n_sims, n_steps, 2)),
+                            np.empty((n_sims, n_steps, 2)), np.empty((n_sims, n_steps)))
+        tally = ActuatorTally(n_sims, model.nu, probes.force_limit, probes.velocity_limit, float(model.opt.timestep))
+    record = ("qpos", "actuator_force", "actuator_velocity") + (("sensordata",) if probes is not None else ())
+    ctrl_size = model.nu
+    spec_ctrl = int(mujoco.mjtState.mjSTATE_CTRL)
+    xfrc_slice = None
+    if pushes is not None:
+        spec_ctrl = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+        torso = model.body(robot.TORSO_BODY).id
+        xfrc_slice = slice(ctrl_size + 6 * torso, ctrl_size + 6 * torso + 3)
+    n_control = mujoco.mj_stateSize(model, spec_ctrl)
     position = np.empty((n_sims, n_steps, 3))
     quat = np.empty((n_sims, n_steps, 4))
     power = np.empty((n_sims, n_steps))
@@ -113,9 +236,16 @@ def simulate(
             "actuator_force": np.empty((n_active, n_chunk, model.nu)),
             "actuator_velocity": np.empty((n_active, n_chunk, model.nu)),
         }
+        if probes is not None:
+            rec["sensordata"] = np.empty((n_active, n_chunk, model.nsensordata))
+        if pushes is not None:
+            full = np.zeros((n_active, n_chunk, n_control))
+            full[..., :ctrl_size] = ctrl
+            full[..., xfrc_slice] = pushes(active, start, stop)
+            ctrl = full
         raised = np.zeros(n_active, dtype=bool)
         try:
-            batch.rollout(n_chunk, ctrl, record=tuple(rec), ids=active, out=rec)
+            batch.rollout(n_chunk, ctrl, control_spec=spec_ctrl, record=record, ids=active, out=rec)
         except SimulationError as err:
             # the simulations in err.ids kept their state; the others ran to completion
             raised = np.isin(active, err.ids)
@@ -127,6 +257,9 @@ def simulate(
         position[active, start:stop] = qpos[:, :, adr : adr + 3]
         quat[active, start:stop] = qpos[:, :, adr + 3 : adr + 7]
         power[active, start:stop] = np.sum(np.abs(rec["actuator_force"] * rec["actuator_velocity"]), axis=-1)
+        if probes is not None:
+            for arr, value in zip((feet.low_z, feet.sole_xy, feet.yaw, feet.force, feet.touch), probes.channels(rec["sensordata"])):
+                arr[active, start:stop] = value
         warnings_now = batch.warning[:, :, 1].sum(axis=1)
         finite = np.all(np.isfinite(qpos), axis=(1, 2))
         still = np.ones(active.size, dtype=bool)
@@ -142,12 +275,21 @@ def simulate(
                     fall_step[i] = start + k
                     if stop_on_fall:
                         still[j] = False
+        if tally is not None:
+            steps = np.arange(start, stop)
+            last = np.where(fall_step[active] >= 0, fall_step[active], n_steps)
+            valid = (steps[None, :] >= window_start) & (steps[None, :] <= last[:, None]) & ~raised[:, None]
+            tally.add(active, rec["actuator_force"], rec["actuator_velocity"], valid)
         stopped = active[~still]
         if stopped.size and stop < n_steps:
             _repeat_last(position, quat, power, stopped, stop, n_steps)
+            if feet is not None:
+                for arr in (feet.low_z, feet.sole_xy, feet.yaw, feet.force, feet.touch):
+                    arr[stopped, stop:n_steps] = arr[stopped, stop - 1 : stop]
         active = active[still]
         start = stop
-    return RolloutTrajectories(position, quat, power, fall_step, failed, failure, float(model.opt.timestep), batch.state.copy())
+    return RolloutTrajectories(position, quat, power, fall_step, failed, failure, float(model.opt.timestep), batch.state.copy(),
+                               feet, tally)
 
 
 def _repeat_last(position, quat, power, ids, start: int, n_steps: int) -> None:

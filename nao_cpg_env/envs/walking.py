@@ -12,6 +12,7 @@ above), so NAO's right turn of the circular gait is a negative yaw.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -147,3 +148,210 @@ def walking_metrics(
         mean_tilt=float(np.mean(quat_tilt(q))),
         duration=float(duration),
     )
+
+
+# ---------------------------------------------------------------- gait quality
+#: Floor force above which a foot counts as loaded (in stance), N. Below it, the foot is in swing.
+LOAD_THRESHOLD: float = 10.0
+#: An actuator force of at least this fraction of its limit counts as saturated (the servo clamps exactly).
+SATURATION_FRACTION: float = 1.0 - 1e-6
+#: Foot order of the per-foot figures.
+FEET: tuple[str, str] = ("left", "right")
+
+
+class ActuatorTally:
+    """Actuator figures of ``n`` simulations, added up chunk by chunk over each one's walking window.
+
+    ``force_limit`` / ``velocity_limit``: per actuator, N*m and rad/s. Per simulation:
+    samples counted, saturated samples per actuator, peak speed per actuator and the
+    positive mechanical work ``sum_t sum_j max(f_j v_j, 0) dt``, J.
+    """
+
+    def __init__(self, n: int, n_actuators: int, force_limit: ArrayLike, velocity_limit: ArrayLike, dt: float):
+        self.force_limit = np.asarray(force_limit, dtype=float)
+        self.velocity_limit = np.asarray(velocity_limit, dtype=float)
+        if self.force_limit.shape != (n_actuators,) or self.velocity_limit.shape != (n_actuators,):
+            raise ValueError(f"force_limit and velocity_limit must have {n_actuators} entries")
+        self.dt = float(dt)
+        self.samples = np.zeros(n)
+        self.saturated = np.zeros((n, n_actuators))
+        self.peak_speed = np.zeros((n, n_actuators))
+        self.positive_work = np.zeros(n)
+
+    def add(self, ids: ArrayLike, force: ArrayLike, velocity: ArrayLike, valid: ArrayLike) -> None:
+        """Add samples ``(len(ids), t, n_actuators)`` of simulations ``ids``; ``valid (len(ids), t)`` selects the counted ones."""
+        f, v = np.asarray(force, dtype=float), np.asarray(velocity, dtype=float)
+        ok = np.asarray(valid, dtype=bool)
+        m = ok[..., None]
+        self.samples[ids] += ok.sum(axis=1)
+        self.saturated[ids] += np.sum(m & (np.abs(f) >= SATURATION_FRACTION * self.force_limit), axis=1)
+        if f.shape[1]:
+            self.peak_speed[ids] = np.maximum(self.peak_speed[ids], np.max(np.where(m, np.abs(v), 0.0), axis=1))
+        self.positive_work[ids] += np.sum(np.where(m, np.maximum(f * v, 0.0), 0.0), axis=(1, 2)) * self.dt
+
+    def figures(self, i: int) -> dict[str, Any]:
+        """Simulation ``i``: ``positive_work`` (J), ``torque_saturation`` and ``peak_speed_ratio`` (per actuator)."""
+        n = max(self.samples[i], 1.0)
+        return {
+            "positive_work": float(self.positive_work[i]),
+            "torque_saturation": self.saturated[i] / n,
+            "peak_speed_ratio": self.peak_speed[i] / self.velocity_limit,
+        }
+
+
+def actuator_figures(force: ArrayLike, velocity: ArrayLike, force_limit: ArrayLike, velocity_limit: ArrayLike,
+                     dt: float) -> dict[str, Any]:
+    """:class:`ActuatorTally` figures of one trajectory: ``force``, ``velocity`` ``(T, n_actuators)``, all samples counted."""
+    f = np.asarray(force, dtype=float)
+    if f.ndim != 2 or np.shape(velocity) != f.shape:
+        raise ValueError(f"force and velocity must both be (T, n_actuators), got {f.shape} and {np.shape(velocity)}")
+    tally = ActuatorTally(1, f.shape[1], force_limit, velocity_limit, dt)
+    tally.add([0], f[None], np.asarray(velocity, dtype=float)[None], np.ones((1, f.shape[0]), dtype=bool))
+    return tally.figures(0)
+
+
+def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
+    """``(start, stop)`` of each run of True in ``mask`` that neither starts at the first sample nor reaches the last."""
+    m = np.concatenate([[False], mask.astype(bool), [False]])
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2]) if a > 0 and b < mask.size]
+
+
+@dataclass(frozen=True)
+class GaitFigures:
+    """Foot figures of one walk (per foot: ``(left, right)``); see :func:`gait_figures`."""
+
+    #: Swings: unloaded runs that start and end inside the window (a broken swing counts each piece).
+    swing_count: tuple[int, int]
+    #: Fraction of the window the foot is unloaded.
+    airborne_fraction: tuple[float, float]
+    #: Per gait cycle, the highest point the foot box's lowest corner reaches while unloaded;
+    #: min / median over the cycles, mm (0 for a cycle in which the foot never unloads).
+    clearance_min_mm: tuple[float, float]
+    clearance_median_mm: tuple[float, float]
+    #: Horizontal path of the sole site while loaded, mm per gait cycle.
+    slip_mm_per_cycle: tuple[float, float]
+    #: Per gait cycle, the absolute net heading change of the foot while loaded (its stance pivot);
+    #: mean over the cycles, rad.
+    stance_pivot: tuple[float, float]
+    #: Per gait cycle, how far the foot lands ahead of the other foot (along their mean heading) at
+    #: the end of its longest swing; median over the cycles, m.
+    step_length: tuple[float, float]
+    #: ``|L_left - L_right| / mean(|L_left|, |L_right|)`` of the step lengths (0 if both are 0).
+    step_length_asymmetry: float
+    #: Fractions of the window with both feet loaded / exactly one.
+    double_support_fraction: float
+    single_support_fraction: float
+    #: Time the two foot boxes touch, s.
+    foot_contact_time: float
+
+    def as_dict(self) -> dict[str, float]:
+        """Flat ``{name: value}``; per-foot figures as ``<name>_left`` and ``<name>_right``."""
+        out: dict[str, float] = {}
+        for k, v in asdict(self).items():
+            if isinstance(v, (tuple, list)):
+                out.update({f"{k}_{foot}": float(x) for foot, x in zip(FEET, v)})
+            else:
+                out[k] = float(v)
+        return out
+
+
+def gait_cycles(n: int, dt: float, gait_period: float = GAIT_PERIOD) -> list[tuple[int, int]]:
+    """``(start, stop)`` sample ranges of the complete gait cycles of an ``n``-sample window (the whole
+    window as one if it holds none)."""
+    per = max(int(round(gait_period / dt)), 1)
+    k = n // per
+    return [(i * per, (i + 1) * per) for i in range(k)] if k else [(0, n)]
+
+
+def gait_figures(
+    low_z: ArrayLike,
+    sole_xy: ArrayLike,
+    foot_yaw: ArrayLike,
+    foot_force: ArrayLike,
+    feet_touch: ArrayLike,
+    dt: float,
+    *,
+    gait_period: float = GAIT_PERIOD,
+    load_threshold: float = LOAD_THRESHOLD,
+) -> GaitFigures:
+    """Foot figures of a walking window sampled every ``dt``: per foot ``[left, right]``, the lowest
+    foot-box corner height ``(T, 2)`` m, the sole site's ground position ``(T, 2, 2)``, the foot's
+    heading ``(T, 2)``, the floor force ``(T, 2)`` N, and whether the feet touch ``(T,)``.
+
+    A foot is loaded while its force exceeds ``load_threshold``. The per-cycle figures use the
+    window's complete gait cycles counted from its first sample (:func:`gait_cycles`).
+    """
+    z = np.asarray(low_z, dtype=float)
+    xy = np.asarray(sole_xy, dtype=float)
+    yaw = np.asarray(foot_yaw, dtype=float)
+    force = np.asarray(foot_force, dtype=float)
+    touch = np.asarray(feet_touch, dtype=float)
+    n = z.shape[0]
+    if z.shape != (n, 2) or xy.shape != (n, 2, 2) or yaw.shape != (n, 2) or force.shape != (n, 2) or touch.shape != (n,):
+        raise ValueError(f"foot channels must be (T, 2), (T, 2, 2), (T, 2), (T, 2), (T,); got {z.shape}, {xy.shape}, "
+                         f"{yaw.shape}, {force.shape}, {touch.shape}")
+    if not dt > 0:
+        raise ValueError(f"dt must be positive, got {dt}")
+    if n < 2:
+        zero2 = (0.0, 0.0)
+        return GaitFigures((0, 0), zero2, zero2, zero2, zero2, zero2, zero2, 0.0, 0.0, 0.0, 0.0)
+    loaded = force > load_threshold
+    cycles = gait_cycles(n, dt, gait_period)
+    n_cycles = (n - 1) * dt / gait_period
+    heading = np.unwrap(yaw, axis=0)
+    mean_heading = 0.5 * (heading[:, 0] + heading[:, 1])
+    swings, air, c_min, c_med, slip, pivot, length = [], [], [], [], [], [], []
+    for k in range(2):
+        unloaded = ~loaded[:, k]
+        swings.append(len(_runs(unloaded)))
+        air.append(float(np.mean(unloaded)))
+        peaks = [float(np.max(z[a:b, k][unloaded[a:b]])) if unloaded[a:b].any() else 0.0 for a, b in cycles]
+        c_min.append(1e3 * min(peaks))
+        c_med.append(1e3 * float(np.median(peaks)))
+        both = loaded[1:, k] & loaded[:-1, k]
+        slip.append(1e3 * float(np.sum(np.linalg.norm(np.diff(xy[:, k], axis=0), axis=-1)[both])) / n_cycles)
+        turn = np.where(both, np.diff(heading[:, k]), 0.0)
+        pivot.append(float(np.mean([abs(np.sum(turn[a : max(b - 1, a)])) for a, b in cycles])))
+        steps = []
+        all_runs = _runs(unloaded)
+        for a, b in cycles:
+            runs = [(s0, s1) for s0, s1 in all_runs if a < s1 <= b]  # swings that land in this cycle
+            if runs:
+                land = max(runs, key=lambda r: r[1] - r[0])[1]
+                c, s = np.cos(mean_heading[land]), np.sin(mean_heading[land])
+                d = xy[land, k] - xy[land, 1 - k]
+                steps.append(float(c * d[0] + s * d[1]))
+        length.append(float(np.median(steps)) if steps else 0.0)
+    mean_length = 0.5 * (abs(length[0]) + abs(length[1]))
+    n_loaded = loaded.sum(axis=1)
+    return GaitFigures(
+        swing_count=(swings[0], swings[1]),
+        airborne_fraction=(air[0], air[1]),
+        clearance_min_mm=(c_min[0], c_min[1]),
+        clearance_median_mm=(c_med[0], c_med[1]),
+        slip_mm_per_cycle=(slip[0], slip[1]),
+        stance_pivot=(pivot[0], pivot[1]),
+        step_length=(length[0], length[1]),
+        step_length_asymmetry=abs(length[0] - length[1]) / mean_length if mean_length > 0 else 0.0,
+        double_support_fraction=float(np.mean(n_loaded == 2)),
+        single_support_fraction=float(np.mean(n_loaded == 1)),
+        foot_contact_time=float(np.sum(touch[1:] > 0) * dt),
+    )
+
+
+def lateral_drift_per_metre(lateral_drift: float, path_distance: float) -> float:
+    """Sideways drift per metre walked along the path (``inf`` when the path is under 1 mm)."""
+    return float(lateral_drift / path_distance) if abs(path_distance) >= 1e-3 else float("inf")
+
+
+def heading_error_per_cycle(yaw: float, duration: float, target_yaw_per_step: float, gait_period: float = GAIT_PERIOD) -> float:
+    """Heading change per gait cycle minus the gait's target (two steps of ``target_yaw_per_step``), rad."""
+    if not duration > 0:
+        return 0.0
+    return float(yaw / (duration / gait_period) - STEPS_PER_CYCLE * target_yaw_per_step)
+
+
+def cost_of_transport(positive_work: float, mass: float, gravity: float, distance: float) -> float:
+    """Positive actuator work / (m g distance), dimensionless (``inf`` under 1 mm of distance)."""
+    return float(positive_work / (mass * gravity * distance)) if distance >= 1e-3 else float("inf")

@@ -220,7 +220,7 @@ def walk_genome(gait: str, genome, out_dir: str | Path | None = None, cycles: in
         "paper": {"forward_per_cycle": paper.FORWARD_PER_CYCLE if gait == "straight" else None,
                   "yaw_per_step": paper.YAW_PER_STEP if gait == "circular" else 0.0},
         "walked_cycles_incl_transition": walked_cycles,
-        "evaluator": {k: v for k, v in info.items() if isinstance(v, (bool, int, float, str))},
+        "evaluator": {k: v for k, v in info.items() if isinstance(v, (bool, int, float, str, dict))},
     }
     if video:
         if out_dir is None:

@@ -15,7 +15,10 @@ walking window (end of settling to the end of the episode or the fall), by
 - ``falls``: 1 if the robot fell (or the physics failed), else 0;
 - ``survival_time``: seconds from the reset to the fall, the episode length if none;
 - ``energy``: integral of the summed absolute actuator power, J;
-- ``lateral_drift``: displacement perpendicular to the initial heading (left +), m.
+- ``lateral_drift``: displacement perpendicular to the initial heading (left +), m;
+- the gait-quality figures of :data:`GAIT_METRICS` (:func:`nao_cpg_env.envs.walking.gait_figures`
+  and :func:`~nao_cpg_env.envs.walking.actuator_figures`), sampled once per control step
+  (20 ms; the batched evaluator and the robustness benchmark sample every physics step).
 
 No torch here: a residual policy is loaded by :func:`optimizers.rl.load_policy`
 (lazily, only when a table entry needs one).
@@ -35,6 +38,12 @@ from nao_cpg_env.paper import GAIT_PERIOD
 
 #: Figures reported per condition (mean and sd over episodes).
 METRICS: tuple[str, ...] = ("forward_distance", "falls", "survival_time", "energy", "lateral_drift")
+#: Gait-quality figures reported per condition beside :data:`METRICS`.
+GAIT_METRICS: tuple[str, ...] = (
+    "lateral_drift_per_metre", "clearance_min_mm_left", "clearance_min_mm_right", "slip_mm_per_cycle_left",
+    "slip_mm_per_cycle_right", "swing_count_left", "swing_count_right", "double_support_fraction",
+    "step_length_asymmetry", "foot_contact_time", "cost_of_transport", "torque_saturation_max", "peak_speed_ratio_max",
+)
 #: Gait cycles walked in the comparison's walking table (after stand + transition).
 TABLE_CYCLES: int = 10
 #: Random pushes of the evaluation: horizontal force on the torso (N), every ``PUSH_INTERVAL`` s
@@ -104,9 +113,17 @@ def walk_episode(env, policy: Policy | None, seed: int, frames: list | None = No
     """
     if int(frame_every) != frame_every or frame_every < 1:
         raise ValueError(f"frame_every must be a positive integer, got {frame_every!r}")
-    from nao_cpg_env.envs.walking import walking_metrics
+    from nao_cpg_env.envs.rollout import FootSampler
+    from nao_cpg_env.envs.walking import (
+        actuator_figures, cost_of_transport, gait_figures, lateral_drift_per_metre, walking_metrics,
+    )
+    from nao_cpg_env.robot import ACTUATOR_NAMES
+    from nao_cpg_env.targets import velocity_limits
 
     base = env.unwrapped
+    sample_feet = FootSampler(base.model)
+    feet = [sample_feet(base.data)]
+    act_f, act_v = [base.data.actuator_force.copy()], [base.data.actuator_velocity.copy()]
     zero = np.zeros(env.action_space.shape, dtype=np.float32)
     obs, _ = env.reset(seed=int(seed))
     # the root free joint's qpos: torso position (3) and quaternion (4)
@@ -124,6 +141,9 @@ def walk_episode(env, policy: Policy | None, seed: int, frames: list | None = No
         pos.append(base.data.qpos[root : root + 3].copy())
         quat.append(base.data.qpos[root + 3 : root + 7].copy())
         power.append(float(info["power"]))
+        feet.append(sample_feet(base.data))
+        act_f.append(base.data.actuator_force.copy())
+        act_v.append(base.data.actuator_velocity.copy())
         if frames is not None and n % frame_every == 0:
             frames.append(env.render())
         fell, failed = bool(info["fell"]), bool(info["failed"])
@@ -131,10 +151,20 @@ def walk_episode(env, policy: Policy | None, seed: int, frames: list | None = No
             break
     start = min(int(round(base.settle_time / base.control_dt)), len(pos) - 1)
     if failed:  # the last sample is not a valid state
-        pos, quat, power = pos[:-1], quat[:-1], power[:-1]
+        pos, quat, power, feet, act_f, act_v = pos[:-1], quat[:-1], power[:-1], feet[:-1], act_f[:-1], act_v[:-1]
         start = min(start, len(pos) - 1)
     m = walking_metrics(np.array(pos[start:]), np.array(quat[start:]), np.array(power[start:]), base.control_dt)
+    channels = [np.array([f[i] for f in feet[start:]]) for i in range(5)]
+    g = gait_figures(*channels, base.control_dt, gait_period=GAIT_PERIOD).as_dict()
+    a = actuator_figures(np.array(act_f[start:]), np.array(act_v[start:]), np.abs(base.model.actuator_forcerange[:, 1]),
+                         velocity_limits(ACTUATOR_NAMES), base.control_dt)
+    mass, gravity = float(np.sum(base.model.body_mass)), float(np.linalg.norm(base.model.opt.gravity))
     return {
+        **g,
+        "lateral_drift_per_metre": lateral_drift_per_metre(m.lateral_drift, m.path_distance),
+        "cost_of_transport": cost_of_transport(a["positive_work"], mass, gravity, m.path_distance),
+        "torque_saturation_max": float(np.max(a["torque_saturation"])),
+        "peak_speed_ratio_max": float(np.max(a["peak_speed_ratio"])),
         "seed": int(seed),
         "forward_distance": m.forward_distance,
         "falls": float(fell or failed),
@@ -150,7 +180,7 @@ def walk_episode(env, policy: Policy | None, seed: int, frames: list | None = No
     }
 
 
-def summarise_episodes(episodes: Sequence[Mapping[str, float]], metrics: Sequence[str] = METRICS) -> dict[str, Any]:
+def summarise_episodes(episodes: Sequence[Mapping[str, float]], metrics: Sequence[str] = METRICS + GAIT_METRICS) -> dict[str, Any]:
     """``{metric: {"mean", "sd"}}`` over the episodes (sd with ``ddof=0``), plus ``n_episodes`` and the episodes."""
     if not episodes:
         raise ValueError("summarise_episodes needs at least one episode")
@@ -278,4 +308,11 @@ def table_markdown(table: Mapping[str, Any]) -> str:
             r = row[condition]
             cells = [fmt[k].format(r[k]["mean"]) + " ± " + fmt[k].format(r[k]["sd"]) for k in METRICS]
             lines.append("| " + " | ".join([name, "yes" if condition == "push" else "no"] + cells) + " |")
+    lines += ["", "Gait quality (mean over episodes; per-control-step samples):", "",
+              "| controller | pushes | " + " | ".join(GAIT_METRICS) + " |", "|" + "---|" * (len(GAIT_METRICS) + 2)]
+    for name, row in table["rows"].items():
+        for condition in CONDITIONS:
+            if condition in row and all(k in row[condition] for k in GAIT_METRICS):
+                cells = [f"{row[condition][k]['mean']:.3g}" for k in GAIT_METRICS]
+                lines.append("| " + " | ".join([name, "yes" if condition == "push" else "no"] + cells) + " |")
     return "\n".join(lines) + "\n"

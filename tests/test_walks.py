@@ -205,3 +205,31 @@ def test_env_info_reports_the_gait_figures():
         assert key in r and np.isfinite(r[key]) or r[key] == float("inf")
     assert set(r["torque_saturation"]) == set(robot.ACTUATOR_NAMES)
     assert all(0 <= v <= 1 for v in r["torque_saturation"].values())
+
+
+def test_foot_sampler_reads_what_the_probe_sensors_read():
+    """The MjData sampler (any model) and the probe sensors (batched rollouts) agree on a walking state,
+    and both see the feet touch when one foot is pushed into the other."""
+    import mujoco
+
+    from nao_cpg_env.envs import rollout
+
+    model = rollout.probed_model()
+    data = mujoco.MjData(model)
+    robot.reset_to_stand(model, data)
+    rng = np.random.default_rng(3)
+    data.ctrl[:] += 0.2 * rng.standard_normal(model.nu)
+    for _ in range(300):
+        mujoco.mj_step(model, data)
+    mujoco.mj_forward(model, data)
+    sampled = rollout.FootSampler(model)(data)
+    probed = [c[0, 0] for c in rollout._Probes(model).channels(data.sensordata[None, None])]
+    for a, b in zip(sampled[:4], probed[:4]):
+        assert np.allclose(a, b, atol=1e-9)
+    # hip yaw-pitch and roll turned in: the foot boxes overlap
+    adr = robot.LEG_QPOS_START
+    data.qpos[adr + LEG_JOINTS.index("LHipRoll")] = -0.3
+    data.qpos[adr + LEG_JOINTS.index("RHipRoll")] = 0.3
+    mujoco.mj_forward(model, data)
+    assert rollout.FootSampler(model)(data)[4] == 1.0
+    assert rollout._Probes(model).channels(data.sensordata[None, None])[4][0, 0] == 1.0

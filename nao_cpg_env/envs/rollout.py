@@ -124,6 +124,30 @@ class _Probes:
         return np.stack(low, -1), np.stack(xy, -2), np.stack(yaw, -1), np.stack(force, -1), (sd[..., self.touch] > 0).astype(float)
 
 
+class FootSampler:
+    """The :class:`FootChannels` of one ``MjData`` now, read from its kinematics and contacts (any NAO
+    model, probes or not): for step-by-step loops such as ``NaoCPGResidual-v0``'s walks."""
+
+    def __init__(self, model: mujoco.MjModel):
+        self.geoms = [model.geom(g).id for g in FOOT_GEOMS]
+        self.sites = [model.site(s).id for s in SOLE_SITES]
+        self.half_size = [model.geom(g).size.copy() for g in self.geoms]
+        self._half = np.array(self.half_size)
+        self._fsr = np.array([[int(model.sensor(n).adr[0]) for n in robot.FSR_NAMES[4 * k : 4 * k + 4]] for k in range(2)])
+        self._pair = np.sort(np.array(self.geoms))
+
+    def __call__(self, data: mujoco.MjData) -> tuple:
+        """``(low_z (2,), sole_xy (2, 2), yaw (2,), force (2,), touch)`` of ``data``."""
+        r = data.geom_xmat[self.geoms].reshape(2, 3, 3)
+        low = data.geom_xpos[self.geoms, 2] - np.sum(np.abs(r[:, 2]) * self._half, axis=-1)
+        yaw = np.arctan2(r[:, 1, 0], r[:, 0, 0])
+        xy = data.site_xpos[self.sites, :2].copy()
+        force = data.sensordata[self._fsr].sum(axis=-1)
+        pairs = data.contact.geom[: data.ncon]
+        touch = float(np.all(np.sort(pairs, axis=-1) == self._pair, axis=-1).any()) if data.ncon else 0.0
+        return low, xy, yaw, force, touch
+
+
 @dataclass
 class RolloutTrajectories:
     """Per-simulation records of a batched rollout, one sample after every physics step.

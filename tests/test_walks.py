@@ -233,3 +233,130 @@ def test_foot_sampler_reads_what_the_probe_sensors_read():
     mujoco.mj_forward(model, data)
     assert rollout.FootSampler(model)(data)[4] == 1.0
     assert rollout._Probes(model).channels(data.sensordata[None, None])[4][0, 0] == 1.0
+
+
+# ------------------------------------------------------------------ robustness benchmark
+from nao_cpg_env import robustness as rb  # noqa: E402
+
+
+@pytest.mark.parametrize("k, n", [(0, 4), (3, 4), (4, 5), (19, 20), (57, 60), (80, 80)])
+def test_wilson_interval_matches_scipy(k, n):
+    from scipy.stats import binomtest
+
+    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    assert rb.wilson_interval(k, n) == pytest.approx((ci.low, ci.high), abs=1e-12)
+
+
+def test_seeds_to_separate_is_the_first_n_with_disjoint_intervals():
+    n = rb.seeds_to_separate(0.8, 0.95)
+    sep = lambda m: rb.wilson_interval(round(0.8 * m), m)[1] < rb.wilson_interval(round(0.95 * m), m)[0]
+    assert sep(n) and not sep(n - 1)
+    assert n > rb.DEFAULT_SEEDS  # the default budget cannot separate them per condition: documented
+
+
+def test_default_condition_set_is_versioned_and_named_once():
+    names = [c.name for c in rb.DEFAULT_CONDITIONS]
+    assert len(set(names)) == len(names) == 24 and rb.ROBUSTNESS_VERSION
+    assert {"nominal", "friction_x0.5", "friction_x1.5", "mass_-10%", "mass_+10%", "torso_-0.3kg", "torso_+0.3kg",
+            "kp_-20%", "kp_+20%", "delay_10ms", "delay_20ms", "slope_+3deg", "slope_-3deg", "uneven_5mm",
+            "timestep_1ms", "identified_servos"} <= set(names)
+    assert sum(n.startswith("push_") for n in names) == 8
+    with pytest.raises(ValueError, match="unknown robustness condition 'nominl'"):
+        rb.select_conditions(["nominal", "nominl"])
+
+
+def test_conditions_write_the_model_fields_they_name():
+    from mujoco.batch import Batch
+
+    model = rb._spec().compile()
+    conds = [rb.select_conditions([n])[0] for n in ("friction_x1.5", "mass_+10%", "torso_-0.3kg", "kp_-20%",
+                                                    "identified_servos", "slope_+3deg")]
+    batch = Batch(model, nsim=len(conds), nthread=1)
+    masses = [rb._apply_condition(batch, i, c, model) for i, c in enumerate(conds)]
+    total = float(np.sum(model.body_mass))
+    floor, lfoot = model.geom(robot.FLOOR_GEOM).id, model.geom(robot.L_FOOT_GEOM).id
+    assert batch.expanded("geom_friction")[0, floor, 0] == pytest.approx(1.5 * model.geom_friction[floor, 0])
+    assert batch.expanded("geom_friction")[0, lfoot, 0] == pytest.approx(1.5 * model.geom_friction[lfoot, 0])
+    assert masses[1] == pytest.approx(1.1 * total) and masses[2] == pytest.approx(total - 0.3)
+    assert np.allclose(batch.expanded("actuator_gainprm")[3, :, 0], 0.8 * model.actuator_gainprm[:, 0])
+    assert np.allclose(batch.expanded("actuator_gainprm")[4, :, 0], 21.1)  # HULKs' identified NAO V6 servo
+    assert np.allclose(batch.expanded("dof_damping")[4, robot.LEG_QVEL_START:], 1.084)
+    assert np.allclose(batch.expanded("dof_armature")[4, robot.LEG_QVEL_START:], 0.045)
+    assert np.allclose(batch.expanded("dof_frictionloss")[4, robot.LEG_QVEL_START:], 0.03)
+    g = batch.expanded("opt.gravity")[5]
+    assert np.degrees(np.arctan2(-g[0], -g[2])) == pytest.approx(3.0) and np.linalg.norm(g) == pytest.approx(9.81)
+
+
+def test_push_schedule_follows_the_seed_and_the_axis():
+    cond = rb.select_conditions(["push_15N_lateral"])[0]
+    dt, start, n = 0.002, 250, 250 + int(round(31 / 0.002))
+    a = rb._push_schedule(cond, 1, dt, start, n, GAIT_PERIOD, 0.0)
+    b = rb._push_schedule(cond, 2, dt, start, n, GAIT_PERIOD, 0.0)
+    on = np.linalg.norm(a, axis=1) > 0
+    assert not np.array_equal(a, b)  # the seed moves the pushes
+    assert np.allclose(np.linalg.norm(a[on], axis=1), 15.0) and np.all(a[on, 0] == 0)  # lateral: along y
+    pushes = np.flatnonzero(np.diff(on.astype(int)) == 1)
+    assert len(pushes) == 3 and np.all(np.diff(pushes) <= 2 * rb.PUSH_EVERY_CYCLES * GAIT_PERIOD / dt)
+    assert on.sum() == 3 * round(rb.PUSH_DURATION / dt)
+
+
+def test_uneven_floor_bumps_stay_within_the_amplitude_and_the_start_is_flat():
+    import mujoco
+
+    model = rb._spec(uneven_seed=7).compile()
+    data = mujoco.MjData(model)
+    robot.reset_to_stand(model, data)
+    heights = model.hfield_data * model.hfield_size[0, 2] + model.geom_pos[model.geom(robot.FLOOR_GEOM).id, 2]
+    assert heights.min() >= -rb.BUMP_AMPLITUDE - 1e-12 and heights.max() <= rb.BUMP_AMPLITUDE + 1e-12
+    assert heights.max() - heights.min() > 1.5 * rb.BUMP_AMPLITUDE
+    from nao_cpg_env.envs import rollout
+
+    low = rollout._Probes(model).channels(data.sensordata[None, None])[0]
+    assert np.all(np.abs(low) < 1e-3)  # feet start on the flat patch at z = 0
+
+
+def test_a_diverging_condition_is_recorded_as_diverged_and_the_rest_goes_on():
+    blowup = rb.Condition("nan_gravity", "a non-finite gravity: the physics diverges at the first step",
+                          slope_deg=float("nan"))
+    gait, genome = rb.load_controller(asset_path("genomes", "straight.json"))
+    p = rb.run_robustness(genome, gait, conditions=["nominal", blowup], seeds=rb.MIN_SEEDS, n_cycles=1)
+    nominal, bad = p["conditions"]
+    assert bad["diverged"] == rb.MIN_SEEDS and bad["fell"] == 0 and np.isnan(bad["success"])
+    assert nominal["walked"] + nominal["fell"] == rb.MIN_SEEDS and nominal["diverged"] == 0
+    assert all(r["failure"] for r in p["runs"] if r["outcome"] == "diverged")
+
+
+def test_controller_files_of_the_wrong_kind_or_gait_are_one_line_errors(tmp_path):
+    with pytest.raises(ValueError, match="not a 'straight' one"):
+        rb.load_controller(asset_path("genomes", "circular.json"), "straight")
+    data = json.loads(asset_path("genomes", "circular.json").read_text())
+    data.pop("gait")
+    (tmp_path / "nogait.json").write_text(json.dumps(data))
+    with pytest.raises(ValueError, match="not a 'straight' genome"):
+        rb.load_controller(tmp_path / "nogait.json", "straight")
+    (tmp_path / "policy.zip").write_bytes(b"PK")
+    with pytest.raises(ValueError, match="residual policy"):
+        rb.load_controller(tmp_path / "policy.zip")
+    (tmp_path / "other.json").write_text('{"rewards": [1, 2]}')
+    with pytest.raises(ValueError, match="not a genome file"):
+        rb.load_controller(tmp_path / "other.json")
+    with pytest.raises(ValueError, match="seeds must be an integer >= 4"):
+        rb.run_robustness(np.zeros(3), "straight", seeds=3)
+
+
+def test_robustness_command_writes_table_figure_and_json_and_refuses_bad_input(tmp_path, capsys):
+    from optimizers.commands import main
+
+    out = tmp_path / "rb"
+    args = ["robustness", "--controller", str(asset_path("genomes", "straight.json")), "--out", str(out),
+            "--conditions", "nominal", "--seeds", "4", "--cycles", "1", "--quiet"]
+    assert main(args) == 0
+    payload = json.loads((out / "robustness.json").read_text())
+    assert payload["version"] == rb.ROBUSTNESS_VERSION and payload["conditions"][0]["runs"] == 4
+    assert (out / "robustness.png").stat().st_size > 0 and "| nominal |" in (out / "robustness.md").read_text()
+    assert main(args) == 2 and "exists" in capsys.readouterr().err  # no silent overwrite
+    assert main(args[:5] + ["--conditions", "nope", "--force"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "unknown robustness condition 'nope'" in err[0]
+    assert main(args + ["--force", "--gait", "circular"]) == 2
+    assert "not a 'circular' one" in capsys.readouterr().err

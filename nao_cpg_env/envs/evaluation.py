@@ -131,6 +131,7 @@ class GenomeWalkEvaluator:
         min_torso_height: float = MIN_TORSO_HEIGHT,
         max_torso_tilt: float = MAX_TORSO_TILT,
         weights: RewardWeights = RewardWeights(),
+        model: mujoco.MjModel | None = None,
     ):
         if int(n_cycles) != n_cycles or n_cycles < 1:
             raise ValueError(f"n_cycles must be a positive integer, got {n_cycles!r}")
@@ -151,7 +152,8 @@ class GenomeWalkEvaluator:
         self.min_torso_height, self.max_torso_tilt = check_fall_thresholds(min_torso_height, max_torso_tilt)
         self.weights = weights
 
-        self.model = rollout.probed_model()
+        # a variant of the NAO model (e.g. another timestep or floor, with the probes) may be given
+        self.model = rollout.probed_model() if model is None else model
         self.mass = float(np.sum(self.model.body_mass))
         self.gravity = float(np.linalg.norm(self.model.opt.gravity))
         self.keyframe = int(self.model.key(robot.STAND_KEYFRAME).id)

@@ -200,6 +200,7 @@ def simulate(
     window_start: int = 0,
     batch: Batch | None = None,
     pushes: "PushFn | None" = None,
+    initial_qpos: NDArray[np.float64] | None = None,
 ) -> RolloutTrajectories:
     """Roll ``n_sims`` simulations out from ``keyframe`` for ``n_steps`` physics steps.
 
@@ -211,6 +212,7 @@ def simulate(
     :class:`mujoco.batch.Batch` of ``n_sims`` simulations of ``model`` (per-simulation
     model fields set, e.g. by the robustness conditions) instead of a fresh one.
     ``pushes(ids, start, stop)``: the torso's applied force ``(len(ids), stop-start, 3)``, N.
+    ``initial_qpos`` ``(n_sims, nq)``: start from these positions instead of the keyframe's (zero velocity).
     """
     if workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
@@ -224,6 +226,11 @@ def simulate(
     elif batch.nsim != n_sims:
         raise ValueError(f"the batch holds {batch.nsim} simulations, expected {n_sims}")
     batch.reset(keyframe=keyframe)
+    if initial_qpos is not None:
+        if np.shape(initial_qpos) != (n_sims, model.nq):
+            raise ValueError(f"initial_qpos must be ({n_sims}, {model.nq}), got {np.shape(initial_qpos)}")
+        batch.bind("qpos")[:] = initial_qpos
+        batch.forward()
     probes = _Probes.of(model)
     feet = tally = None
     if probes is not None:

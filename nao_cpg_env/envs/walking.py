@@ -353,5 +353,6 @@ def heading_error_per_cycle(yaw: float, duration: float, target_yaw_per_step: fl
 
 
 def cost_of_transport(positive_work: float, mass: float, gravity: float, distance: float) -> float:
-    """Positive actuator work / (m g distance), dimensionless (``inf`` under 1 mm of distance)."""
-    return float(positive_work / (mass * gravity * distance)) if distance >= 1e-3 else float("inf")
+    """Positive actuator work / (m g |distance|), dimensionless (``inf`` under 1 mm of distance)."""
+    d = abs(distance)
+    return float(positive_work / (mass * gravity * d)) if d >= 1e-3 else float("inf")

@@ -1,0 +1,507 @@
+"""The robustness benchmark: one controller walked under a versioned set of perturbed conditions.
+
+Each condition changes one thing against the nominal walk (floor and foot friction, mass,
+servo gain, control delay, pushes, slope, an uneven floor, the timestep, the identified
+servos); each is walked with ``seeds`` seeds for :data:`N_CYCLES` gait cycles after the
+usual stand and transition (:mod:`nao_cpg_env.envs.evaluation`'s schedule). A run
+*walks* (no fall over the whole walk), *falls* (torso below 0.20 m or tilted past
+0.8 rad), or *diverges* (MuJoCo warning or error, non-finite state): a diverged run is
+reported as such and left out of the success rate, and the benchmark goes on.
+
+What a seed varies (the physics is deterministic, so a seed must change something real):
+
+- every condition: the leg joints start perturbed from the stand keyframe by a uniform
+  ``±INITIAL_NOISE`` rad each (zero velocity);
+- pushes: in every :data:`PUSH_EVERY_CYCLES`-th cycle one push of :data:`PUSH_DURATION` s
+  at a uniformly random phase of that cycle, forward or backward (sagittal) or left or
+  right (lateral) with equal chance, along the gait's intended heading;
+- the uneven floor: its bump layout.
+
+Success per condition is the share of non-diverged runs that walk, with the Wilson 95 %
+interval (:func:`wilson_interval`). All conditions of a model share one batched
+rollout (:func:`nao_cpg_env.envs.rollout.simulate`, per-simulation model fields); the
+uneven floor and the 1 ms timestep are models of their own. See ``docs/robustness.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+#: Version of the default condition set, seeds and schedule; results of different versions do not compare.
+ROBUSTNESS_VERSION: str = "1"
+#: Gait cycles walked per run (after stand and transition).
+N_CYCLES: int = 30
+#: Seeds per condition of the default benchmark (sized to the 60 s budget; see docs/robustness.md).
+DEFAULT_SEEDS: int = 5
+#: Fewest seeds per condition: with fewer, even all-walked cannot exclude a coin flip (Wilson lower bound <= 0.5).
+MIN_SEEDS: int = 4
+#: First seed; run ``i`` of a condition uses ``BASE_SEED + i``.
+BASE_SEED: int = 15_000
+#: Uniform perturbation of each leg joint's start angle, rad.
+INITIAL_NOISE: float = 0.01
+#: Push schedule: one push in every this many cycles (from the first full CPG cycle on), lasting this long, s.
+PUSH_EVERY_CYCLES: int = 3
+PUSH_DURATION: float = 0.1
+#: Uneven floor: bump amplitude (heights uniform in ±this, m), bump spacing (height-field cell, m),
+#: half-size of the floor patch (m) and radius of the flat patch under the start pose (m).
+BUMP_AMPLITUDE: float = 0.005
+BUMP_CELL: float = 0.04
+BUMP_HALF_SIZE: float = 3.0
+BUMP_FLAT_RADIUS: float = 0.2
+#: Identified NAO V6 servo values (HULKs RoboCup team, published in their NAO MuJoCo model, identified
+#: from recorded joint traces): position gain N*m/rad, joint damping N*m*s/rad, armature kg*m^2, friction loss N*m.
+IDENTIFIED_SERVO: dict[str, float] = {"kp": 21.1, "damping": 1.084, "armature": 0.045, "frictionloss": 0.03}
+#: Simulations per batched rollout call (bounds the memory of the per-step records).
+SUB_BATCH: int = 16
+#: Confidence level of the success intervals.
+CONFIDENCE: float = 0.95
+
+
+@dataclass(frozen=True)
+class Condition:
+    """One perturbation of the nominal walk (every field at its default = nominal)."""
+
+    name: str
+    description: str
+    #: Sliding friction of floor and feet, times (MuJoCo takes the larger of a pair: both are scaled).
+    friction_scale: float = 1.0
+    #: Every body's mass and inertia, times.
+    mass_scale: float = 1.0
+    #: Added to the torso's mass, kg (its inertia scaled in proportion).
+    torso_mass_delta: float = 0.0
+    #: Servo position gain, times.
+    kp_scale: float = 1.0
+    #: Use :data:`IDENTIFIED_SERVO` for every leg servo and joint.
+    identified_servo: bool = False
+    #: Control delay, s (the ctrl applied at t is the one computed for t - delay).
+    delay: float = 0.0
+    #: Push force, N, and its axis ('sagittal' or 'lateral').
+    push_force: float = 0.0
+    push_axis: str = "sagittal"
+    #: Floor slope along the start heading, degrees (positive: uphill), as tilted gravity.
+    slope_deg: float = 0.0
+    #: Uneven floor (a height field of ±BUMP_AMPLITUDE bumps).
+    uneven: bool = False
+    #: Physics timestep, s (None: the model's).
+    timestep: float | None = None
+
+    @property
+    def group(self) -> str:
+        """Which model the condition runs on: 'plane', 'uneven' or 'timestep'."""
+        return "uneven" if self.uneven else "timestep" if self.timestep is not None else "plane"
+
+
+def _default_conditions() -> tuple[Condition, ...]:
+    c = [Condition("nominal", "the model as shipped")]
+    for s in (0.5, 1.5):
+        c.append(Condition(f"friction_x{s:g}", f"floor and foot friction x{s:g}", friction_scale=s))
+    for s in (-10, 10):
+        c.append(Condition(f"mass_{s:+d}%", f"every body's mass and inertia {s:+d} %", mass_scale=1 + s / 100))
+    for d in (-0.3, 0.3):
+        c.append(Condition(f"torso_{d:+g}kg", f"torso mass {d:+g} kg", torso_mass_delta=d))
+    for s in (-20, 20):
+        c.append(Condition(f"kp_{s:+d}%", f"servo position gain {s:+d} %", kp_scale=1 + s / 100))
+    for ms in (10, 20):
+        c.append(Condition(f"delay_{ms}ms", f"control delay {ms} ms", delay=ms / 1000))
+    for axis in ("sagittal", "lateral"):
+        for f in (5, 10, 15, 25):
+            c.append(Condition(f"push_{f}N_{axis}", f"{f} N for {PUSH_DURATION:g} s, {axis}, random phase, every "
+                                                   f"{PUSH_EVERY_CYCLES} cycles", push_force=float(f), push_axis=axis))
+    for deg in (3, -3):
+        c.append(Condition(f"slope_{deg:+d}deg", f"floor slope {deg:+d} deg along the start heading", slope_deg=float(deg)))
+    c.append(Condition("uneven_5mm", f"height field, bumps ±{1e3 * BUMP_AMPLITUDE:g} mm every {1e2 * BUMP_CELL:g} cm",
+                       uneven=True))
+    c.append(Condition("timestep_1ms", "physics timestep 1 ms instead of 2 ms", timestep=0.001))
+    c.append(Condition("identified_servos", "HULKs' identified NAO V6 servo: kp 21.1, damping 1.084, armature 0.045, "
+                                            "friction loss 0.03", identified_servo=True))
+    return tuple(c)
+
+
+#: The default condition set of :data:`ROBUSTNESS_VERSION`.
+DEFAULT_CONDITIONS: tuple[Condition, ...] = _default_conditions()
+CONDITION_NAMES: tuple[str, ...] = tuple(c.name for c in DEFAULT_CONDITIONS)
+
+
+def select_conditions(names: Sequence[str | Condition] | None) -> tuple[Condition, ...]:
+    """The conditions asked for: default ones by name (all for ``None``), in the order given, or
+    :class:`Condition` objects as they are; ``ValueError`` naming an unknown name."""
+    if names is None:
+        return DEFAULT_CONDITIONS
+    if not names:
+        raise ValueError("no robustness condition selected")
+    by_name = {c.name: c for c in DEFAULT_CONDITIONS}
+    out = []
+    for n in names:
+        if isinstance(n, Condition):
+            out.append(n)
+        elif n in by_name:
+            out.append(by_name[n])
+        else:
+            raise ValueError(f"unknown robustness condition {n!r}; known: {', '.join(CONDITION_NAMES)}")
+    if len({c.name for c in out}) != len(out):
+        raise ValueError("a robustness condition is named twice")
+    return tuple(out)
+
+
+def seeds_to_separate(p_low: float = 0.80, p_high: float = 0.95, confidence: float = CONFIDENCE) -> int:
+    """Fewest runs per condition at which the Wilson intervals of a controller that walks ``p_low`` of
+    its runs and one that walks ``p_high`` no longer overlap (both observed at exactly their rates)."""
+    for n in range(MIN_SEEDS, 100_000):
+        if wilson_interval(round(p_low * n), n, confidence)[1] < wilson_interval(round(p_high * n), n, confidence)[0]:
+            return n
+    raise ValueError("the two rates cannot be separated")
+
+
+def wilson_interval(successes: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """Wilson score interval of a success share ``successes / n`` (``(nan, nan)`` for ``n = 0``).
+
+    The closed form (Wilson 1927), with the normal quantile from the standard library: importing
+    ``scipy.stats`` for it costs seconds, a large part of the benchmark's budget (the test
+    suite checks this against ``scipy.stats.binomtest``).
+    """
+    if n == 0:
+        return float("nan"), float("nan")
+    from statistics import NormalDist
+
+    z = NormalDist().inv_cdf(0.5 + confidence / 2)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+# ---------------------------------------------------------------- controllers
+def load_controller(path: str | Path, gait: str | None = None) -> tuple[str, NDArray[np.float64]]:
+    """``(gait, genome)`` from a controller file: a genome JSON (``assets/genomes/*.json`` or an
+    optimizer's ``result.json``). ``ValueError`` for another kind of file, or a file of another gait
+    than ``gait``."""
+    from nao_cpg_env.envs.gaits import GAITS
+    from nao_cpg_env.envs.residual import read_genome
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no controller file at {path}")
+    if path.suffix == ".zip":
+        raise ValueError(f"{path}: a residual policy; the robustness benchmark takes a genome JSON "
+                         "(policies and feedback controllers come with the closed-loop work)")
+    try:
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{path}: not a genome JSON ({exc})") from None
+    if not isinstance(data, dict) or "genome" not in data or "gene_names" not in data:
+        raise ValueError(f"{path}: not a genome file (a controller file needs 'gene_names' and 'genome' lists)")
+    file_gait = data.get("gait")
+    if file_gait is not None and file_gait not in GAITS:
+        raise ValueError(f"{path}: unknown gait {file_gait!r} (known: {', '.join(GAITS)})")
+    if gait is not None and file_gait is not None and gait != file_gait:
+        raise ValueError(f"{path} is a {file_gait!r} genome, not a {gait!r} one")
+    gait = gait or file_gait
+    if gait is None:
+        raise ValueError(f"{path} does not say its gait; give it (straight or circular)")
+    if gait not in GAITS:
+        raise ValueError(f"unknown gait {gait!r} (known: {', '.join(GAITS)})")
+    try:
+        genome = read_genome(path, gait)
+    except (KeyError, ValueError) as exc:
+        raise ValueError(f"{path}: not a {gait!r} genome ({exc})") from None
+    return gait, genome
+
+
+# ---------------------------------------------------------------- physics set-up
+def _spec(uneven_seed: int | None = None, timestep: float | None = None):
+    """The probed NAO model spec, with a height-field floor for ``uneven_seed`` and another timestep."""
+    import mujoco
+
+    from nao_cpg_env import robot
+    from nao_cpg_env.envs.rollout import add_gait_probes
+
+    spec = mujoco.MjSpec.from_file(str(robot.model_path()))
+    if timestep is not None:
+        spec.option.timestep = float(timestep)
+    if uneven_seed is not None:
+        n = int(round(2 * BUMP_HALF_SIZE / BUMP_CELL)) + 1
+        rng = np.random.default_rng(uneven_seed)
+        data = rng.uniform(0.0, 1.0, (n, n))
+        xs = np.linspace(-BUMP_HALF_SIZE, BUMP_HALF_SIZE, n)
+        flat = np.hypot(*np.meshgrid(xs, xs)) < BUMP_FLAT_RADIUS
+        data[flat] = 0.5  # the start pose stands on z = 0
+        spec.add_hfield(name="bumps", size=[BUMP_HALF_SIZE, BUMP_HALF_SIZE, 2 * BUMP_AMPLITUDE, 0.05],
+                        nrow=n, ncol=n, userdata=data.ravel().tolist())
+        floor = spec.geom(robot.FLOOR_GEOM)
+        floor.type = mujoco.mjtGeom.mjGEOM_HFIELD
+        floor.hfieldname = "bumps"
+        floor.pos = [0.0, 0.0, -BUMP_AMPLITUDE]
+    return add_gait_probes(spec)
+
+
+def _apply_condition(batch, row: int, cond: Condition, model) -> float:
+    """Write ``cond``'s model changes into simulation ``row`` of ``batch``; returns its total mass."""
+    from nao_cpg_env import robot
+
+    mass = float(np.sum(model.body_mass))
+    if cond.friction_scale != 1.0:
+        fr = batch.expand("geom_friction")
+        for g in (robot.FLOOR_GEOM, robot.L_FOOT_GEOM, robot.R_FOOT_GEOM):
+            fr[row, model.geom(g).id, 0] = model.geom_friction[model.geom(g).id, 0] * cond.friction_scale
+    if cond.mass_scale != 1.0 or cond.torso_mass_delta != 0.0:
+        m, inertia = batch.expand("body_mass"), batch.expand("body_inertia")
+        scale = np.full(model.nbody, cond.mass_scale)
+        torso = model.body(robot.TORSO_BODY).id
+        scale[torso] = (model.body_mass[torso] * cond.mass_scale + cond.torso_mass_delta) / model.body_mass[torso]
+        m[row] = model.body_mass * scale
+        inertia[row] = model.body_inertia * scale[:, None]
+        mass = float(np.sum(model.body_mass * scale))
+    if cond.kp_scale != 1.0 or cond.identified_servo:
+        gain, bias = batch.expand("actuator_gainprm"), batch.expand("actuator_biasprm")
+        kp = model.actuator_gainprm[:, 0] * cond.kp_scale if not cond.identified_servo else np.full(model.nu, IDENTIFIED_SERVO["kp"])
+        gain[row, :, 0] = kp
+        bias[row, :, 1] = -kp
+        if cond.identified_servo:
+            bias[row, :, 2] = 0.0  # the identified model's damping is the joint's, not the servo's
+    if cond.identified_servo:
+        legs = slice(robot.LEG_QVEL_START, model.nv)
+        batch.expand("dof_damping")[row, legs] = IDENTIFIED_SERVO["damping"]
+        batch.expand("dof_armature")[row, legs] = IDENTIFIED_SERVO["armature"]
+        batch.expand("dof_frictionloss")[row, legs] = IDENTIFIED_SERVO["frictionloss"]
+    if cond.slope_deg != 0.0:
+        g = float(np.linalg.norm(model.opt.gravity))
+        a = math.radians(cond.slope_deg)
+        batch.expand("opt.gravity")[row] = [-g * math.sin(a), 0.0, -g * math.cos(a)]  # uphill along +x
+    return mass
+
+
+@dataclass
+class _Run:
+    condition: Condition
+    seed: int
+
+
+def _push_schedule(cond: Condition, seed: int, dt: float, walk_start: int, n_steps: int, period: float,
+                   yaw_rate: float) -> NDArray[np.float64]:
+    """World-frame torso force ``(n_steps, 3)`` of a push condition for one seed."""
+    rng = np.random.default_rng([seed, 1])
+    force = np.zeros((n_steps, 3))
+    per = int(round(period / dt))
+    first = walk_start + int(round(1.0 * period / dt))  # from the first cycle after the transition's start
+    length = max(int(round(PUSH_DURATION / dt)), 1)
+    for c0 in range(first, n_steps - per, PUSH_EVERY_CYCLES * per):
+        k = c0 + int(rng.integers(0, per))
+        sign = 1.0 if rng.random() < 0.5 else -1.0
+        psi = yaw_rate * (k - walk_start) * dt
+        axis = np.array([math.cos(psi), math.sin(psi), 0.0]) if cond.push_axis == "sagittal" \
+            else np.array([-math.sin(psi), math.cos(psi), 0.0])
+        force[k : min(k + length, n_steps)] = sign * cond.push_force * axis
+    return force
+
+
+def _figures_of(ev, traj, j: int, mass: float) -> dict[str, Any]:
+    from nao_cpg_env.envs.walking import walking_metrics
+
+    k = int(traj.fall_step[j])
+    end = k + 1 if k >= 0 else ev.n_steps
+    start = min(max(ev.walk_start_step - 1, 0), end)
+    m = walking_metrics(traj.position[j, start:end], traj.quat[j, start:end], traj.power[j, start:end], ev.dt)
+    cycles = max(m.duration / ev.spec.period, 1e-9)
+    out = {"forward_per_cycle": m.forward_distance / cycles, "path_per_cycle": m.path_distance / cycles,
+           "yaw_per_step": m.yaw_per_step, "path_distance": m.path_distance, "lateral_drift": m.lateral_drift,
+           "time_walked": m.duration}
+    out.update(ev.quality_figures(traj, j, start, end, mass=mass))
+    return out
+
+
+def _run_group(gait: str, genome: NDArray[np.float64], runs: list[_Run], n_cycles: int, workers: int,
+               progress: Callable[[str], None] | None) -> list[dict[str, Any]]:
+    """Walk the runs of one model group ('plane', 'uneven', 'timestep') in sub-batches."""
+    from mujoco.batch import Batch
+
+    from nao_cpg_env import robot
+    from nao_cpg_env.envs import rollout
+    from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
+
+    group = runs[0].condition.group
+    timestep = runs[0].condition.timestep
+    base_spec = _spec(timestep=timestep)
+    base_model = base_spec.compile()
+    ev = GenomeWalkEvaluator(gait, n_cycles=n_cycles, model=base_model)
+    ctrl = ev.control_sequences(genome[None])[0]
+    if not np.all(np.isfinite(ctrl)):
+        raise ValueError("the genome's CPG diverges: it cannot walk under any condition")
+    stand_ctrl = ev.stand_ctrl
+    yaw_rate = 2.0 * ev.spec.yaw_per_step / ev.spec.period
+    results: list[dict[str, Any]] = []
+    for lo in range(0, len(runs), SUB_BATCH):
+        chunk = runs[lo : lo + SUB_BATCH]
+        n = len(chunk)
+        if progress:
+            progress(f"{group}: runs {lo + 1}-{lo + n} of {len(runs)} ({', '.join(sorted({r.condition.name for r in chunk}))})")
+        if group == "uneven":
+            models = [_spec(uneven_seed=r.seed).compile() for r in chunk]
+            batch = Batch(base_model, nsim=n, nthread=min(workers, n))
+            batch.set_models(models)
+            masses = [float(np.sum(base_model.body_mass))] * n
+        else:
+            batch = Batch(base_model, nsim=n, nthread=min(workers, n))
+            masses = [_apply_condition(batch, i, r.condition, base_model) for i, r in enumerate(chunk)]
+            if any(r.condition.mass_scale != 1.0 or r.condition.torso_mass_delta or r.condition.identified_servo
+                   for r in chunk):
+                batch.set_const()
+        qpos0 = np.tile(base_model.key(robot.STAND_KEYFRAME).qpos, (n, 1))
+        legs = slice(robot.LEG_QPOS_START, base_model.nq)
+        for i, r in enumerate(chunk):
+            qpos0[i, legs] += np.random.default_rng([r.seed, 0]).uniform(-INITIAL_NOISE, INITIAL_NOISE, base_model.nq - robot.LEG_QPOS_START)
+        delays = np.array([int(round(r.condition.delay / ev.dt)) for r in chunk])
+        padded = np.vstack([np.tile(stand_ctrl, (int(delays.max()), 1)), ctrl]) if delays.max() > 0 else ctrl
+        top = int(delays.max())
+
+        def controls(ids, start, stop, _d=delays, _p=padded, _top=top):
+            return np.stack([_p[_top - _d[i] + start : _top - _d[i] + stop] for i in ids])
+
+        push_forces = None
+        if any(r.condition.push_force > 0 for r in chunk):
+            push_forces = np.stack([_push_schedule(r.condition, r.seed, ev.dt, ev.walk_start_step, ev.n_steps,
+                                                   ev.spec.period, yaw_rate) if r.condition.push_force > 0
+                                    else np.zeros((ev.n_steps, 3)) for r in chunk])
+
+        traj = rollout.simulate(base_model, ev.keyframe, controls, n, ev.n_steps, workers=workers, batch=batch,
+                                window_start=ev.walk_start_step, initial_qpos=qpos0,
+                                pushes=None if push_forces is None else (lambda ids, a, b: push_forces[ids, a:b]))
+        for i, r in enumerate(chunk):
+            outcome = "diverged" if traj.failed[i] else "fell" if traj.fall_step[i] >= 0 else "walked"
+            rec = {"condition": r.condition.name, "seed": r.seed, "outcome": outcome,
+                   "time_to_fall": float((traj.fall_step[i] + 1) * ev.dt) if outcome == "fell" else None,
+                   "failure": traj.failure[i]}
+            if outcome != "diverged":
+                rec["figures"] = _figures_of(ev, traj, i, masses[i])
+            results.append(rec)
+    return results
+
+
+#: Figures summarised per condition (median over its non-diverged runs).
+SUMMARY_FIGURES: tuple[str, ...] = (
+    "forward_per_cycle", "path_per_cycle", "yaw_per_step", "lateral_drift_per_metre", "heading_error_per_cycle",
+    "clearance_min_mm_left", "clearance_min_mm_right", "slip_mm_per_cycle_left", "slip_mm_per_cycle_right",
+    "airborne_fraction_left", "airborne_fraction_right", "swing_count_left", "swing_count_right",
+    "double_support_fraction", "single_support_fraction", "stance_pivot_left", "stance_pivot_right",
+    "step_length_asymmetry", "foot_contact_time", "cost_of_transport", "torque_saturation_max", "peak_speed_ratio_max",
+)
+
+
+def summarise_condition(cond: Condition, runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Counts, success share with its Wilson interval, and median figures of one condition's runs."""
+    walked = sum(r["outcome"] == "walked" for r in runs)
+    fell = sum(r["outcome"] == "fell" for r in runs)
+    diverged = sum(r["outcome"] == "diverged" for r in runs)
+    n = walked + fell
+    low, high = wilson_interval(walked, n)
+    figures = {}
+    scored = [r["figures"] for r in runs if "figures" in r]
+    for k in SUMMARY_FIGURES:
+        values = np.array([f[k] for f in scored], dtype=float)
+        figures[k] = float(np.median(values)) if values.size else float("nan")
+    return {"condition": cond.name, "description": cond.description, "runs": len(runs), "walked": walked,
+            "fell": fell, "diverged": diverged, "success": walked / n if n else float("nan"),
+            "success_low": low, "success_high": high, "figures": figures}
+
+
+def run_robustness(genome: ArrayLike, gait: str, *, conditions: Sequence[str] | None = None, seeds: int = DEFAULT_SEEDS,
+                   base_seed: int = BASE_SEED, n_cycles: int = N_CYCLES, workers: int = 2,
+                   progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Walk ``genome`` of ``gait`` under every condition with ``seeds`` seeds; returns the JSON payload
+    (``settings``, ``conditions`` summaries in order, ``overall``, and every ``run``)."""
+    if int(seeds) != seeds or seeds < MIN_SEEDS:
+        raise ValueError(f"--seeds must be an integer >= {MIN_SEEDS}: with fewer, a 95 % interval cannot tell "
+                         f"a controller that always walks from a coin flip (got {seeds!r})")
+    if int(n_cycles) != n_cycles or n_cycles < 1:
+        raise ValueError(f"n_cycles must be a positive integer, got {n_cycles!r}")
+    if int(workers) != workers or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    conds = select_conditions(conditions)
+    g = np.asarray(genome, dtype=float)
+    runs = [_Run(c, int(base_seed) + i) for c in conds for i in range(int(seeds))]
+    results: list[dict[str, Any]] = []
+    for group in ("plane", "uneven", "timestep"):
+        members = [r for r in runs if r.condition.group == group]
+        if members:
+            results += _run_group(gait, g, members, int(n_cycles), int(workers), progress)
+    by_name = {c.name: [r for r in results if r["condition"] == c.name] for c in conds}
+    summaries = [summarise_condition(c, by_name[c.name]) for c in conds]
+    walked = sum(s["walked"] for s in summaries)
+    n = walked + sum(s["fell"] for s in summaries)
+    low, high = wilson_interval(walked, n)
+    return {
+        "version": ROBUSTNESS_VERSION,
+        "settings": {"gait": gait, "n_cycles": int(n_cycles), "seeds": int(seeds), "base_seed": int(base_seed),
+                     "initial_noise": INITIAL_NOISE, "push_every_cycles": PUSH_EVERY_CYCLES,
+                     "push_duration": PUSH_DURATION, "confidence": CONFIDENCE,
+                     "conditions": [asdict(c) for c in conds]},
+        "conditions": summaries,
+        "overall": {"runs": len(results), "walked": walked, "fell": n - walked,
+                    "diverged": sum(s["diverged"] for s in summaries),
+                    "success": walked / n if n else float("nan"), "success_low": low, "success_high": high},
+        "runs": results,
+    }
+
+
+# ---------------------------------------------------------------- reports
+def table_markdown(payload: dict[str, Any]) -> str:
+    """One markdown table: per condition, success with its interval, counts and the main gait figures."""
+    s = payload["settings"]
+    head = ["condition", "success [95 % CI]", "walked/fell/diverged", "path m/cycle", "rad/step", "drift/m",
+            "clearance L/R mm", "slip L/R mm/cycle", "CoT", "sat. max"]
+    lines = [f"Robustness v{payload['version']}, {s['gait']} gait, {s['n_cycles']} cycles, {s['seeds']} seeds per "
+             f"condition (from {s['base_seed']}); Wilson {100 * s['confidence']:g} % intervals; figures: medians.", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for c in payload["conditions"]:
+        f = c["figures"]
+        lines.append("| " + " | ".join([
+            c["condition"], f"{c['success']:.2f} [{c['success_low']:.2f}, {c['success_high']:.2f}]",
+            f"{c['walked']}/{c['fell']}/{c['diverged']}", f"{f['path_per_cycle']:.3f}", f"{f['yaw_per_step']:.3f}",
+            f"{f['lateral_drift_per_metre']:.2f}", f"{f['clearance_min_mm_left']:.1f}/{f['clearance_min_mm_right']:.1f}",
+            f"{f['slip_mm_per_cycle_left']:.1f}/{f['slip_mm_per_cycle_right']:.1f}", f"{f['cost_of_transport']:.2f}",
+            f"{f['torque_saturation_max']:.3f}"]) + " |")
+    o = payload["overall"]
+    lines += ["", f"All conditions: {o['walked']}/{o['walked'] + o['fell']} walked "
+                  f"({o['success']:.2f} [{o['success_low']:.2f}, {o['success_high']:.2f}]), {o['diverged']} diverged."]
+    return "\n".join(lines) + "\n"
+
+
+def plot_success(payload: dict[str, Any], path: str | Path) -> Path:
+    """Bar chart of the success share per condition with its interval, to ``path`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    conds = payload["conditions"]
+    x = np.arange(len(conds))
+    succ = np.array([c["success"] for c in conds], dtype=float)
+    low = np.array([c["success_low"] for c in conds], dtype=float)
+    high = np.array([c["success_high"] for c in conds], dtype=float)
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.4 * len(conds) + 2), 4.0))
+    ax.bar(x, np.nan_to_num(succ), color="tab:blue", alpha=0.8)
+    ax.errorbar(x, np.nan_to_num(succ), yerr=[np.nan_to_num(succ - low), np.nan_to_num(high - succ)], fmt="none",
+                ecolor="k", capsize=3)
+    for i, c in enumerate(conds):
+        if c["diverged"]:
+            ax.text(i, 0.02, f"{c['diverged']} div.", rotation=90, ha="center", va="bottom", fontsize=7, color="tab:red")
+    ax.axhline(0.8, color="tab:orange", lw=0.8, ls="--")
+    ax.axhline(0.95, color="tab:green", lw=0.8, ls="--")
+    ax.set_xticks(x, [c["condition"] for c in conds], rotation=60, ha="right", fontsize=8)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("success (no fall)")
+    s = payload["settings"]
+    ax.set_title(f"robustness v{payload['version']}: {s['gait']}, {s['n_cycles']} cycles, {s['seeds']} seeds, "
+                 f"{100 * s['confidence']:g} % Wilson", fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -1,0 +1,66 @@
+"""Walk one controller under the versioned robustness conditions (friction, mass, servo gain, delay,
+pushes, slopes, an uneven floor, the timestep, identified servos) and report success with 95 %
+Wilson intervals and the gait-quality figures per condition.
+
+Writes DIR/robustness.json (every run), DIR/robustness.md (the table) and DIR/robustness.png
+(success per condition). See docs/robustness.md for the conditions, the seeds and what an
+interval of the default seed count can and cannot tell.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+NAME = "robustness"
+ORDER = 60
+HELP = "robustness benchmark of a controller: success with 95 % intervals and gait figures per condition"
+
+
+def configure(parser: argparse.ArgumentParser) -> None:
+    # defaults are the versioned set's (nao_cpg_env.robustness), resolved in run(): --help stays light
+    parser.add_argument("--controller", type=Path, required=True, metavar="FILE",
+                        help="genome JSON (assets/genomes/*.json or an optimizer's result.json)")
+    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--gait", choices=("straight", "circular"), default=None,
+                        help="the controller's gait (default: the one its file names; a mismatch is an error)")
+    parser.add_argument("--seeds", type=int, default=None, help="seeds per condition (default: the versioned set's)")
+    parser.add_argument("--base-seed", type=int, default=None, help="first seed (default: the versioned set's)")
+    parser.add_argument("--conditions", default=None, metavar="A,B,...",
+                        help="comma-separated condition names (default: the whole versioned set)")
+    parser.add_argument("--cycles", type=int, default=None, help="gait cycles per run (default: the versioned set's, 30)")
+    parser.add_argument("--workers", type=int, default=2, help="physics threads (default 2)")
+    parser.add_argument("--force", action="store_true", help="overwrite an existing DIR/robustness.json")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+
+    from nao_cpg_env import robustness as rb
+    from optimizers.commands import UserError
+
+    out = args.out / "robustness.json"
+    if out.exists() and not args.force:
+        raise UserError(f"{out} exists; give another --out or --force to overwrite it")
+    names = None if args.conditions is None else [n.strip() for n in args.conditions.split(",") if n.strip()]
+    rb.select_conditions(names)  # bad names fail before any work
+    gait, genome = rb.load_controller(args.controller, args.gait)
+    start = time.perf_counter()
+    payload = rb.run_robustness(genome, gait, conditions=names,
+                                seeds=rb.DEFAULT_SEEDS if args.seeds is None else args.seeds,
+                                base_seed=rb.BASE_SEED if args.base_seed is None else args.base_seed,
+                                n_cycles=rb.N_CYCLES if args.cycles is None else args.cycles, workers=args.workers,
+                                progress=None if args.quiet else (lambda m: print(m, flush=True)))
+    payload["controller"] = str(args.controller)
+    payload["wall_time_s"] = time.perf_counter() - start
+    args.out.mkdir(parents=True, exist_ok=True)
+    from optimizers.results import write_json
+
+    write_json(out, payload)
+    md = rb.table_markdown(payload)
+    (args.out / "robustness.md").write_text(md)
+    rb.plot_success(payload, args.out / "robustness.png")
+    print(md)
+    print(f"wrote {out}, robustness.md, robustness.png ({payload['wall_time_s']:.1f} s)")
+    return 0

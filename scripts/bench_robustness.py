@@ -1,0 +1,83 @@
+"""Time the robustness benchmark's whole default condition set for one controller (target: <= 60 s
+on 2 cores), with a plain ``mj_step`` loop measured in the same run as the load baseline.
+
+    python scripts/bench_robustness.py [--controller assets/genomes/straight.json] [--out results/robustness]
+
+Prints the numbers and writes ``results/bench_robustness.json``; the benchmark's own report goes
+to ``OUT/<gait>/`` (robustness.json, .md, .png).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def mj_step_loop_rate(gait: str, genome, steps: int = 5000, repeats: int = 3) -> float:
+    """Best steps/s of a plain single-thread ``mj_step`` loop on the controller's own ctrl."""
+    import mujoco
+
+    from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
+
+    ev = GenomeWalkEvaluator(gait, n_cycles=2)
+    ctrl = ev.control_sequences(genome[None])[0][:steps]
+    best = 0.0
+    for _ in range(repeats):
+        data = mujoco.MjData(ev.model)
+        mujoco.mj_resetDataKeyframe(ev.model, data, ev.keyframe)
+        t0 = time.perf_counter()
+        for c in ctrl:
+            data.ctrl[:] = c
+            mujoco.mj_step(ev.model, data)
+        best = max(best, ctrl.shape[0] / (time.perf_counter() - t0))
+    return best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--controller", type=Path, action="append", help="genome JSON (repeatable; default both shipped)")
+    ap.add_argument("--out", type=Path, default=Path("results/robustness"))
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--seeds", type=int, default=None)
+    args = ap.parse_args()
+    from nao_cpg_env import robustness as rb
+    from optimizers.results import write_json
+
+    controllers = args.controller or [Path("assets/genomes/straight.json"), Path("assets/genomes/circular.json")]
+    seeds = rb.DEFAULT_SEEDS if args.seeds is None else args.seeds
+    report = {"version": rb.ROBUSTNESS_VERSION, "seeds": seeds, "workers": args.workers, "load_before": os.getloadavg(),
+              "seeds_to_separate_80_from_95": rb.seeds_to_separate(), "controllers": {}}
+    for path in controllers:
+        gait, genome = rb.load_controller(path)
+        base_before = mj_step_loop_rate(gait, genome)
+        t0 = time.perf_counter()
+        payload = rb.run_robustness(genome, gait, seeds=seeds, workers=args.workers)
+        wall = time.perf_counter() - t0
+        base_after = mj_step_loop_rate(gait, genome)
+        steps = sum(int(round((0.5 + 1.0 + rb.N_CYCLES * 3.0) / (c["timestep"] or 0.002))) * seeds
+                    for c in payload["settings"]["conditions"])
+        payload["controller"], payload["wall_time_s"] = str(path), wall
+        out = args.out / gait
+        write_json(out / "robustness.json", payload)
+        (out / "robustness.md").write_text(rb.table_markdown(payload))
+        rb.plot_success(payload, out / "robustness.png")
+        baseline = 0.5 * (base_before + base_after)
+        entry = {"gait": gait, "wall_time_s": wall, "physics_steps_upper_bound": steps,
+                 "steps_per_s": steps / wall, "mj_step_loop_steps_per_s": baseline,
+                 "ratio_to_one_mj_step_loop": steps / wall / baseline,
+                 "overall": payload["overall"]}
+        report["controllers"][str(path)] = entry
+        print(rb.table_markdown(payload))
+        print(json.dumps(entry, indent=1))
+    report["load_after"] = os.getloadavg()
+    write_json(Path("results/bench_robustness.json"), report)
+    print("wrote results/bench_robustness.json")
+
+
+if __name__ == "__main__":
+    main()

@@ -436,7 +436,7 @@ def run_robustness(genome: ArrayLike, gait: str, *, conditions: Sequence[str] | 
     walked = sum(s["walked"] for s in summaries)
     n = walked + sum(s["fell"] for s in summaries)
     low, high = wilson_interval(walked, n)
-    return {
+    payload = {
         "version": ROBUSTNESS_VERSION,
         "settings": {"gait": gait, "n_cycles": int(n_cycles), "seeds": int(seeds), "base_seed": int(base_seed),
                      "initial_noise": INITIAL_NOISE, "push_every_cycles": PUSH_EVERY_CYCLES,
@@ -448,6 +448,55 @@ def run_robustness(genome: ArrayLike, gait: str, *, conditions: Sequence[str] | 
                     "success": walked / n if n else float("nan"), "success_low": low, "success_high": high},
         "runs": results,
     }
+    if any(c.name == "nominal" for c in conds):
+        payload["walker_targets"] = check_walker_targets(payload)
+    return payload
+
+
+# ---------------------------------------------------------------- walker targets
+#: What a shipped walker must reach (issue 15, "walkers chosen on what matters"): per gait,
+#: ``figure: (low, high)`` on the nominal condition's medians, plus the success share over the set.
+#: The circular path target is +-30 % of the reference walk's 0.061 m per cycle, as issue 15 measured it.
+WALKER_TARGETS: dict[str, dict[str, tuple[float, float]]] = {
+    "straight": {
+        "forward_per_cycle": (0.75 * 0.04, 1.25 * 0.04),
+        "lateral_drift_per_metre": (-0.05, 0.05),
+        "clearance_min_mm_left": (15.0, math.inf),
+        "clearance_min_mm_right": (15.0, math.inf),
+        "slip_mm_per_cycle_left": (0.0, 2.0),
+        "slip_mm_per_cycle_right": (0.0, 2.0),
+        "torque_saturation_max": (0.0, 0.01),
+    },
+    "circular": {
+        "yaw_per_step": (-1.25 * 0.349, -0.75 * 0.349),
+        "path_per_cycle": (0.7 * 0.061, 1.3 * 0.061),
+        "stance_pivot_left": (0.0, 0.02),
+        "stance_pivot_right": (0.0, 0.02),
+        "foot_contact_time": (0.0, 0.0),
+    },
+}
+#: Success share over the default set a shipped walker must reach.
+WALKER_SUCCESS_TARGET: float = 0.80
+
+
+def check_walker_targets(payload: dict[str, Any]) -> dict[str, Any]:
+    """Each walker target of the payload's gait against its measured value: ``{name: {value, low, high, met}}``
+    (the figures from the ``nominal`` condition, which must be in the payload), plus ``success`` and ``nominal_walked``."""
+    gait = payload["settings"]["gait"]
+    by_name = {c["condition"]: c for c in payload["conditions"]}
+    if "nominal" not in by_name:
+        raise ValueError("the walker targets are checked on the 'nominal' condition; run it too")
+    nominal = by_name["nominal"]
+    out: dict[str, Any] = {}
+    for k, (lo, hi) in WALKER_TARGETS[gait].items():
+        v = nominal["figures"][k]
+        out[k] = {"value": v, "low": lo, "high": hi, "met": bool(lo <= v <= hi)}
+    o = payload["overall"]
+    out["success"] = {"value": o["success"], "low": WALKER_SUCCESS_TARGET, "high": 1.0,
+                      "met": bool(o["success"] >= WALKER_SUCCESS_TARGET)}
+    out["nominal_walked"] = {"value": nominal["walked"], "low": nominal["runs"], "high": nominal["runs"],
+                             "met": nominal["walked"] == nominal["runs"]}
+    return out
 
 
 # ---------------------------------------------------------------- reports
@@ -470,6 +519,9 @@ def table_markdown(payload: dict[str, Any]) -> str:
     o = payload["overall"]
     lines += ["", f"All conditions: {o['walked']}/{o['walked'] + o['fell']} walked "
                   f"({o['success']:.2f} [{o['success_low']:.2f}, {o['success_high']:.2f}]), {o['diverged']} diverged."]
+    if "walker_targets" in payload:
+        lines += ["", "Walker targets (nominal medians; success over the set): " + ", ".join(
+            f"{k} {t['value']:.3g} {'ok' if t['met'] else 'MISSED'}" for k, t in payload["walker_targets"].items())]
     return "\n".join(lines) + "\n"
 
 

@@ -479,6 +479,43 @@ WALKER_TARGETS: dict[str, dict[str, tuple[float, float]]] = {
 WALKER_SUCCESS_TARGET: float = 0.80
 
 
+#: A violated target's cost is its distance outside the band over this scale (a band's natural size).
+_TARGET_SCALES: dict[str, float] = {
+    "forward_per_cycle": 0.04, "lateral_drift_per_metre": 0.05, "clearance_min_mm_left": 15.0,
+    "clearance_min_mm_right": 15.0, "slip_mm_per_cycle_left": 2.0, "slip_mm_per_cycle_right": 2.0,
+    "torque_saturation_max": 0.01, "yaw_per_step": 0.349, "path_per_cycle": 0.061, "stance_pivot_left": 0.02,
+    "stance_pivot_right": 0.02, "foot_contact_time": 0.1,
+}
+#: Cap of one target's cost (a wild genome keeps a finite cost).
+TARGET_COST_CAP: float = 10.0
+
+
+def gait_quality_cost(figures: dict[str, Any], gait: str, n_cycles: int | None = None) -> float:
+    """How far a walk's figures lie outside the gait's :data:`WALKER_TARGETS` bands: the sum over the
+    targets of ``min(distance outside the band / scale, TARGET_COST_CAP)``; 0 when every target is met.
+
+    ``figures``: ``NaoCPG-v0``'s ``info`` or a robustness run's ``figures`` (``forward_per_cycle`` and
+    ``path_per_cycle`` are derived from ``forward_distance`` / ``path_distance`` over ``n_cycles``
+    when absent).
+    """
+    if gait not in WALKER_TARGETS:
+        raise ValueError(f"unknown gait {gait!r} (known: {', '.join(WALKER_TARGETS)})")
+    values = dict(figures)
+    if n_cycles:
+        values.setdefault("forward_per_cycle", values.get("forward_distance", 0.0) / n_cycles)
+        values.setdefault("path_per_cycle", values.get("path_distance", 0.0) / n_cycles)
+    cost = 0.0
+    for k, (lo, hi) in WALKER_TARGETS[gait].items():
+        if k not in values:
+            raise ValueError(f"the figures have no {k!r} (a gait-quality figure of the walking metrics)")
+        v = float(values[k])
+        outside = (lo - v) if v < lo else (v - hi) if v > hi else 0.0
+        if not math.isfinite(v):
+            outside = math.inf
+        cost += min(outside / _TARGET_SCALES[k], TARGET_COST_CAP)
+    return float(cost)
+
+
 def check_walker_targets(payload: dict[str, Any]) -> dict[str, Any]:
     """Each walker target of the payload's gait against its measured value: ``{name: {value, low, high, met}}``
     (the figures from the ``nominal`` condition, which must be in the payload), plus ``success`` and ``nominal_walked``."""

@@ -256,19 +256,23 @@ def write_walk_video(gait: str, genome, path: str | Path, cycles: int = 10, fps:
 WALK_POPULATION: int = 16
 WALK_GENERATIONS: int = 8
 WALK_CYCLES: int = 4
+#: Weight of :func:`nao_cpg_env.robustness.gait_quality_cost` in the physics stage's cost.
+WALK_QUALITY_WEIGHT: float = 0.1
 
 
 class WalkObjective:
     """Cost ``-reward`` of ``NaoCPG-v0`` for genomes whose free ``genes`` are the values, through
     ``nao_cpg_env.evaluate_population`` (MuJoCo rollouts of ``n_cycles`` cycles). ``fit_weight``
     0 gives the pure walking cost (``--fitness walk``), 1 the environment's default reward, which
-    includes the trajectory-fit error (``fit+walk``)."""
+    includes the trajectory-fit error (``fit+walk``). Plus ``quality_weight`` times the gait-quality
+    cost (how far clearance, slip, drift, saturation, ... lie outside the walker targets)."""
 
     stage = "walk"
 
     def __init__(self, net, gait: str, genes, base_genome, fit_weight: float, n_cycles: int = WALK_CYCLES,
-                 workers: int = 1):
+                 workers: int = 1, quality_weight: float = WALK_QUALITY_WEIGHT):
         self.net, self.gait, self.fit_weight, self.n_cycles, self.workers = net, gait, fit_weight, n_cycles, workers
+        self.quality_weight = float(quality_weight)
         self.genes = np.asarray(genes, dtype=np.intp)
         self.base_genome = np.asarray(base_genome, dtype=float)
         self.seed_values = self.base_genome[self.genes]
@@ -284,7 +288,12 @@ class WalkObjective:
         genomes[:, self.genes] = values
         results = evaluate_population(genomes, gait=self.gait, workers=self.workers, n_cycles=self.n_cycles,
                                       fit_cost_weight=self.fit_weight)
-        return -np.array([r["reward"] for r in results], dtype=float)
+        from nao_cpg_env.robustness import gait_quality_cost
+
+        # the gait figures against the walker targets (clearance, slip, drift, saturation, ...), not only distance
+        quality = [self.quality_weight * gait_quality_cost(r, self.gait, self.n_cycles) if not r["failed"] else 0.0
+                   for r in results]
+        return -np.array([r["reward"] for r in results], dtype=float) + np.array(quality)
 
 
 WALK_CHECKPOINT_NAME: str = "walk_checkpoint.npz"

@@ -360,3 +360,32 @@ def test_robustness_command_writes_table_figure_and_json_and_refuses_bad_input(t
     assert len(err) == 1 and "unknown robustness condition 'nope'" in err[0]
     assert main(args + ["--force", "--gait", "circular"]) == 2
     assert "not a 'circular' one" in capsys.readouterr().err
+
+
+def test_gait_quality_cost_is_zero_inside_the_targets_and_grows_outside():
+    good = {"forward_per_cycle": 0.04, "lateral_drift_per_metre": 0.0, "clearance_min_mm_left": 20.0,
+            "clearance_min_mm_right": 16.0, "slip_mm_per_cycle_left": 1.0, "slip_mm_per_cycle_right": 0.0,
+            "torque_saturation_max": 0.0}
+    assert rb.gait_quality_cost(good, "straight") == 0.0
+    low_clearance = {**good, "clearance_min_mm_right": 7.5}  # half the 15 mm target: cost 0.5
+    assert rb.gait_quality_cost(low_clearance, "straight") == pytest.approx(0.5)
+    assert rb.gait_quality_cost({**good, "lateral_drift_per_metre": float("inf")}, "straight") == rb.TARGET_COST_CAP
+    info = {k: v for k, v in good.items() if k != "forward_per_cycle"} | {"forward_distance": 0.16}
+    assert rb.gait_quality_cost(info, "straight", n_cycles=4) == 0.0
+    with pytest.raises(ValueError, match="no 'yaw_per_step'"):
+        rb.gait_quality_cost(good, "circular")
+
+
+def test_physics_stage_cost_adds_the_weighted_gait_quality_cost():
+    from nao_cpg_env.cpg import paper_genome, paper_network
+    from nao_cpg_env.population import evaluate_population
+    from optimizers.protocol import WalkObjective
+
+    net = paper_network("straight")
+    genome = np.clip(paper_genome("straight"), net.lower, net.upper)
+    genes = np.arange(net.n_genes)
+    plain = WalkObjective(net, "straight", genes, genome, fit_weight=0.0, n_cycles=1, quality_weight=0.0)
+    scored = WalkObjective(net, "straight", genes, genome, fit_weight=0.0, n_cycles=1, quality_weight=0.5)
+    info = evaluate_population(genome[None], "straight", n_cycles=1, fit_cost_weight=0.0)[0]
+    diff = scored(genome[None])[0] - plain(genome[None])[0]
+    assert diff == pytest.approx(0.5 * rb.gait_quality_cost(info, "straight", 1), rel=1e-9)

@@ -8,10 +8,16 @@ import numpy as np
 import pytest
 
 from nao_cpg_env import robot
-from nao_cpg_env._assets import asset_path
 from nao_cpg_env.envs.gaits import reference_cycle
 from nao_cpg_env.joints import CPG_JOINTS, LEG_JOINTS
 from nao_cpg_env.targets import TargetRateLimiter, estimate_phase, limit_target_steps, rule_for_gait
+
+
+ASSETS = robot.model_path().parents[1]  # the shipped assets folder (nao/, genomes/, reference/)
+
+
+def asset_path(*parts):
+    return ASSETS.joinpath(*parts)
 
 
 def _facts_velocity(names) -> np.ndarray:

@@ -367,6 +367,8 @@ class GenomeWalkEvaluator:
         heading error per cycle, cost of transport (``mass`` defaults to the model's), torque
         saturation and peak speed / limit per actuator (dicts by name, and their maxima)."""
         names = robot.ACTUATOR_NAMES
+        if traj is not None and traj.feet is None:
+            return {}  # a model given without the probes: no gait figures
         if traj is None or end - start < 2:
             feet = gait_figures(np.zeros((1, 2)), np.zeros((1, 2, 2)), np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1), self.dt).as_dict()
             zeros = dict.fromkeys(names, 0.0)

@@ -395,3 +395,11 @@ def test_physics_stage_cost_adds_the_weighted_gait_quality_cost():
     info = evaluate_population(genome[None], "straight", n_cycles=1, fit_cost_weight=0.0)[0]
     diff = scored(genome[None])[0] - plain(genome[None])[0]
     assert diff == pytest.approx(0.5 * rb.gait_quality_cost(info, "straight", 1), rel=1e-9)
+
+
+def test_nao_cpg_help_lists_the_robustness_command(capsys):
+    from optimizers.commands import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--help"])
+    assert exit_.value.code == 0 and "robustness" in capsys.readouterr().out

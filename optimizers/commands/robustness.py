@@ -14,7 +14,7 @@ from pathlib import Path
 
 NAME = "robustness"
 ORDER = 60
-HELP = "robustness benchmark of a controller: success with 95 % intervals and gait figures per condition"
+HELP = "robustness benchmark of a controller: success with 95 %% intervals and gait figures per condition"
 
 
 def configure(parser: argparse.ArgumentParser) -> None:

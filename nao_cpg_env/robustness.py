@@ -576,7 +576,8 @@ def plot_success(payload: dict[str, Any], path: str | Path) -> Path:
     high = np.array([c["success_high"] for c in conds], dtype=float)
     fig, ax = plt.subplots(figsize=(max(6.0, 0.4 * len(conds) + 2), 4.0))
     ax.bar(x, np.nan_to_num(succ), color="tab:blue", alpha=0.8)
-    ax.errorbar(x, np.nan_to_num(succ), yerr=[np.nan_to_num(succ - low), np.nan_to_num(high - succ)], fmt="none",
+    below, above = np.clip(np.nan_to_num(succ - low), 0, None), np.clip(np.nan_to_num(high - succ), 0, None)
+    ax.errorbar(x, np.nan_to_num(succ), yerr=[below, above], fmt="none",
                 ecolor="k", capsize=3)
     for i, c in enumerate(conds):
         if c["diverged"]:

@@ -292,27 +292,28 @@ def walking_table(entries: Mapping[str, WalkEntry], *, episodes: int = 5, seed: 
 
 
 def table_markdown(table: Mapping[str, Any]) -> str:
-    """The walking table as markdown: one row per controller and condition, ``mean ± sd`` per figure."""
+    """The walking table as markdown: one row per controller and condition, ``mean ± sd`` per figure,
+    then the means of the main gait-quality figures (when the episodes have them)."""
     s = table["settings"]
     head = ["controller", "pushes", "forward (m)", "falls", "survival (s)", "energy (J)", "lateral drift (m)"]
     fmt = {"forward_distance": "{:.3f}", "falls": "{:.2f}", "survival_time": "{:.1f}", "energy": "{:.0f}",
            "lateral_drift": "{:.3f}"}
+    quality = {"drift/m": ("lateral_drift_per_metre",), "clearance L/R (mm)": ("clearance_min_mm_left", "clearance_min_mm_right"),
+               "slip L/R (mm/cycle)": ("slip_mm_per_cycle_left", "slip_mm_per_cycle_right"),
+               "CoT": ("cost_of_transport",), "sat. max": ("torque_saturation_max",)}
+    rows = [(name, condition, row[condition]) for name, row in table["rows"].items() for condition in CONDITIONS
+            if condition in row]
+    with_quality = bool(rows) and all(all(k in r for ks in quality.values() for k in ks) for _, _, r in rows)
+    if with_quality:
+        head += list(quality)
     lines = [f"Walking in MuJoCo, {s['gait']} gait, {s['n_cycles']} cycles, {s['episodes']} episodes "
              f"(seeds {s['seed']}..{s['seed'] + s['episodes'] - 1}); pushes: {s['push_magnitude']:g} N for "
-             f"{s['push_duration']:g} s every {s['push_interval']:g} s, random direction. Mean ± sd.", "",
+             f"{s['push_duration']:g} s every {s['push_interval']:g} s, random direction. Mean ± sd"
+             + ("; gait-quality figures: means (docs/robustness.md)." if with_quality else "."), "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for name, row in table["rows"].items():
-        for condition in CONDITIONS:
-            if condition not in row:
-                continue
-            r = row[condition]
-            cells = [fmt[k].format(r[k]["mean"]) + " ± " + fmt[k].format(r[k]["sd"]) for k in METRICS]
-            lines.append("| " + " | ".join([name, "yes" if condition == "push" else "no"] + cells) + " |")
-    lines += ["", "Gait quality (mean over episodes; per-control-step samples):", "",
-              "| controller | pushes | " + " | ".join(GAIT_METRICS) + " |", "|" + "---|" * (len(GAIT_METRICS) + 2)]
-    for name, row in table["rows"].items():
-        for condition in CONDITIONS:
-            if condition in row and all(k in row[condition] for k in GAIT_METRICS):
-                cells = [f"{row[condition][k]['mean']:.3g}" for k in GAIT_METRICS]
-                lines.append("| " + " | ".join([name, "yes" if condition == "push" else "no"] + cells) + " |")
+    for name, condition, r in rows:
+        cells = [fmt[k].format(r[k]["mean"]) + " ± " + fmt[k].format(r[k]["sd"]) for k in METRICS]
+        if with_quality:
+            cells += ["/".join(f"{r[k]['mean']:.3g}" for k in ks) for ks in quality.values()]
+        lines.append("| " + " | ".join([name, "yes" if condition == "push" else "no"] + cells) + " |")
     return "\n".join(lines) + "\n"

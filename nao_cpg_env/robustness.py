@@ -386,7 +386,7 @@ def _run_group(gait: str, genome: NDArray[np.float64], runs: list[_Run], n_cycle
 
 #: Figures summarised per condition (median over its non-diverged runs).
 SUMMARY_FIGURES: tuple[str, ...] = (
-    "forward_per_cycle", "path_per_cycle", "yaw_per_step", "lateral_drift_per_metre", "heading_error_per_cycle",
+    "forward_per_cycle", "path_per_cycle", "cycle_chord_per_cycle", "yaw_per_step", "lateral_drift_per_metre", "heading_error_per_cycle",
     "clearance_min_mm_left", "clearance_min_mm_right", "slip_mm_per_cycle_left", "slip_mm_per_cycle_right",
     "airborne_fraction_left", "airborne_fraction_right", "swing_count_left", "swing_count_right",
     "double_support_fraction", "single_support_fraction", "stance_pivot_left", "stance_pivot_right",
@@ -456,7 +456,8 @@ def run_robustness(genome: ArrayLike, gait: str, *, conditions: Sequence[str] | 
 # ---------------------------------------------------------------- walker targets
 #: What a shipped walker must reach (issue 15, "walkers chosen on what matters"): per gait,
 #: ``figure: (low, high)`` on the nominal condition's medians, plus the success share over the set.
-#: The circular path target is +-30 % of the reference walk's 0.061 m per cycle, as issue 15 measured it.
+#: The circular path target is +-30 % of the reference walk's 0.061 m between cycle starts, as issue 15
+#: measured it (:func:`~nao_cpg_env.envs.walking.cycle_chord_per_cycle` is that figure).
 WALKER_TARGETS: dict[str, dict[str, tuple[float, float]]] = {
     "straight": {
         "forward_per_cycle": (0.75 * 0.04, 1.25 * 0.04),
@@ -469,7 +470,7 @@ WALKER_TARGETS: dict[str, dict[str, tuple[float, float]]] = {
     },
     "circular": {
         "yaw_per_step": (-1.25 * 0.349, -0.75 * 0.349),
-        "path_per_cycle": (0.7 * 0.061, 1.3 * 0.061),
+        "cycle_chord_per_cycle": (0.7 * 0.061, 1.3 * 0.061),
         "stance_pivot_left": (0.0, 0.02),
         "stance_pivot_right": (0.0, 0.02),
         "foot_contact_time": (0.0, 0.0),
@@ -483,7 +484,7 @@ WALKER_SUCCESS_TARGET: float = 0.80
 _TARGET_SCALES: dict[str, float] = {
     "forward_per_cycle": 0.04, "lateral_drift_per_metre": 0.05, "clearance_min_mm_left": 15.0,
     "clearance_min_mm_right": 15.0, "slip_mm_per_cycle_left": 2.0, "slip_mm_per_cycle_right": 2.0,
-    "torque_saturation_max": 0.01, "yaw_per_step": 0.349, "path_per_cycle": 0.061, "stance_pivot_left": 0.02,
+    "torque_saturation_max": 0.01, "yaw_per_step": 0.349, "cycle_chord_per_cycle": 0.061, "stance_pivot_left": 0.02,
     "stance_pivot_right": 0.02, "foot_contact_time": 0.1,
 }
 #: Cap of one target's cost (a wild genome keeps a finite cost).

@@ -403,3 +403,13 @@ def test_nao_cpg_help_lists_the_robustness_command(capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["--help"])
     assert exit_.value.code == 0 and "robustness" in capsys.readouterr().out
+
+
+def test_cycle_chord_of_a_known_arc():
+    """Torso on a circle of radius R turning dpsi per cycle: successive cycle starts lie 2 R sin(dpsi / 2) apart."""
+    dt, radius, per_cycle = 0.002, 0.1, -0.698
+    t = dt * np.arange(int(round(4 * GAIT_PERIOD / dt)) + 1)
+    psi = per_cycle * t / GAIT_PERIOD
+    pos = np.column_stack([-radius * np.sin(psi), -radius + radius * np.cos(psi), np.full(t.size, 0.3)])
+    assert walking.cycle_chord_per_cycle(pos, dt) == pytest.approx(2 * radius * np.sin(abs(per_cycle) / 2), rel=1e-9)
+    assert walking.cycle_chord_per_cycle(pos[:100], dt) == 0.0

@@ -39,7 +39,8 @@ from nao_cpg_env.cpg.network import DEFAULT_DT
 from nao_cpg_env.envs import rollout
 from nao_cpg_env.envs.gaits import GaitSpec, cpg_phase, gait_spec, reference_cycle
 from nao_cpg_env.envs.walking import (
-    MAX_TORSO_TILT, MIN_TORSO_HEIGHT, check_fall_thresholds, cost_of_transport, gait_figures, heading_error_per_cycle,
+    MAX_TORSO_TILT, MIN_TORSO_HEIGHT, check_fall_thresholds, cost_of_transport, cycle_chord_per_cycle, gait_figures,
+    heading_error_per_cycle,
     lateral_drift_per_metre, quat_tilt, walking_metrics,
 )
 from nao_cpg_env.joints import CPG_JOINTS
@@ -372,7 +373,8 @@ class GenomeWalkEvaluator:
         if traj is None or end - start < 2:
             feet = gait_figures(np.zeros((1, 2)), np.zeros((1, 2, 2)), np.zeros((1, 2)), np.zeros((1, 2)), np.zeros(1), self.dt).as_dict()
             zeros = dict.fromkeys(names, 0.0)
-            return {**feet, "lateral_drift_per_metre": 0.0, "heading_error_per_cycle": 0.0, "positive_work": 0.0,
+            return {**feet, "lateral_drift_per_metre": 0.0, "heading_error_per_cycle": 0.0, "cycle_chord_per_cycle": 0.0,
+                    "positive_work": 0.0,
                     "cost_of_transport": 0.0, "torque_saturation": zeros, "torque_saturation_max": 0.0,
                     "peak_speed_ratio": dict(zeros), "peak_speed_ratio_max": 0.0}
         f = traj.feet.of(j, start, end)
@@ -384,6 +386,7 @@ class GenomeWalkEvaluator:
             **feet,
             "lateral_drift_per_metre": lateral_drift_per_metre(m.lateral_drift, m.path_distance),
             "heading_error_per_cycle": heading_error_per_cycle(m.yaw, m.duration, self.spec.yaw_per_step, self.spec.period),
+            "cycle_chord_per_cycle": cycle_chord_per_cycle(traj.position[j, start:end], self.dt, self.spec.period),
             "positive_work": act["positive_work"],
             "cost_of_transport": cost_of_transport(act["positive_work"], mass, self.gravity, m.path_distance),
             "torque_saturation": dict(zip(names, map(float, act["torque_saturation"]))),

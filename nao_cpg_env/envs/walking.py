@@ -356,3 +356,16 @@ def cost_of_transport(positive_work: float, mass: float, gravity: float, distanc
     """Positive actuator work / (m g |distance|), dimensionless (``inf`` under 1 mm of distance)."""
     d = abs(distance)
     return float(positive_work / (mass * gravity * d)) if d >= 1e-3 else float("inf")
+
+
+def cycle_chord_per_cycle(position: ArrayLike, dt: float, gait_period: float = GAIT_PERIOD) -> float:
+    """Mean horizontal distance between the torso's positions at successive gait-cycle starts of a
+    window ``(T, 3)`` (cycles counted from its first sample; 0 with fewer than one whole cycle). For a
+    turning gait this is the path the robot makes good per cycle, which the arc length along the
+    torso's heading (``path_distance``) misses when it turns on the spot with sideways steps."""
+    p = np.asarray(position, dtype=float)
+    per = max(int(round(gait_period / dt)), 1)
+    starts = p[::per, :2]
+    if starts.shape[0] < 2:
+        return 0.0
+    return float(np.mean(np.linalg.norm(np.diff(starts, axis=0), axis=-1)))

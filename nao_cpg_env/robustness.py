@@ -184,7 +184,7 @@ def load_controller(path: str | Path, gait: str | None = None) -> tuple[str, NDA
     optimizer's ``result.json``). ``ValueError`` for another kind of file, or a file of another gait
     than ``gait``."""
     from nao_cpg_env.envs.gaits import GAITS
-    from nao_cpg_env.envs.residual import read_genome
+    from nao_cpg_env.genomes import read_genome
 
     path = Path(path)
     if not path.is_file():

@@ -62,7 +62,7 @@ def test_limit_target_steps_rejects_mismatched_shapes():
 
 
 def test_rollout_controls_never_step_past_the_velocity_limit():
-    from nao_cpg_env.cpg import paper_network
+    from nao_cpg_env.networks import paper_network
     from nao_cpg_env.population import evaluator_for
 
     ev = evaluator_for("circular", n_cycles=2)
@@ -199,7 +199,7 @@ def test_probes_measure_the_foot_geometry_and_load():
 
 
 def test_env_info_reports_the_gait_figures():
-    from nao_cpg_env.cpg import paper_genome, paper_network
+    from nao_cpg_env.networks import paper_genome, paper_network
     from nao_cpg_env.population import evaluate_population
 
     net = paper_network("straight")
@@ -321,7 +321,8 @@ def test_uneven_floor_bumps_stay_within_the_amplitude_and_the_start_is_flat():
     assert np.all(np.abs(low) < 1e-3)  # feet start on the flat patch at z = 0
 
 
-def test_a_diverging_condition_is_recorded_as_diverged_and_the_rest_goes_on():
+def test_a_diverging_condition_is_recorded_as_diverged_and_the_rest_goes_on(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes MUJOCO_LOG.TXT into the working folder
     blowup = rb.Condition("nan_gravity", "a non-finite gravity: the physics diverges at the first step",
                           slope_deg=float("nan"))
     gait, genome = rb.load_controller(asset_path("genomes", "straight.json"))
@@ -383,7 +384,7 @@ def test_gait_quality_cost_is_zero_inside_the_targets_and_grows_outside():
 
 
 def test_physics_stage_cost_adds_the_weighted_gait_quality_cost():
-    from nao_cpg_env.cpg import paper_genome, paper_network
+    from nao_cpg_env.networks import paper_genome, paper_network
     from nao_cpg_env.population import evaluate_population
     from optimizers.protocol import WalkObjective
 

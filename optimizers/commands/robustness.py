@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     payload["controller"] = str(args.controller)
     payload["wall_time_s"] = time.perf_counter() - start
     args.out.mkdir(parents=True, exist_ok=True)
-    from optimizers.results import write_json
+    from nao_cpg_env.jsonio import write_json
 
     write_json(out, payload)
     md = rb.table_markdown(payload)

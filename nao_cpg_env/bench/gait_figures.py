@@ -2,7 +2,7 @@
 on the probed model (the default, figures included) against the same evaluator on the plain model
 (no probe sensors, no foot channels, no figures), interleaved, best of repeats.
 
-    python scripts/bench_gait_figures.py [--genomes 16] [--cycles 4] [--workers 2]
+    python scripts/bench/bench_gait_figures.py [--genomes 16] [--cycles 4] [--workers 2]
 
 Prints the numbers and writes ``results/bench_gait_figures.json``.
 """
@@ -17,17 +17,17 @@ from pathlib import Path
 import numpy as np
 
 
-def main() -> None:
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--genomes", type=int, default=16)
     ap.add_argument("--cycles", type=int, default=4)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--repeats", type=int, default=3)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     from nao_cpg_env import robot
-    from nao_cpg_env.cpg import paper_genome, paper_network
+    from nao_cpg_env.networks import paper_genome, paper_network
     from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
-    from optimizers.results import write_json
+    from nao_cpg_env.jsonio import write_json
 
     net = paper_network("straight")
     rng = np.random.default_rng(0)
@@ -50,6 +50,4 @@ def main() -> None:
           f"plain {best['plain']:.2f} s, overhead {100 * report['overhead']:+.1f} % (load {report['load'][0]:.1f})")
     write_json(Path("results/bench_gait_figures.json"), report)
 
-
-if __name__ == "__main__":
-    main()
+    return 0

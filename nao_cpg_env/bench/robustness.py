@@ -1,7 +1,7 @@
 """Time the robustness benchmark's whole default condition set for one controller (target: <= 60 s
 on 2 cores), with a plain ``mj_step`` loop measured in the same run as the load baseline.
 
-    python scripts/bench_robustness.py [--controller assets/genomes/straight.json] [--out results/robustness]
+    python scripts/bench/bench_robustness.py [--controller assets/genomes/straight.json] [--out results/robustness]
 
 Prints the numbers and writes ``results/bench_robustness.json``; the benchmark's own report goes
 to ``OUT/<gait>/`` (robustness.json, .md, .png).
@@ -38,15 +38,15 @@ def mj_step_loop_rate(gait: str, genome, steps: int = 5000, repeats: int = 3) ->
     return best
 
 
-def main() -> None:
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controller", type=Path, action="append", help="genome JSON (repeatable; default both shipped)")
     ap.add_argument("--out", type=Path, default=Path("results/robustness"))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seeds", type=int, default=None)
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     from nao_cpg_env import robustness as rb
-    from optimizers.results import write_json
+    from nao_cpg_env.jsonio import write_json
 
     controllers = args.controller or [Path("assets/genomes/straight.json"), Path("assets/genomes/circular.json")]
     seeds = rb.DEFAULT_SEEDS if args.seeds is None else args.seeds
@@ -78,6 +78,4 @@ def main() -> None:
     write_json(Path("results/bench_robustness.json"), report)
     print("wrote results/bench_robustness.json")
 
-
-if __name__ == "__main__":
-    main()
+    return 0

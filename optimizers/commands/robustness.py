@@ -13,7 +13,7 @@ import argparse
 from pathlib import Path
 
 NAME = "robustness"
-ORDER = 60
+ORDER = 57
 HELP = "robustness benchmark of a controller: success with 95 %% intervals and gait figures per condition"
 
 

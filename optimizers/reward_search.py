@@ -144,7 +144,8 @@ def run_search(name: str, *, start: str, budget: int, seed: int, gait: str, out_
                 genome = anchor
     else:
         genes = np.arange(net.n_genes)
-        walk = WalkObjective(net, gait, genes, anchor, fit_weight=1.0, workers=workers)
+        # the NaoCPG-v0 reward itself: no gait-quality term
+        walk = WalkObjective(net, gait, genes, anchor, fit_weight=1.0, workers=workers, quality_weight=0.0)
         objective = RecordingObjective(walk, anchor.copy() if start == "fit" else None)
         if start == "fit":  # the start genome is known: every optimiser's best begins at its reward
             objective(anchor[None, :])

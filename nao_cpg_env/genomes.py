@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from nao_cpg_env._checks import real_array
 from nao_cpg_env.cpg import CPGNetwork
 from nao_cpg_env.jsonio import write_json
 from nao_cpg_env.networks import paper_genome, paper_network
@@ -68,7 +69,7 @@ def resolve_genome(genome: str | Path | ArrayLike | None, gait: str) -> NDArray[
     elif isinstance(genome, (str, Path)):
         g = read_genome(genome, gait)
     else:
-        g = np.asarray(genome, dtype=float)
+        g = real_array(genome, "genome")
     return paper_network(gait).validate(g, check_bounds=True)[0]
 
 

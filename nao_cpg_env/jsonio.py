@@ -19,7 +19,8 @@ def jsonable(obj: Any) -> Any:
 
 
 def write_json(path: str | Path, payload: Any) -> None:
-    """``payload`` as indented JSON in ``path`` (folders made), newline-terminated."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(payload, indent=2, default=jsonable) + "\n")
+    """``payload`` as indented JSON in ``path`` (folders made), newline-terminated, written
+    atomically (:func:`nao_cpg_env.atomic.atomic_write`: a failure leaves the old file)."""
+    from nao_cpg_env.atomic import atomic_write
+
+    atomic_write(path, json.dumps(payload, indent=2, default=jsonable) + "\n")

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from nao_cpg_env._checks import real_array
 from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator, make_evaluator
 
 _CACHE: dict[tuple, GenomeWalkEvaluator] = {}
@@ -44,7 +45,7 @@ def evaluate_population(genomes: ArrayLike, gait: str = "straight", workers: int
     for bad in ("render_mode", "width", "height"):
         if bad in env_kwargs:
             raise ValueError(f"evaluate_population does not render; drop the {bad!r} keyword")
-    g = np.asarray(genomes, dtype=float)
+    g = real_array(genomes, "genomes")
     if g.ndim != 2:
         raise ValueError(f"genomes must be a (P, n_genes) array, got shape {g.shape}")
     return evaluator_for(gait, **env_kwargs).evaluate(g, workers=workers)

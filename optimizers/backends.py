@@ -67,11 +67,15 @@ class PoolBackend:
     def __enter__(self):
         return self
 
-    def __exit__(self, *exc):
-        self.close()
+    def __exit__(self, exc_type, *exc):
+        if exc_type is None:
+            self.close()
+        else:  # an error or a second Ctrl-C: do not wait for the workers' chunks
+            self.pool.terminate()
+            self.pool.join()
 
 
-def _worker_init(one_thread: bool = False) -> None:
+def worker_init(one_thread: bool = False) -> None:
     """Workers ignore SIGINT (the parent stops them); ``one_thread``: one numba thread per worker
     (a worker per core runs a whole job, no threads on top)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -102,7 +106,7 @@ def make_pool(name: str, workers: int | None = None, address: str | None = None,
         # "spawn", not "fork": forking a process whose numba thread pool is running can deadlock the
         # children; spawned workers import the package afresh (slower to start, never stuck)
         ctx = mp.get_context("spawn")
-        return ctx.Pool(n, initializer=_worker_init, initargs=(one_thread,)), n
+        return ctx.Pool(n, initializer=worker_init, initargs=(one_thread,)), n
     try:
         import ray
         from ray.util.multiprocessing import Pool as RayPool
@@ -112,7 +116,7 @@ def make_pool(name: str, workers: int | None = None, address: str | None = None,
         ray.init(address=address, include_dashboard=False, log_to_driver=False,
                  num_cpus=workers if address is None else None, ignore_reinit_error=True)
     n = workers or int(ray.cluster_resources().get("CPU", 1))
-    return RayPool(processes=n, initializer=_worker_init, initargs=(one_thread,)), n
+    return RayPool(processes=n, initializer=worker_init, initargs=(one_thread,)), n
 
 
 def make_backend(name: str = "serial", workers: int | None = None, address: str | None = None):

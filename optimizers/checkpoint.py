@@ -21,7 +21,7 @@ import os
 import signal
 import zipfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -182,7 +182,15 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
 class StopOnSignal:
     """Context manager: SIGINT/SIGTERM set ``requested`` instead of killing the process, so the
     run checkpoints at the end of the current generation and stops (:meth:`check` raises
-    :class:`Interrupted`). A second signal while stopping falls back to the default handler."""
+    :class:`Interrupted`). A second signal while stopping falls back to the default handler.
+
+    In a worker process of a coordinating parent (:func:`optimizers.jobs.run_jobs`),
+    :attr:`external` is set: SIGINT (which the terminal sends to the whole process group) is left
+    ignored, and the run stops when ``external()`` returns a signal number, i.e. when the parent
+    asks, so every worker stops at its next step and the parent collects them."""
+
+    #: Set in worker processes: returns the signal the parent stopped for, or None.
+    external: Callable[[], int | None] | None = None
 
     def __init__(self, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)):
         self.signals = signals
@@ -198,6 +206,8 @@ class StopOnSignal:
 
     def __enter__(self) -> "StopOnSignal":
         for s in self.signals:
+            if s == signal.SIGINT and StopOnSignal.external is not None:
+                continue  # the parent's business
             try:
                 self._previous[s] = signal.signal(s, self._handle)
             except ValueError:  # not the main thread: signals cannot be caught here
@@ -210,5 +220,7 @@ class StopOnSignal:
         self._previous.clear()
 
     def check(self) -> None:
+        if self.requested is None and StopOnSignal.external is not None:
+            self.requested = StopOnSignal.external()
         if self.requested is not None:
             raise Interrupted(self.requested)

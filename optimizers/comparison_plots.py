@@ -10,6 +10,7 @@ from numpy.typing import NDArray
 
 from nao_cpg_env import paper
 
+from .results import save_figure
 from .staging import N_STAGES
 
 
@@ -80,7 +81,7 @@ def plot_convergence_bands(path: Path, records: Sequence[dict[str, Any]], title:
     ax.grid(alpha=0.3, which="both")
     fig.suptitle(title, fontsize=11)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -111,5 +112,5 @@ def plot_sweep(path: Path, records: Sequence[dict[str, Any]], title: str) -> Non
     ax.grid(alpha=0.3, which="both", axis="x")
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)

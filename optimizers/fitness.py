@@ -114,8 +114,10 @@ class PeriodicReference:
         start = t[-1] - period
         phase_time = start + np.arange(n) * (period / n)
         use = n_cycles - 1 if n_cycles >= 3 else n_cycles
-        cycles = [np.stack([np.interp(phase_time - c * period, t, col) for col in y.T], axis=1) for c in range(use)]
-        return cls(period, phase_time, np.mean(cycles, axis=0))
+        total = np.zeros((n, y.shape[1]))
+        for c in range(use):  # a running sum: memory of one cycle, whatever the recording's length
+            total += np.stack([np.interp(phase_time - c * period, t, col) for col in y.T], axis=1)
+        return cls(period, phase_time, total / use)
 
     def at(self, times: ArrayLike) -> NDArray[np.float64]:
         """Angles ``(T, 8)`` at ``times`` (periodic extension of the mean cycle)."""
@@ -126,20 +128,26 @@ class PeriodicReference:
         return np.stack([np.interp(phase, grid, cyc[:, j]) for j in range(cyc.shape[1])], axis=1)
 
 
-def load_periodic_reference(reference: str, period: float | None = None) -> PeriodicReference:
+def load_periodic_reference(reference: str, period: float | None = None, *,
+                            allow_out_of_range: bool = False) -> PeriodicReference:
     """A reference through :func:`nao_cpg_env.reference.load_reference` (a shipped gait name or
-    a CSV such as a NAO log), folded onto ``period``: given, else the shipped gait's own (its
-    parameter file), else detected from the recording (:func:`detect_period`)."""
+    a CSV such as a NAO log; its plausibility checks apply), folded onto ``period``: given, else
+    the shipped gait's own (its parameter file), else detected from the recording
+    (:func:`detect_period`, checked against the plausible range too)."""
+    from pathlib import Path
+
     from nao_cpg_env.reference import load_reference
     from nao_cpg_env.paper import GAITS
+    from nao_cpg_env.reference import check_period
 
     text = str(reference)
-    shipped = text.split("_")[0] in GAITS and "/" not in text and not text.endswith(".csv")
-    ref = load_reference(reference, period=period)
+    shipped = text.split("_")[0] in GAITS and "/" not in text and not text.endswith(".csv") \
+        and not Path(text).exists()
+    ref = load_reference(reference, period=period, allow_out_of_range=allow_out_of_range)
     if period is None and not shipped:
         names = list(ref.joint_names)
         cols = [names.index(j) for j in CPG_JOINTS]
-        period = detect_period(ref.time, ref.angles[:, cols])
+        period = check_period(detect_period(ref.time, ref.angles[:, cols]), f"{text} (detected)")
     elif period is None:
         period = ref.period
     return PeriodicReference.from_recording(ref.time, ref.angles, ref.joint_names, period)

@@ -69,6 +69,13 @@ class GASettings:
             raise ValueError(f"generations must be >= 0, got {self.generations}")
         if not 0.0 < self.generation_gap <= 1.0:
             raise ValueError(f"generation gap must be in (0, 1], got {self.generation_gap}")
+        # (NaN fails these comparisons too)
+        if not 0.0 <= self.crossover_rate <= 1.0:
+            raise ValueError(f"crossover rate must be in [0, 1], got {self.crossover_rate}")
+        if not (0.0 <= self.mutation_rate < float("inf")):
+            raise ValueError(f"mutation rate must be a finite number >= 0, got {self.mutation_rate}")
+        if not 1.0 <= self.selective_pressure <= 2.0:
+            raise ValueError(f"selective pressure must be in [1, 2] (linear ranking), got {self.selective_pressure}")
         if self.mutation_mode not in MUTATION_MODES:
             raise ValueError(f"mutation mode must be one of {MUTATION_MODES}, got {self.mutation_mode!r}")
         if self.coding not in CODINGS:

@@ -27,6 +27,7 @@ from . import registry
 from .checkpoint import CHECKPOINT_NAME, StopOnSignal, as_data, load_checkpoint, save_checkpoint
 from .fitness import FitWindow, PeriodicReference, load_periodic_reference
 from .ga import GASettings
+from .outdir import RunLock, check_fresh
 from .staging import StagedRun, stage_plans
 
 GAITS = paper.GAITS
@@ -53,6 +54,8 @@ class RunConfig:
     straight_genome: str | None = None
     #: The optimizer's settings (any registered optimizer's settings type; default the paper's GA).
     settings: Any = field(default_factory=GASettings)
+    #: Accept reference angles outside the NAO joint ranges (``--allow-out-of-range``).
+    allow_out_of_range: bool = False
 
     def __post_init__(self) -> None:
         if self.gait not in GAITS:
@@ -114,28 +117,43 @@ def load_reference_for(cfg: RunConfig, reference: PeriodicReference | None = Non
     if reference is not None:
         return reference
     name = cfg.reference or cfg.gait
-    return load_periodic_reference(name, period=cfg.period)
+    return load_periodic_reference(name, period=cfg.period, allow_out_of_range=cfg.allow_out_of_range)
 
 
 def run_protocol(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, backend: str = "serial",
                  workers: int | None = None, address: str | None = None, progress: bool = True,
                  reference: PeriodicReference | None = None, figures: bool = True,
-                 command: str | None = None, optimiser: Callable[[Any], Any] | None = None) -> dict[str, Any]:
+                 command: str | None = None, optimiser: Callable[[Any], Any] | None = None,
+                 overwrite: bool = False) -> dict[str, Any]:
     """Run ``cfg`` and write ``result.json``, ``table.md/.csv``, ``fit.png``, ``convergence.png``
     (and the checkpoint) into ``out_dir``; returns the result dictionary. The stage optimizer is
     the registered one of ``cfg.settings`` (:func:`optimizers.registry.name_of`); ``optimiser(backend)``
-    may build another (e.g. one evaluating through a tracing backend)."""
+    may build another (e.g. one evaluating through a tracing backend).
+
+    The run holds ``out_dir``'s lock (:class:`optimizers.outdir.RunLock`) throughout, and
+    refuses a folder that already holds a result or checkpoint unless ``resume`` or
+    ``overwrite``; every file is written atomically."""
     if cfg.fitness != "fit":
         physics_available()
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    with RunLock(out_dir):
+        check_fresh(out_dir, resume=resume, overwrite=overwrite, names=(
+            "result.json", CHECKPOINT_NAME, WALK_CHECKPOINT_NAME, "checkpoint.pkl", "walk_checkpoint.pkl"))
+        return _run_protocol(cfg, out_dir, resume=resume, backend=backend, workers=workers, address=address,
+                             progress=progress, reference=reference, figures=figures, command=command,
+                             optimiser=optimiser)
+
+
+def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, workers: int | None,
+                  address: str | None, progress: bool, reference: PeriodicReference | None, figures: bool,
+                  command: str | None, optimiser: Callable[[Any], Any] | None) -> dict[str, Any]:
     net = network_for(cfg.gait)
     ref = load_reference_for(cfg, reference)
     window = FitWindow.build(net, ref, cfg.window, cfg.dt)
     genome0, frozen, frozen_source = base_genome(cfg, net)
     plans = stage_plans(net, frozen, cfg.plan)
     # the fitness option only adds a stage after the fit stages: a finished fit resumes into it
-    identity = {**{k: v for k, v in cfg.to_dict().items() if k != "fitness"}, "reference_period": ref.period, "reference_cycle_sha": array_digest(ref.cycle),
+    identity = {**{k: v for k, v in cfg.to_dict().items() if k not in ("fitness", "allow_out_of_range")}, "reference_period": ref.period, "reference_cycle_sha": array_digest(ref.cycle),
                 "base_genome_sha": array_digest(genome0)}
     t0 = time.perf_counter()
     with make_backend(backend, workers, address) as pool:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import io
 import json
 import platform
 from importlib import metadata
@@ -29,6 +30,15 @@ def package_versions(names: Iterable[str] = _PACKAGES) -> dict[str, str | None]:
         except metadata.PackageNotFoundError:
             out[name] = None
     return out
+
+
+def save_figure(fig, path: Path, **kwargs) -> None:
+    """``fig.savefig`` into ``path`` atomically (the format from the suffix)."""
+    from nao_cpg_env.atomic import atomic_path
+
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", **kwargs)
 
 
 def parameter_table(net, genome: NDArray[np.float64]) -> tuple[list[str], list[list[Any]]]:
@@ -76,15 +86,20 @@ def write_tables(out_dir: Path, net, genome: NDArray[np.float64], title: str) ->
           _markdown([""] + groups, rows), "",
           "Inhibition weights W[i <- j] (row: inhibited neuron i, column: source j; as the paper's appendix):", "",
           _markdown([""] + list(neurons), [[n] + [None if w == 0 else float(w) for w in W[i]] for i, n in enumerate(neurons)]), ""]
-    (out_dir / "table.md").write_text("\n".join(md))
-    with open(out_dir / "table.csv", "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(["parameter"] + groups)
-        writer.writerows([[r[0]] + ["" if v is None else f"{v:.6g}" for v in r[1:]] for r in rows])
-    with open(out_dir / "inhibition.csv", "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(["target \\ source"] + list(neurons))
-        writer.writerows([[n] + [f"{w:.6g}" for w in W[i]] for i, n in enumerate(neurons)])
+    from nao_cpg_env.atomic import atomic_write
+
+    table = io.StringIO(newline="")
+    writer = csv.writer(table)
+    writer.writerow(["parameter"] + groups)
+    writer.writerows([[r[0]] + ["" if v is None else f"{v:.6g}" for v in r[1:]] for r in rows])
+    inhibition = io.StringIO(newline="")
+    writer = csv.writer(inhibition)
+    writer.writerow(["target \\ source"] + list(neurons))
+    writer.writerows([[n] + [f"{w:.6g}" for w in W[i]] for i, n in enumerate(neurons)])
+    # each file atomically: a failure leaves that file (and the ones after it) as they were
+    atomic_write(out_dir / "table.md", "\n".join(md))
+    atomic_write(out_dir / "table.csv", table.getvalue())
+    atomic_write(out_dir / "inhibition.csv", inhibition.getvalue())
 
 
 def full_fit(net, window, genome: NDArray[np.float64], shift: float) -> tuple[NDArray, NDArray, NDArray]:
@@ -131,10 +146,26 @@ def limit_cycle(net, window, genome: NDArray[np.float64], shift: float,
     out["relative_error_late"] = {n: float(e) for n, e in zip(net.joint_names, per_joint)}
     out["relative_error_late_mean"] = float(np.mean(per_joint))
     # the same window at the best shift of its own: the waveform the CPG settled on, drift aside
-    shifts = late.shift_candidates()
-    errs = np.mean(relative_error_shifted(y[late.mask], np.stack([late.target(d) for d in shifts])), axis=-1)
-    out["relative_error_late_best_shift_mean"] = float(np.min(errs))
+    out["relative_error_late_best_shift_mean"] = best_shift_error(y[late.mask], late)
     return out
+
+
+#: Most bytes of shifted reference windows :func:`best_shift_error` holds at once.
+SHIFT_CHUNK_BYTES: int = 16 * 2**20
+
+
+def best_shift_error(y: NDArray[np.float64], window, chunk_bytes: int = SHIFT_CHUNK_BYTES) -> float:
+    """The lowest mean relative error of ``y`` (the window's samples, (T, J)) against the
+    window's reference over every candidate shift (one per time step of a period), the shifted
+    references built a chunk at a time so memory stays at ``chunk_bytes`` whatever the period."""
+    shifts = window.shift_candidates()
+    per_shift = max(1, y.size * 8)
+    step = max(1, int(chunk_bytes // per_shift))
+    best = np.inf
+    for start in range(0, shifts.size, step):
+        targets = np.stack([window.target(d) for d in shifts[start : start + step]])
+        best = min(best, float(np.min(np.mean(relative_error_shifted(y, targets), axis=-1))))
+    return best
 
 
 def _run_on(net, window, genome: NDArray[np.float64], duration: float) -> tuple[NDArray, NDArray, bool]:
@@ -175,7 +206,7 @@ def _plot_joints(path: Path, names: Sequence[str], t, y, ref, titles: dict[str, 
     axes[0, 0].legend(fontsize=8, loc="upper right")
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -224,7 +255,7 @@ def plot_stage_histories(path: Path, histories: Sequence[tuple[str, Sequence[flo
     ax.legend(fontsize=8)
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -232,5 +263,6 @@ def result_window(net, result: dict[str, Any]):
     """The fit window (with its reference, period and dt) a finished run's ``result.json`` was made on."""
     from .fitness import FitWindow, load_periodic_reference
 
-    ref = load_periodic_reference(result["reference"]["source"], period=result["settings"]["period"])
+    ref = load_periodic_reference(result["reference"]["source"], period=result["settings"]["period"],
+                                  allow_out_of_range=bool(result["settings"].get("allow_out_of_range", False)))
     return FitWindow.build(net, ref, tuple(result["settings"]["window"]), result["settings"]["dt"])

@@ -8,6 +8,7 @@ cumulative evaluations, for staged and joint runs alike.
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any, Sequence
 
@@ -54,9 +55,37 @@ class TracingBackend:
     def close(self) -> None:
         self.backend.close()
 
+    def snapshot(self) -> list[dict[str, Any]]:
+        """The segments with their bookkeeping, as plain data (for a checkpoint)."""
+        return json.loads(json.dumps(self.segments))
+
+    def restore(self, segments: list[dict[str, Any]], objective) -> None:
+        """Continue from :meth:`snapshot`'s ``segments``, the last one being ``objective``'s."""
+        self.segments = json.loads(json.dumps(segments))
+        self._objective = objective
+
     def trace(self) -> list[dict[str, Any]]:
         """The segments without their bookkeeping fields."""
         return [{k: v for k, v in s.items() if not k.startswith("_")} for s in self.segments]
+
+
+class TracedStageOptimiser:
+    """A stage optimizer whose checkpointed state also holds its :class:`TracingBackend`'s
+    segments, so that a resumed run's convergence trace equals an uninterrupted run's."""
+
+    def __init__(self, inner, tracer: TracingBackend):
+        self.inner, self.tracer = inner, tracer
+        self.label = getattr(inner, "label", type(inner).__name__)
+
+    def __call__(self, objective, rng, state, on_step):
+        if isinstance(state, dict) and set(state) == {"optimizer_state", "trace"}:
+            self.tracer.restore(state["trace"], objective)
+            state = state["optimizer_state"]
+
+        def step(optimizer_state) -> None:
+            on_step({"optimizer_state": optimizer_state, "trace": self.tracer.snapshot()})
+
+        return self.inner(objective, rng, state, step)
 
 
 def _per_joint(objective, row: NDArray) -> list[float]:

@@ -137,7 +137,13 @@ class CPGNetwork:
         Checks the length, finiteness (always) and the bounds ``lower <= g <= upper``
         (unless ``check_bounds=False``).
         """
-        g = np.array(genomes, dtype=float, copy=True)
+        raw = np.asarray(genomes)
+        if np.iscomplexobj(raw):  # numpy would keep the real part with only a warning
+            bad = np.flatnonzero(np.imag(raw).reshape(-1) != 0)
+            i = int(bad[0]) if bad.size else 0
+            raise ValueError(f"genomes must be real numbers; gene {self.gene_names[i % self.n_genes]!r} "
+                             f"is complex ({complex(raw.reshape(-1)[i])})")
+        g = np.array(raw, dtype=float, copy=True)
         if g.ndim == 1:
             g = g[None, :]
         if g.ndim != 2 or g.shape[1] != self.n_genes:

@@ -11,6 +11,7 @@ from gymnasium import spaces, utils
 from numpy.typing import NDArray
 
 from nao_cpg_env import robot
+from nao_cpg_env._checks import real_array
 from nao_cpg_env.envs import evaluation as ev
 from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT
 from nao_cpg_env.rendering import RENDER_HEIGHT, RENDER_WIDTH, TrackingView
@@ -37,7 +38,7 @@ def check_action(action: Any, shape: tuple[int, ...]) -> tuple[NDArray[np.float6
 
     ``ValueError`` for a wrong shape or a NaN / infinite entry (naming its index).
     """
-    a = np.asarray(action, dtype=np.float64)
+    a = real_array(action, "action")
     if a.shape != shape:
         raise ValueError(f"action must have shape {shape}, got {a.shape}")
     bad = np.flatnonzero(~np.isfinite(a))

@@ -8,6 +8,7 @@ builds the shipped CSVs (``python scripts/build/make_reference.py``).
 
 from ..paper import GAITS
 from .generator import GAIT_PARAMS, GaitParams, Walk, generate_walk
-from .loader import Reference, load_reference
+from .loader import JOINT_RANGE_MARGIN, PERIOD_RANGE, Reference, check_period, load_reference
 
-__all__ = ["GAITS", "GAIT_PARAMS", "GaitParams", "Walk", "generate_walk", "Reference", "load_reference"]
+__all__ = ["GAITS", "GAIT_PARAMS", "GaitParams", "Walk", "generate_walk", "Reference", "load_reference",
+           "check_period", "PERIOD_RANGE", "JOINT_RANGE_MARGIN"]

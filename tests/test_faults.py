@@ -1,0 +1,166 @@
+"""Faults: Ctrl-C, SIGKILL, damaged checkpoints and concurrent runs, each in real subprocesses.
+
+Item 1 of the hardening issue (a Ctrl-C on a comparison with the process backend hung forever)
+and the fault half of items 2 and 4.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _env() -> dict:
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def _wait_for(predicate, timeout: float, proc: subprocess.Popen) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if predicate():
+            return
+        if proc.poll() is not None:
+            raise AssertionError(f"the run ended early (rc {proc.returncode}): {proc.stdout.read()[-3000:]}")
+        time.sleep(0.2)
+    raise AssertionError("the runs never got going")
+
+
+_RUN_JOBS = textwrap.dedent("""
+    import sys
+    from optimizers import comparison as cmp
+    out = sys.argv[1]
+    jobs = [{"optimizer": "ga", "seed": s, "gait": "straight", "evaluations": 500_000,
+             "out": f"{out}/runs/ga/seed_{s}"} for s in range(4)]
+    try:
+        cmp.run_jobs(jobs, "process", 2)
+    except cmp.JobsInterrupted as exc:
+        print("INTERRUPTED", exc, flush=True)
+        sys.exit(130)
+""")
+
+
+@pytest.mark.parametrize("presses", [1, 2])
+def test_ctrl_c_on_process_jobs_stops_them_all_within_10_s(tmp_path, presses):
+    """The terminal's Ctrl-C (SIGINT to the whole process group) on two running jobs: the parent
+    and both workers end within 10 s, the first press after every run saved its checkpoint."""
+    proc = subprocess.Popen([sys.executable, "-c", _RUN_JOBS, str(tmp_path)], env=_env(), start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    runs = [tmp_path / "runs" / "ga" / f"seed_{s}" for s in range(2)]
+    try:
+        _wait_for(lambda: all((r / "checkpoint.pkl").is_file() for r in runs), 240, proc)
+        t0 = time.monotonic()
+        for _ in range(presses):
+            os.killpg(proc.pid, signal.SIGINT)
+            time.sleep(0.05)
+        out, _ = proc.communicate(timeout=10)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert took < 10
+    deadline = time.monotonic() + 5
+    while _group_alive(proc.pid) and time.monotonic() < deadline:  # no worker left behind
+        time.sleep(0.1)
+    assert not _group_alive(proc.pid)
+    if presses == 1:
+        assert proc.returncode == 130 and "INTERRUPTED stopped by signal SIGINT; 0 of 4 runs finished" in out, out
+        assert not (tmp_path / "runs" / "ga" / "seed_2").exists()  # no new job started after the stop
+        assert all(not (r / ".lock").exists() for r in runs)  # each run released its folder
+
+
+_FIT = textwrap.dedent("""
+    import sys
+    from optimizers.ga import GASettings
+    from optimizers.protocol import RunConfig, run_protocol
+    cfg = RunConfig(gait="straight", seed=5, settings=GASettings(population=60, generations=8))
+    run_protocol(cfg, sys.argv[1], resume=sys.argv[2] == "1", progress=False, figures=False)
+""")
+
+
+def _result_core(path: Path) -> dict:
+    r = json.loads(path.read_text())
+    return {"genome": r["genome"], "evaluations": r["evaluations"], "error": r["relative_error_full_network"],
+            "stages": [{k: v for k, v in s.items() if k != "seconds"} for s in r["stages"]],
+            "limit_cycle": r["limit_cycle"]}
+
+
+def test_sigkill_at_random_generations_then_resume_gives_the_uninterrupted_result(tmp_path):
+    """Five or more SIGKILLs, each after a random number of checkpoints, with a resume after
+    each: the final result equals an uninterrupted run's (genome, every stage's error and
+    history, evaluations). Each kill leaves a stale lock that the next run takes over."""
+    import random
+
+    env = _env()
+    ref = subprocess.run([sys.executable, "-c", _FIT, str(tmp_path / "ref"), "0"], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert ref.returncode == 0, ref.stderr[-2000:]
+    out = tmp_path / "killed"
+    rng = random.Random(17)
+    kills = 0
+    while True:
+        checkpoints = list(out.glob("checkpoint.*"))
+        resume = bool(checkpoints)
+        proc = subprocess.Popen([sys.executable, "-c", _FIT, str(out), "1" if resume else "0"], env=env,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        if kills >= 5:
+            assert proc.wait(timeout=300) == 0, proc.stderr.read()[-2000:]
+            break
+        wanted, seen, last = rng.randint(1, 6), 0, None
+        while proc.poll() is None and seen < wanted:  # count checkpoint writes, then kill
+            files = list(out.glob("checkpoint.*"))
+            stamp = max((f.stat().st_mtime_ns for f in files), default=None) if files else None
+            if stamp is not None and stamp != last:
+                seen, last = seen + (last is not None or not resume), stamp
+            time.sleep(0.01)
+        if proc.poll() is not None:  # finished before the kill: start over with a fresh folder
+            assert proc.returncode == 0, proc.stderr.read()[-2000:]
+            pytest.fail(f"the run finished after {kills} kills; give it more generations")
+        proc.kill()
+        proc.wait()
+        kills += 1
+    assert kills >= 5
+    assert _result_core(out / "result.json") == _result_core(tmp_path / "ref" / "result.json")
+
+
+_FIT_CLI = textwrap.dedent("""
+    import sys
+    from optimizers.ga import GASettings
+    from optimizers.outdir import OutputError
+    from optimizers.protocol import RunConfig, run_protocol
+    cfg = RunConfig(gait="straight", seed=int(sys.argv[2]), settings=GASettings(population=20, generations=4))
+    try:
+        run_protocol(cfg, sys.argv[1], progress=False, figures=False)
+    except OutputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+""")
+
+
+def test_two_concurrent_runs_into_one_folder_one_refuses(tmp_path):
+    procs = [subprocess.Popen([sys.executable, "-c", _FIT_CLI, str(tmp_path), str(seed)], env=_env(),
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) for seed in (1, 2)]
+    outcomes = sorted((p.wait(timeout=300), p.stderr.read()) for p in procs)
+    (ok, _), (refused, message) = outcomes
+    assert ok == 0 and refused == 2, outcomes
+    # refused at the start (the lock), or, had the first already finished, by its result
+    assert "is in use by pid" in message or "already holds a run" in message, message
+    assert json.loads((tmp_path / "result.json").read_text())["seed"] in (1, 2)

@@ -45,7 +45,7 @@ def _wait_for(predicate, timeout: float, proc: subprocess.Popen) -> None:
 
 _RUN_JOBS = textwrap.dedent("""
     import sys
-    from optimizers import comparison as cmp
+    from optimizers import jobs as cmp
     out = sys.argv[1]
     jobs = [{"optimizer": "ga", "seed": s, "gait": "straight", "evaluations": 500_000,
              "out": f"{out}/runs/ga/seed_{s}"} for s in range(4)]
@@ -65,7 +65,7 @@ def test_ctrl_c_on_process_jobs_stops_them_all_within_10_s(tmp_path, presses):
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     runs = [tmp_path / "runs" / "ga" / f"seed_{s}" for s in range(2)]
     try:
-        _wait_for(lambda: all((r / "checkpoint.pkl").is_file() for r in runs), 240, proc)
+        _wait_for(lambda: all((r / "checkpoint.npz").is_file() for r in runs), 240, proc)
         t0 = time.monotonic()
         for _ in range(presses):
             os.killpg(proc.pid, signal.SIGINT)

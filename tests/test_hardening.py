@@ -207,7 +207,7 @@ def test_the_limit_cycle_best_shift_error_is_built_in_bounded_chunks():
 # ---------------------------------------------------------------- numbers and genomes (item 5)
 
 def test_complex_genomes_and_actions_are_refused():
-    from nao_cpg_env.cpg import paper_genome, paper_network
+    from nao_cpg_env.networks import paper_genome, paper_network
     from nao_cpg_env.envs.nao_cpg import check_action
 
     net = paper_network("straight")
@@ -265,7 +265,7 @@ def test_interrupted_pickles_across_processes():
     import signal
 
     from optimizers.checkpoint import Interrupted
-    from optimizers.comparison import JobsInterrupted
+    from optimizers.jobs import JobsInterrupted
 
     exc = pickle.loads(pickle.dumps(Interrupted(signal.SIGINT)))
     assert isinstance(exc, Interrupted) and exc.signum == signal.SIGINT and "SIGINT" in str(exc)
@@ -360,7 +360,7 @@ def test_a_failed_write_leaves_the_previous_files_intact_and_says_so(tmp_path, m
     from nao_cpg_env.atomic import WriteError
     from optimizers.protocol import network_for
     from optimizers.results import write_json, write_tables
-    from nao_cpg_env.cpg import paper_genome
+    from nao_cpg_env.networks import paper_genome
 
     net = network_for("straight")
     write_tables(tmp_path, net, paper_genome("straight"), "before")

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
+from optimizers.commands._types import finite_float, positive_int, seed
 from optimizers.config_files import config_file  # noqa: F401  (the commands' hyperparameter files)
 
 
@@ -50,24 +51,42 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
 
     ap.add_argument("--gait", choices=GAITS, default="straight")
     ap.add_argument("--reference", default=None, help="reference CSV (e.g. a NAO log) or shipped gait name; default: the gait's own")
-    ap.add_argument("--period", type=float, default=None, help="reference period in s (default: the shipped gait's, or detected)")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--period", type=period_type(), default=None,
+                    help="reference period in s (default: the shipped gait's, or detected)")
+    ap.add_argument("--seed", type=seed, default=0)
     ap.add_argument("--out", type=Path, default=default_out)
     ap.add_argument("--plan", choices=("staged", "joint"), default="staged", help="joint: all genes at once (the comparison)")
     ap.add_argument("--phase", choices=PHASES, default="free",
                     help="free: best global time shift of the reference, chosen in stage 1 and kept; fixed: none")
     ap.add_argument("--fitness", choices=FITNESSES, default="fit",
                     help="fit: trajectory fit only (the paper); walk / fit+walk: add a MuJoCo walking stage")
-    ap.add_argument("--fit-window", type=float, nargs=2, metavar=("START", "END"), default=None,
+    ap.add_argument("--fit-window", type=finite_float(0.0), nargs=2, metavar=("START", "END"), default=None,
                     help="seconds of CPG simulation the fitness (and every reported error) covers; default 10 15 (Fig. 5)")
     ap.add_argument("--straight-genome", default=None,
                     help="circular gait: result.json or genome JSON whose inhibition genes stay frozen (default: assets/genomes/straight.json)")
-    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--workers", type=positive_int, default=None)
     ap.add_argument("--backend", choices=BACKENDS, default="serial")
     ap.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
-    ap.add_argument("--resume", action="store_true", help="continue the run from DIR/checkpoint.npz")
+    add_output_arguments(ap, "continue the run from DIR/checkpoint.npz")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--no-figures", action="store_true")
+
+
+def period_type():
+    """``--period``: seconds within the plausible range of the reference loader."""
+    from nao_cpg_env.reference import PERIOD_RANGE
+
+    return finite_float(*PERIOD_RANGE)
+
+
+def add_output_arguments(ap: argparse.ArgumentParser, resume_help: str) -> None:
+    """``--resume``, ``--overwrite`` and ``--allow-out-of-range``: how a run treats its output
+    folder (docs/robustness.md) and an implausible reference."""
+    ap.add_argument("--resume", action="store_true", help=resume_help)
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace the result or checkpoint already in --out (default: refuse)")
+    ap.add_argument("--allow-out-of-range", action="store_true",
+                    help="accept reference angles outside the NAO joint ranges")
 
 
 def run_config(args: argparse.Namespace, settings):
@@ -79,7 +98,7 @@ def run_config(args: argparse.Namespace, settings):
     window = paper.FIT_WINDOW if args.fit_window is None else tuple(args.fit_window)
     return RunConfig(gait=args.gait, reference=args.reference, period=args.period, seed=args.seed, plan=args.plan,
                      phase=args.phase, fitness=args.fitness, window=window, straight_genome=args.straight_genome,
-                     settings=settings)
+                     settings=settings, allow_out_of_range=args.allow_out_of_range)
 
 
 def run_protocol_cli(cfg, args: argparse.Namespace, command: str,
@@ -92,7 +111,7 @@ def run_protocol_cli(cfg, args: argparse.Namespace, command: str,
     try:
         return run_protocol(cfg, args.out, resume=args.resume, backend=args.backend, workers=args.workers,
                             address=args.address, progress=not args.no_progress, figures=not args.no_figures,
-                            command=command, optimiser=optimiser)
+                            command=command, optimiser=optimiser, overwrite=args.overwrite)
     except Interrupted as exc:
         import signal
 
@@ -102,8 +121,44 @@ def run_protocol_cli(cfg, args: argparse.Namespace, command: str,
 
 
 def resume_command(command: str) -> str:
-    """``command`` with ``--resume`` (once)."""
-    return command if " --resume" in f" {command}" else f"{command} --resume"
+    """``command`` with ``--resume`` (once) and without ``--overwrite`` (which would start afresh)."""
+    words = [w for w in shlex.split(command) if w != "--overwrite"]
+    if "--resume" not in words:
+        words.append("--resume")
+    return " ".join(shlex.quote(w) for w in words)
+
+
+def run_jobs_cli(jobs: list[dict], args: argparse.Namespace, out: Path, backend: str, workers, address,
+                 on_done: Callable[[dict], None] | None = None):
+    """``run_jobs`` for ``compare`` / ``sweep`` into the folder ``out``, which the command holds
+    (:class:`optimizers.outdir.RunLock`) and which must be fresh unless ``--resume`` /
+    ``--overwrite``. Returns (records of the finished jobs, the exit code when interrupted or
+    None): on Ctrl-C the finished records come back, with the resume command printed."""
+    from optimizers.jobs import JobsInterrupted, run_jobs
+
+    for job in jobs:
+        job.update(resume=bool(args.resume), overwrite=bool(args.overwrite),
+                   allow_out_of_range=bool(getattr(args, "allow_out_of_range", False)))
+    try:
+        return run_jobs(jobs, backend, workers, address, on_done=on_done), None
+    except JobsInterrupted as exc:
+        finished = [r for r in exc.records if r is not None]
+        print(f"\n{exc}; resume with: {resume_command(recorded_command(args))}", file=sys.stderr, flush=True)
+        return finished, 128 + (exc.signum or 0) if exc.signum else 1
+
+
+def check_output_folder(out: Path, args: argparse.Namespace, names: tuple[str, ...]) -> None:
+    """``OutputError`` unless ``out`` is fresh (no ``names``, no run under ``out/runs``) or the
+    command continues (``--resume``) or replaces (``--overwrite``) what is there."""
+    from optimizers.outdir import OutputError, check_fresh
+
+    check_fresh(out, resume=args.resume, overwrite=args.overwrite, names=names)
+    if not (args.resume or args.overwrite):
+        found = sorted(p.relative_to(out).as_posix() for pattern in ("runs/**/result.json", "runs/**/checkpoint.*")
+                       for p in out.glob(pattern))
+        if found:
+            raise OutputError(f"{out} already holds runs ({found[0]}{' and more' if len(found) > 1 else ''}): "
+                              "add --resume to continue them, --overwrite to replace them, or choose another --out")
 
 
 def print_stage_table(result: dict, title: str) -> None:

@@ -19,6 +19,7 @@ import os
 from pathlib import Path
 
 from optimizers.commands import UserError, _args
+from optimizers.commands._types import positive_int, seed
 
 
 NAME = "compare-reward"
@@ -36,16 +37,16 @@ def configure(p: argparse.ArgumentParser) -> None:
     from optimizers.reward_search import STARTS, reward_optimizers
 
     p.add_argument("--gait", choices=("straight", "circular"), default="straight")
-    p.add_argument("--evaluations", type=int, default=1024, help="walks per run (every optimiser the same)")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--evaluations", type=positive_int, default=1024, help="walks per run (every optimiser the same)")
+    p.add_argument("--seeds", type=seed, nargs="+", default=[0, 1, 2])
     p.add_argument("--optimizers", nargs="+", choices=reward_optimizers(), default=list(reward_optimizers()))
     p.add_argument("--starts", nargs="+", choices=STARTS, default=["fit"])
     p.add_argument("--start-genome", type=Path, default=None, help="genome JSON a 'fit' start searches around (default: the shipped one)")
-    p.add_argument("--workers", type=int, default=2, help="physics threads of GA / CMA-ES / random search")
+    p.add_argument("--workers", type=positive_int, default=2, help="physics threads of GA / CMA-ES / random search")
     p.add_argument("--resume", action="store_true", help="keep finished runs")
     p.add_argument("--walk-table", action="store_true", help="walk each optimiser's best genome 10 cycles, with and without pushes")
     p.add_argument("--residual", nargs="*", type=Path, default=[], help="residual policies (model.zip) for the walking table")
-    p.add_argument("--walk-episodes", type=int, default=5)
+    p.add_argument("--walk-episodes", type=positive_int, default=5)
     p.add_argument("--out", type=Path, default=Path("results") / "compare_reward")
 
 

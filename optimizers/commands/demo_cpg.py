@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from optimizers.commands import _args
+from optimizers.commands._types import finite_float, positive_float
 
 NAME = "demo-cpg"
 ORDER = 95
@@ -60,11 +61,11 @@ def configure(ap: argparse.ArgumentParser) -> None:
     from nao_cpg_env.paper import FIT_WINDOW
 
     ap.add_argument("--gait", choices=("straight", "circular"), default="straight")
-    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--duration", type=positive_float, default=20.0)
     from nao_cpg_env.cpg import DEFAULT_DT
 
-    ap.add_argument("--dt", type=float, default=DEFAULT_DT)
-    ap.add_argument("--window-start", type=float, default=FIT_WINDOW[0],
+    ap.add_argument("--dt", type=positive_float, default=DEFAULT_DT)
+    ap.add_argument("--window-start", type=finite_float(0.0), default=FIT_WINDOW[0],
                     help="analysis window start, s (default: start of the paper's fit window)")
     ap.add_argument("--out", type=Path, default=Path("results"))
 

@@ -21,6 +21,7 @@ import os
 from pathlib import Path
 
 from optimizers.commands import _args
+from optimizers.commands._types import finite_float, positive_float, positive_int, seed
 
 
 
@@ -34,14 +35,14 @@ def configure(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--model", type=Path, required=True, help="model.zip of nao-cpg train-residual")
     p.add_argument("--vecnormalize", type=Path, default=None, help="normalisation statistics (default: found beside the model)")
-    p.add_argument("--episodes", type=int, default=10)
+    p.add_argument("--episodes", type=positive_int, default=10)
     p.add_argument("--push", action="store_true", help="random pushes on the torso")
-    p.add_argument("--push-magnitude", type=float, default=TABLE_PUSH_MAGNITUDE, help="push force, N")
-    p.add_argument("--n-cycles", type=int, default=TABLE_CYCLES, help="gait cycles walked after the transition")
-    p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the first episode")
+    p.add_argument("--push-magnitude", type=finite_float(0.0), default=TABLE_PUSH_MAGNITUDE, help="push force, N")
+    p.add_argument("--n-cycles", type=positive_int, default=TABLE_CYCLES, help="gait cycles walked after the transition")
+    p.add_argument("--seed", type=seed, default=DEFAULT_SEED, help="seed of the first episode")
     p.add_argument("--json", type=Path, default=Path("results/evaluate_residual.json"))
     p.add_argument("--video", type=Path, default=None, help="mp4 of the residual policy's first episode")
-    p.add_argument("--video-fps", type=float, default=10.0,
+    p.add_argument("--video-fps", type=positive_float, default=10.0,
                    help="frames per second of simulated time (offscreen rendering can take ~0.3 s a frame on a CPU)")
 
 

@@ -23,6 +23,7 @@ import argparse
 from pathlib import Path
 
 from optimizers.commands import UserError, _args
+from optimizers.commands._types import positive_int
 
 NAME = "fit"
 ORDER = 20
@@ -42,7 +43,7 @@ def configure(ap: argparse.ArgumentParser) -> None:
 
     _args.add_run_arguments(ap, Path("results") / "fit")
     ap.add_argument("--optimizer", choices=registry.names(), default="ga")
-    ap.add_argument("--evaluations", type=int, default=None,
+    ap.add_argument("--evaluations", type=positive_int, default=None,
                     help="budget of the whole run, split equally over its stages (default: the optimizer's own settings)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="one setting of the optimizer, e.g. population=50, mutation_mode=per-bit, sigma0=0.1 (repeatable)")
@@ -51,7 +52,7 @@ def configure(ap: argparse.ArgumentParser) -> None:
         shorthands.add_argument(f"--{flag}", dest=f"set_{field}", default=None, metavar="VALUE",
                                 help=f"--set {field}=VALUE")
     ap.add_argument("--walk", action="store_true", help="walk the best genome in MuJoCo (walk.json)")
-    ap.add_argument("--walk-cycles", type=int, default=10)
+    ap.add_argument("--walk-cycles", type=positive_int, default=10)
     ap.add_argument("--video", action="store_true", help="with the walk: record walk.mp4")
     ap.add_argument("--ship", action="store_true",
                     help="make the genome the gait's shipped one (the package's genomes/<gait>.json, with this command and seed)")

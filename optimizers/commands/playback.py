@@ -18,6 +18,7 @@ import os
 from pathlib import Path
 
 from optimizers.commands import _args
+from optimizers.commands._types import positive_int
 
 NAME = "playback"
 ORDER = 55
@@ -30,7 +31,7 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--gait", choices=GAITS, default="straight")
     ap.add_argument("--kind", choices=["commanded", "measured"], default="commanded")
     ap.add_argument("--csv", type=Path, default=None, help="play this reference CSV instead (all 12 leg joints)")
-    ap.add_argument("--cycles", type=int, default=10)
+    ap.add_argument("--cycles", type=positive_int, default=10)
     ap.add_argument("--json", type=Path, default=None, help="default results/playback_<gait>_<kind>.json")
     ap.add_argument("--video", type=Path, default=None, help="write an MP4 (needs MUJOCO_GL=egl or another GL backend)")
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
+from optimizers.commands._types import positive_int
 
 NAME = "render"
 ORDER = 56
@@ -20,8 +21,8 @@ HELP = "render the NAO model headless: the stand pose (PNG) and a joint sweep (M
 
 def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--out", type=Path, default=Path("results/render"), help="output folder")
-    ap.add_argument("--width", type=int, default=640)
-    ap.add_argument("--height", type=int, default=480)
+    ap.add_argument("--width", type=positive_int, default=640)
+    ap.add_argument("--height", type=positive_int, default=480)
     ap.add_argument("--no-video", action="store_true", help="only the stand picture")
 
 

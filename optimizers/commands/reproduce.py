@@ -17,6 +17,7 @@ import argparse
 from pathlib import Path
 
 from optimizers.commands import _args
+from optimizers.commands._types import non_negative_int, positive_int, seed
 
 NAME = "reproduce"
 ORDER = 10
@@ -27,10 +28,10 @@ def configure(ap: argparse.ArgumentParser) -> None:
     from optimizers.reproduction import COMPARISONS, QUICK
 
     ap.add_argument("--quick", action="store_true", help=f"reduced budget: {QUICK}")
-    ap.add_argument("--seeds", type=int, nargs="+", default=None)
+    ap.add_argument("--seeds", type=seed, nargs="+", default=None)
     ap.add_argument("--out", type=Path, default=Path("results") / "reproduce")
-    ap.add_argument("--population", type=int, default=None)
-    ap.add_argument("--generations", type=int, default=None)
+    ap.add_argument("--population", type=positive_int, default=None)
+    ap.add_argument("--generations", type=non_negative_int, default=None)
     ap.add_argument("--compare", nargs="*", default=["joint", "per-bit"], choices=list(COMPARISONS),
                     help="comparison variants on the straight gait (default: joint per-bit); per-gene: the "
                          "mutation rate read per gene; fixed-phase: no time shift of the reference")
@@ -39,7 +40,7 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--no-walk", action="store_true", help="skip the MuJoCo walks of the best genomes")
     ap.add_argument("--ship", action="store_true", help="write the best genomes into the package's genomes/<gait>.json")
     ap.add_argument("--backend", default="serial")
-    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--workers", type=positive_int, default=None)
     ap.add_argument("--progress", action="store_true", help="show the per-stage progress bars")
     ap.add_argument("--reuse", action="store_true",
                     help="reuse DIR/<variant>/seed_<S>/result.json where it was made with the same settings and reference")

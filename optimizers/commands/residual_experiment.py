@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 from optimizers.commands import _args
+from optimizers.commands._types import finite_float, positive_int, probability, seed
 
 
 
@@ -40,17 +41,17 @@ def configure(p: argparse.ArgumentParser) -> None:
     from optimizers.walking_table import DEFAULT_SEED, TABLE_CYCLES, TABLE_PUSH_MAGNITUDE
 
     p.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--timesteps", type=int, default=None, help="env steps per training run (default: the YAML's)")
-    p.add_argument("--n-envs", type=int, default=None)
+    p.add_argument("--seeds", type=seed, nargs="+", default=[0, 1, 2])
+    p.add_argument("--timesteps", type=positive_int, default=None, help="env steps per training run (default: the YAML's)")
+    p.add_argument("--n-envs", type=positive_int, default=None)
     p.add_argument("--train-push", action="store_true", help="train under random pushes")
-    p.add_argument("--push-fraction", type=float, default=0.5, help="with --train-push: fraction of the envs that push")
+    p.add_argument("--push-fraction", type=probability, default=0.5, help="with --train-push: fraction of the envs that push")
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE")
     p.add_argument("--genome", type=Path, default=None, help="genome JSON (default: the shipped one)")
-    p.add_argument("--episodes", type=int, default=10, help="walks per condition and controller")
-    p.add_argument("--n-cycles", type=int, default=TABLE_CYCLES)
-    p.add_argument("--push-magnitude", type=float, default=TABLE_PUSH_MAGNITUDE)
-    p.add_argument("--eval-seed", type=int, default=DEFAULT_SEED)
+    p.add_argument("--episodes", type=positive_int, default=10, help="walks per condition and controller")
+    p.add_argument("--n-cycles", type=positive_int, default=TABLE_CYCLES)
+    p.add_argument("--push-magnitude", type=finite_float(0.0), default=TABLE_PUSH_MAGNITUDE)
+    p.add_argument("--eval-seed", type=seed, default=DEFAULT_SEED)
     p.add_argument("--reuse", action="store_true", help="evaluate existing runs instead of retraining them")
     p.add_argument("--out", type=Path, default=Path("results") / "residual_experiment")
 

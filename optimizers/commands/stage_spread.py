@@ -16,6 +16,7 @@ import argparse
 from pathlib import Path
 
 from optimizers.commands import _args
+from optimizers.commands._types import seed
 
 NAME = "stage-spread"
 ORDER = 90
@@ -25,7 +26,7 @@ HELP = "rerun single stages of a finished straight run over seeds and optimizer 
 def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--result", type=Path, required=True, help="result.json of a finished straight run")
     ap.add_argument("--stage", type=int, nargs="+", choices=range(1, 6), required=True)
-    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(6)))
+    ap.add_argument("--seeds", type=seed, nargs="+", default=list(range(6)))
     ap.add_argument("--variant", action="append", default=None,
                     help="GA variant or cmaes / cmaes-ipop (repeatable); default: binary")
     ap.add_argument("--json", type=Path, default=None)

@@ -17,10 +17,13 @@ from __future__ import annotations
 
 import argparse
 import csv
+import io
+import sys
 import time
 from pathlib import Path
 
 from optimizers.commands import _args
+from optimizers.commands._types import positive_int
 
 NAME = "sweep"
 ORDER = 40
@@ -46,9 +49,10 @@ def configure(ap: argparse.ArgumentParser) -> None:
 
     ap.add_argument("--config", type=Path, required=True, help="sweep YAML (see configs/)")
     ap.add_argument("--backend", choices=BACKENDS, default=None, help="default: the config's, else process")
-    ap.add_argument("--workers", type=int, default=None)
+    ap.add_argument("--workers", type=positive_int, default=None)
     ap.add_argument("--address", default=None)
     ap.add_argument("--out", type=Path, default=None, help="default: the config's 'out', else results/sweep_<name>")
+    _args.add_output_arguments(ap, "keep the finished runs in DIR and continue the interrupted ones from their checkpoints")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -56,10 +60,15 @@ def main(argv: list[str] | None = None) -> int:
     return run(_args.parse(configure, argv, "nao-cpg sweep"))
 
 
+def resume_hint(args: argparse.Namespace) -> str:
+    return _args.resume_command(_args.recorded_command(args))
+
+
 def run(args: argparse.Namespace) -> int:
+    from nao_cpg_env.atomic import atomic_write
     from optimizers import sweeps
+    from optimizers.outdir import RunLock
     from optimizers.comparison_plots import plot_sweep
-    from optimizers.jobs import run_jobs
     from optimizers.results import write_json
     from optimizers.summaries import summarise_runs, summary_table
 
@@ -70,24 +79,36 @@ def run(args: argparse.Namespace) -> int:
     jobs = sweeps.sweep_jobs(config, out)
     backend = args.backend or config.get("backend", "process")
     workers = args.workers or config.get("workers")
-    print(f"{len(points)} settings points x {len(config.get('seeds', [0]))} seeds = {len(jobs)} runs", flush=True)
-    t0 = time.perf_counter()
-    records = run_jobs(jobs, backend, workers, args.address or config.get("address"),
-                       on_done=lambda r: print(f"  {r['label']} seed {r['seed']}: {100 * r['final_error']:.2f} % "
-                                               f"({r['seconds']:.1f} s)", flush=True))
-    wall = time.perf_counter() - t0
-    for r, job in zip(records, jobs):
-        r["point"] = job["point"]
-    rows = sweeps.sweep_rows(records, points)
-    out.mkdir(parents=True, exist_ok=True)
-    with open(out / "sweep.csv", "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+    with RunLock(out):
+        _args.check_output_folder(out, args, ("sweep.json",))
+        print(f"{len(points)} settings points x {len(config.get('seeds', [0]))} seeds = {len(jobs)} runs", flush=True)
+        t0 = time.perf_counter()
+        records, stopped = _args.run_jobs_cli(
+            jobs, args, out, backend, workers, args.address or config.get("address"),
+            on_done=lambda r: print(f"  {r['label']} seed {r['seed']}: {100 * r['final_error']:.2f} % "
+                                    f"({r['seconds']:.1f} s)", flush=True))
+        wall = time.perf_counter() - t0
+        if not records:
+            return stopped or 0
+        points_of = {(job["label"], job["seed"]): job["point"] for job in jobs}
+        for r in records:
+            r["point"] = points_of[(r["label"], r["seed"])]
+        rows = sweeps.sweep_rows(records, points)
+        text = io.StringIO(newline="")
+        writer = csv.DictWriter(text, fieldnames=list(rows[0]))
         writer.writeheader()
         writer.writerows(rows)
-    command = _args.recorded_command(args)
-    summary = summarise_runs(records)
-    write_json(out / "sweep.json", {"config": config, "command": command, "wall_seconds": wall,
-                                    "points": points, "summary": summary, "rows": rows})
+        atomic_write(out / "sweep.csv", text.getvalue())
+        command = _args.recorded_command(args)
+        summary = summarise_runs(records)
+        payload = {"config": config, "command": command, "wall_seconds": wall, "points": points, "summary": summary,
+                   "rows": rows}
+        if stopped is not None:
+            payload["interrupted"] = True
+        write_json(out / "sweep.json", payload)
+        if stopped is not None:
+            print(f"wrote the {len(records)} finished runs to {out / 'sweep.csv'} and sweep.json", file=sys.stderr)
+            return stopped
     plot_sweep(out / "sweep.png", records, f"sweep {name}: {config.get('gait', 'straight')} gait, seeds {config.get('seeds', [0])}")
     print(summary_table(summary))
     print(f"wall {wall:.1f} s; wrote {out / 'sweep.csv'}, sweep.json, sweep.png")

@@ -23,6 +23,7 @@ import os
 from pathlib import Path
 
 from optimizers.commands import _args
+from optimizers.commands._types import positive_int, seed
 
 
 NAME = "train-genome-rl"
@@ -32,14 +33,14 @@ HELP = "RL over the CPG genome: PPO or SAC on NaoCPG-v0 with the genome as the a
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
-    p.add_argument("--timesteps", type=int, default=None, help="genome evaluations (default: the YAML's n_timesteps)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--n-envs", type=int, default=None, help="parallel envs (SubprocVecEnv when > 1)")
+    p.add_argument("--timesteps", type=positive_int, default=None, help="genome evaluations (default: the YAML's n_timesteps)")
+    p.add_argument("--seed", type=seed, default=0)
+    p.add_argument("--n-envs", type=positive_int, default=None, help="parallel envs (SubprocVecEnv when > 1)")
     p.add_argument("--out", type=Path, required=True, help="run folder")
     p.add_argument("--gait", choices=("straight", "circular"), default="straight")
     p.add_argument("--config", type=Path, default=None, help="hyperparameter YAML (default: configs/<algo>.yaml)")
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="overrides of the YAML")
-    p.add_argument("--history-every", type=int, default=50, help="evaluations between history rows")
+    p.add_argument("--history-every", type=positive_int, default=50, help="evaluations between history rows")
     p.add_argument("--anchor", default=None, metavar="GENOME",
                    help="search around this genome (a genome JSON, or 'shipped' for assets/genomes/<gait>.json): "
                         "actions are offsets from its action; default: absolute genomes around the middle of the bounds")

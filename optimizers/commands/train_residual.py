@@ -24,6 +24,7 @@ import os
 from pathlib import Path
 
 from optimizers.commands import _args
+from optimizers.commands._types import finite_float, non_negative_int, positive_int, probability, seed
 
 
 
@@ -34,21 +35,21 @@ HELP = "train a residual policy (PPO or SAC) on NaoCPGResidual-v0: the CPG walks
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
-    p.add_argument("--timesteps", type=int, default=None, help="total env steps (default: the YAML's n_timesteps)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--n-envs", type=int, default=None, help="parallel envs (SubprocVecEnv when > 1; default: the YAML's)")
+    p.add_argument("--timesteps", type=positive_int, default=None, help="total env steps (default: the YAML's n_timesteps)")
+    p.add_argument("--seed", type=seed, default=0)
+    p.add_argument("--n-envs", type=positive_int, default=None, help="parallel envs (SubprocVecEnv when > 1; default: the YAML's)")
     p.add_argument("--out", type=Path, required=True, help="run folder")
     p.add_argument("--push", action="store_true", help="train under random pushes on the torso")
-    p.add_argument("--push-magnitude", type=float, default=None, help="push force, N (default: the walking test's)")
-    p.add_argument("--push-fraction", type=float, default=0.5,
+    p.add_argument("--push-magnitude", type=finite_float(0.0), default=None, help="push force, N (default: the walking test's)")
+    p.add_argument("--push-fraction", type=probability, default=0.5,
                    help="with --push: fraction of the parallel envs that push (the others walk undisturbed)")
     p.add_argument("--genome", type=Path, default=None, help="genome JSON (gene_names, genome); default: the shipped one")
     p.add_argument("--gait", choices=("straight", "circular"), default="straight")
     p.add_argument("--config", type=Path, default=None, help="hyperparameter YAML (default: configs/<algo>.yaml)")
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="overrides of the YAML")
-    p.add_argument("--eval-freq", type=int, default=None, help="env steps between evaluations (0: none)")
-    p.add_argument("--eval-episodes", type=int, default=None)
-    p.add_argument("--checkpoint-freq", type=int, default=None, help="env steps between checkpoints (0: none)")
+    p.add_argument("--eval-freq", type=non_negative_int, default=None, help="env steps between evaluations (0: none)")
+    p.add_argument("--eval-episodes", type=positive_int, default=None)
+    p.add_argument("--checkpoint-freq", type=non_negative_int, default=None, help="env steps between checkpoints (0: none)")
     p.add_argument("--no-tensorboard", action="store_true")
     p.add_argument("--progress", action="store_true", help="show a progress bar")
 

@@ -18,6 +18,7 @@ import os
 from pathlib import Path
 
 from optimizers.commands import UserError
+from optimizers.commands._types import positive_int
 
 NAME = "walk"
 ORDER = 50
@@ -29,7 +30,7 @@ def configure(ap: argparse.ArgumentParser) -> None:
 
     ap.add_argument("--gait", choices=GAITS, default="straight")
     ap.add_argument("--genome", type=Path, default=None, help="genome file (default: the gait's shipped genome)")
-    ap.add_argument("--cycles", type=int, default=10, help="gait cycles walked after the transition")
+    ap.add_argument("--cycles", type=positive_int, default=10, help="gait cycles walked after the transition")
     ap.add_argument("--out", type=Path, default=None, help="folder of walk.json (default: results/walk_<gait>)")
     ap.add_argument("--video", action="store_true", help="also record DIR/walk.mp4")
 

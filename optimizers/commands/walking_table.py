@@ -20,6 +20,7 @@ import os
 from pathlib import Path
 
 from optimizers.commands import _args
+from optimizers.commands._types import finite_float, positive_int, seed
 
 
 
@@ -36,10 +37,10 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--genome-rl", nargs="*", type=Path, default=[], help="result.json files of nao-cpg train-genome-rl")
     p.add_argument("--residual", nargs="*", type=Path, default=[], help="model.zip files of nao-cpg train-residual")
     p.add_argument("--gait", choices=("straight", "circular"), default="straight")
-    p.add_argument("--episodes", type=int, default=5)
-    p.add_argument("--n-cycles", type=int, default=TABLE_CYCLES)
-    p.add_argument("--push-magnitude", type=float, default=TABLE_PUSH_MAGNITUDE)
-    p.add_argument("--seed", type=int, default=DEFAULT_SEED)
+    p.add_argument("--episodes", type=positive_int, default=5)
+    p.add_argument("--n-cycles", type=positive_int, default=TABLE_CYCLES)
+    p.add_argument("--push-magnitude", type=finite_float(0.0), default=TABLE_PUSH_MAGNITUDE)
+    p.add_argument("--seed", type=seed, default=DEFAULT_SEED)
     p.add_argument("--out", type=Path, default=Path("results") / "walking_table")
 
 

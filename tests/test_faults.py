@@ -164,3 +164,92 @@ def test_two_concurrent_runs_into_one_folder_one_refuses(tmp_path):
     # refused at the start (the lock), or, had the first already finished, by its result
     assert "is in use by pid" in message or "already holds a run" in message, message
     assert json.loads((tmp_path / "result.json").read_text())["seed"] in (1, 2)
+
+
+# ---------------------------------------------------------------- through the nao-cpg command
+
+def _nao_cpg(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "optimizers", *args], env=_env(), capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def test_ctrl_c_on_compare_ends_within_10_s_with_the_finished_summary_and_the_resume_command(tmp_path):
+    out = tmp_path / "c"
+    cmd = [sys.executable, "-m", "optimizers", "compare", "--evaluations", "500000", "--seeds", "0", "1",
+           "--optimizers", "ga", "random", "--workers", "2", "--backend", "process", "--out", str(out)]
+    proc = subprocess.Popen(cmd, env=_env(), start_new_session=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        _wait_for(lambda: len(list(out.glob("runs/*/seed_*/checkpoint.npz"))) >= 2, 240, proc)
+        t0 = time.monotonic()
+        os.killpg(proc.pid, signal.SIGINT)
+        text, _ = proc.communicate(timeout=10)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert took < 10 and proc.returncode == 130, text
+    assert "0 of 4 runs finished; resume with: nao-cpg compare" in text and text.rstrip().endswith("--resume"), text
+    assert not _group_alive(proc.pid) or time.sleep(3) or not _group_alive(proc.pid)
+    # a new compare into the folder refuses; the resume command is accepted
+    again = _nao_cpg(*cmd[3:])
+    assert again.returncode == 2 and "already holds runs" in again.stderr and "--resume" in again.stderr
+
+
+def test_compare_resumed_after_ctrl_c_gives_the_uninterrupted_records(tmp_path):
+    """An interrupted compare (serial backend, Ctrl-C after a few checkpoints), then --resume:
+    summary.json's runs equal an uninterrupted compare's (seconds aside)."""
+    common = ["compare", "--evaluations", "1500", "--seeds", "0", "1", "--optimizers", "ga", "random",
+              "--backend", "serial"]
+    ref = _nao_cpg(*common, "--out", str(tmp_path / "ref"))
+    assert ref.returncode == 0, ref.stderr[-2000:]
+    out = tmp_path / "int"
+    proc = subprocess.Popen([sys.executable, "-m", "optimizers", *common, "--out", str(out)], env=_env(),
+                            start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    _wait_for(lambda: len(list(out.glob("runs/*/seed_*/record.json"))) >= 1
+              and len(list(out.glob("runs/*/seed_*/checkpoint.npz"))) >= 2, 240, proc)
+    os.killpg(proc.pid, signal.SIGINT)
+    text, _ = proc.communicate(timeout=60)
+    if proc.returncode == 0:
+        pytest.skip("the comparison finished before the Ctrl-C landed")
+    assert proc.returncode == 130, text
+    partial = json.loads((out / "summary.json").read_text())
+    assert partial["interrupted"] is True and partial["unfinished"]
+    resumed = _nao_cpg(*common, "--out", str(out), "--resume")
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+
+    def runs(folder):
+        return [{k: v for k, v in r.items() if k not in ("seconds", "out")}
+                for r in json.loads((folder / "summary.json").read_text())["runs"]]
+
+    assert runs(out) == runs(tmp_path / "ref")
+
+
+def _fit(out: Path, *extra: str) -> subprocess.CompletedProcess:
+    return _nao_cpg("fit", "--seed", "2", "--population", "10", "--generations", "2", "--no-figures", "--no-progress",
+                    "--out", str(out), *extra)
+
+
+@pytest.mark.parametrize("damage", ["truncated", "bit-flipped", "foreign"])
+def test_a_damaged_or_foreign_checkpoint_is_a_one_line_error_naming_it(tmp_path, damage):
+    import numpy as np
+
+    first = _fit(tmp_path, "--plan", "joint")
+    assert first.returncode == 0, first.stderr[-2000:]
+    path = tmp_path / "checkpoint.npz"
+    data = bytearray(path.read_bytes())
+    if damage == "truncated":
+        data = data[: len(data) // 2]
+    elif damage == "bit-flipped":
+        data[len(data) // 3] ^= 0x10
+    else:
+        buffer = __import__("io").BytesIO()
+        np.savez(buffer, weights=np.arange(5.0))
+        data = bytearray(buffer.getvalue())
+    path.write_bytes(bytes(data))
+    again = _fit(tmp_path, "--plan", "joint", "--resume")
+    assert again.returncode == 2, again.stderr
+    lines = again.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in again.stderr, again.stderr
+    assert str(path) in lines[0] and "not a usable checkpoint" in lines[0], lines[0]

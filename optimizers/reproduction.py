@@ -139,11 +139,14 @@ def same_settings(old: dict | None, new: dict) -> bool:
 def reproduce(out_dir: Path, *, quick: bool = False, seeds: list[int] | None = None, population: int | None = None,
               generations: int | None = None, compare: tuple[str, ...] = ("joint", "per-bit"),
               existing_comparisons: bool = False, walk: bool = True, ship: bool = False, backend: str = "serial",
-              workers: int | None = None, progress: bool = False, reuse: bool = False, command: str = "") -> dict:
+              workers: int | None = None, progress: bool = False, reuse: bool = False, command: str = "",
+              overwrite: bool = False) -> dict:
     """Run (or reuse) every seed's straight, circular and comparison runs under ``out_dir`` and write
     ``reproduction.md`` / ``reproduction.json`` there; returns the summary. ``command`` is recorded
-    in every result.json and the summary."""
+    in every result.json and the summary. A run folder that already holds a run is refused
+    unless ``reuse`` (keep finished runs, continue interrupted ones) or ``overwrite``."""
     from nao_cpg_env.genomes import ship_genome
+    from optimizers.checkpoint import CHECKPOINT_NAME
     from nao_cpg_env import paper
     from nao_cpg_env.networks import paper_network
     from optimizers.fitness import FitWindow, load_periodic_reference
@@ -178,7 +181,10 @@ def reproduce(out_dir: Path, *, quick: bool = False, seeds: list[int] | None = N
                     old.get("reference", {}).get("cycle_sha1") == array_digest(ref.cycle):
                 print(f"reusing {done}", flush=True)
                 return old
-        return run_protocol(cfg, folder, figures=figures, command=command, **run_kw)
+        # with reuse, a run stopped midway continues from its checkpoint; overwrite replaces old runs
+        resume = reuse and (folder / CHECKPOINT_NAME).is_file()
+        return run_protocol(cfg, folder, figures=figures, command=command, resume=resume, overwrite=overwrite or reuse,
+                            **run_kw)
 
     variants: dict[str, dict[int, dict]] = {"straight": {}, "circular": {}}
     for seed in seeds:

@@ -243,7 +243,7 @@ def test_argument_types_reject_nan_inf_ranges_and_bad_pairs():
     assert args.set == [("ga.population", 50), ("cmaes.restarts", "bipop")]
     for argv, word in ((["--period", "nan"], "finite"), (["--period", "inf"], "finite"),
                        (["--period", "0.001"], "outside"), (["--period", "abc"], "not a number"),
-                       (["--evaluations", "0"], "outside"), (["--evaluations", "2.5"], "not an integer"),
+                       (["--evaluations", "0"], "must be >= 1"), (["--evaluations", "2.5"], "not an integer"),
                        (["--seeds", "-1"], "seeds are integers >= 0"), (["--set", "ga.population"], "KEY=VALUE"),
                        (["--set", "ga.mutation_rate=.nan"], "finite"), (["--set", "=3"], "KEY=VALUE")):
         with pytest.raises(argparse.ArgumentError, match=word):
@@ -376,3 +376,38 @@ def test_a_failed_write_leaves_the_previous_files_intact_and_says_so(tmp_path, m
     after = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
     assert after["inhibition.csv"] == before["inhibition.csv"] and after["result.json"] == before["result.json"]
     assert set(after) == set(before)  # no temporary file left behind
+
+
+# ---------------------------------------------------------------- the commands' rough edges (items 5, 6)
+
+@pytest.mark.parametrize("argv, words", [
+    (["compare", "--set", "ga.population=abc"], "population='abc': expected an integer"),
+    (["fit", "--out", "/proc/no/such/folder", "--population", "4", "--generations", "1"], "cannot create the output folder"),
+    (["fit", "--reference", "assets", "--population", "4", "--generations", "1"], "is a directory"),
+])
+def test_bad_command_input_is_one_line_with_exit_2(argv, words, capsys, tmp_path, monkeypatch):
+    from optimizers.commands import main
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "assets").mkdir()
+    assert main(argv + (["--out", str(tmp_path / "o")] if argv[0] == "compare" else [])) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and words in err[0], err
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["reproduce", "--seeds", "-1"], "seeds are integers >= 0"),
+    (["compare", "--set", "ga.mutation_rate=.nan"], "not a finite number"),
+    (["fit", "--period", "0.001"], "outside [0.3, 20]"),
+    (["fit", "--walk-cycles", "0"], "must be >= 1"),
+    (["compare", "--evaluations", "0"], "must be >= 1"),
+    (["fit", "--fit-window", "10", "nan"], "finite"),
+    (["train-residual", "--timesteps", "-5"], "must be >= 1"),
+    (["walk", "--cycles", "2.5"], "not an integer"),
+])
+def test_bad_numbers_stop_at_parse_time(argv, words, capsys):
+    from optimizers.commands import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2 and words in capsys.readouterr().err

@@ -71,9 +71,11 @@ def int_range(min: int | None = None, max: int | None = None) -> Callable[[str],
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
         if (min is not None and value < min) or (max is not None and value > max):
-            lo = "-inf" if min is None else str(min)
-            hi = "inf" if max is None else str(max)
-            raise argparse.ArgumentTypeError(f"{text} is outside [{lo}, {hi}]")
+            if max is None:
+                raise argparse.ArgumentTypeError(f"{text} must be >= {min}")
+            if min is None:
+                raise argparse.ArgumentTypeError(f"{text} must be <= {max}")
+            raise argparse.ArgumentTypeError(f"{text} is outside [{min}, {max}]")
         return value
 
     parse.__name__ = "integer"

@@ -17,7 +17,7 @@ import argparse
 from pathlib import Path
 
 from optimizers.commands import _args
-from optimizers.commands._types import non_negative_int, positive_int, seed
+from optimizers.commands._types import positive_int, seed
 
 NAME = "reproduce"
 ORDER = 10
@@ -31,7 +31,7 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--seeds", type=seed, nargs="+", default=None)
     ap.add_argument("--out", type=Path, default=Path("results") / "reproduce")
     ap.add_argument("--population", type=positive_int, default=None)
-    ap.add_argument("--generations", type=non_negative_int, default=None)
+    ap.add_argument("--generations", type=positive_int, default=None)
     ap.add_argument("--compare", nargs="*", default=["joint", "per-bit"], choices=list(COMPARISONS),
                     help="comparison variants on the straight gait (default: joint per-bit); per-gene: the "
                          "mutation rate read per gene; fixed-phase: no time shift of the reference")
@@ -43,7 +43,9 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--workers", type=positive_int, default=None)
     ap.add_argument("--progress", action="store_true", help="show the per-stage progress bars")
     ap.add_argument("--reuse", action="store_true",
-                    help="reuse DIR/<variant>/seed_<S>/result.json where it was made with the same settings and reference")
+                    help="reuse DIR/<variant>/seed_<S>/result.json where it was made with the same settings and reference, "
+                         "and continue runs stopped midway from their checkpoints")
+    ap.add_argument("--overwrite", action="store_true", help="replace the runs already in DIR (default: refuse)")
 
 
 def resume_hint(args: argparse.Namespace) -> str:
@@ -61,5 +63,5 @@ def run(args: argparse.Namespace) -> int:
     reproduce(args.out, quick=args.quick, seeds=args.seeds, population=args.population, generations=args.generations,
               compare=tuple(args.compare), existing_comparisons=args.existing_comparisons, walk=not args.no_walk,
               ship=args.ship, backend=args.backend, workers=args.workers, progress=args.progress, reuse=args.reuse,
-              command=_args.recorded_command(args))
+              command=_args.recorded_command(args), overwrite=args.overwrite)
     return 0

@@ -4,4 +4,8 @@ import sys
 
 from optimizers.bench.faults import main
 
-sys.exit(main())
+try:
+    sys.exit(main())
+except KeyboardInterrupt:
+    print("\nbench_faults: interrupted", file=sys.stderr)
+    sys.exit(130)

@@ -4,4 +4,8 @@ import sys
 
 from optimizers.bench.ga import main
 
-sys.exit(main())
+try:
+    sys.exit(main())
+except KeyboardInterrupt:
+    print("\nbench_ga: interrupted", file=sys.stderr)
+    sys.exit(130)

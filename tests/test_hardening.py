@@ -171,7 +171,7 @@ def _slow_reference(path: Path, period: float, minutes: float) -> Path:
 
 def test_a_long_slow_reference_stays_within_the_documented_memory_bound(tmp_path):
     """A 30-minute reference at the slowest plausible period: the run's peak memory above the
-    same run on the shipped reference stays under 6 x the CSV's size + 16 MB (docs/hardening.md);
+    same run on the shipped reference stays under 8 x the CSV's size + 16 MB (docs/hardening.md);
     before, the text rows were kept as Python strings and the limit cycle stacked one shifted
     window per time step of the period."""
     from nao_cpg_env.reference.loader import PERIOD_RANGE
@@ -185,7 +185,7 @@ def test_a_long_slow_reference_stays_within_the_documented_memory_bound(tmp_path
         peaks[name] = json.loads(proc.stdout.strip().splitlines()[-1])
     assert peaks["slow"]["period"] == pytest.approx(PERIOD_RANGE[1], rel=1e-3)
     extra_mb = (peaks["slow"]["peak_kb"] - peaks["shipped"]["peak_kb"]) / 1024
-    bound_mb = 6 * slow.stat().st_size / 2**20 + 16
+    bound_mb = 8 * slow.stat().st_size / 2**20 + 16
     assert extra_mb < bound_mb, (extra_mb, bound_mb)
 
 

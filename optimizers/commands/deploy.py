@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 
 from optimizers.commands import UserError
+from optimizers.commands._types import finite_float, int_range, positive_float, positive_int, probability
 
 NAME = "deploy"
 ORDER = 80
@@ -28,25 +29,25 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--gait", choices=GAITS, default=None,
                         help="gait of the genome (default: the genome file's 'topology')")
     parser.add_argument("--ip", default=None, help="the robot's address (not needed with --dry-run)")
-    parser.add_argument("--port", type=int, default=9559, help="NAOqi port (default 9559)")
+    parser.add_argument("--port", type=int_range(1, 65535), default=9559, help="NAOqi port (default 9559)")
     parser.add_argument("--dry-run", action="store_true", help="sim-first check and command stream only, no robot")
     parser.add_argument("--fake", action="store_true",
                         help="rehearse the whole run on the fake NAOqi session (the MuJoCo model behind NAOqi's names)")
     parser.add_argument("--robot", choices=("v5", "v6"), default="v5",
                         help="control period: 10 ms (v5) or 12 ms (v6); --control-period overrides")
-    parser.add_argument("--control-period", type=float, default=None, help="control period, s")
-    parser.add_argument("--cycles", type=int, default=None, help="gait cycles to walk (default 4)")
+    parser.add_argument("--control-period", type=positive_float, default=None, help="control period, s")
+    parser.add_argument("--cycles", type=positive_int, default=None, help="gait cycles to walk (default 4)")
     parser.add_argument("--sender", choices=("almotion", "dcm"), default="almotion",
                         help="ALMotion.setAngles (default) or timed DCM commands")
-    parser.add_argument("--margin", type=float, default=None, help="margin kept from each joint-range end, rad (default 0.05)")
-    parser.add_argument("--velocity-fraction", type=float, default=None,
+    parser.add_argument("--margin", type=finite_float(0.0), default=None, help="margin kept from each joint-range end, rad (default 0.05)")
+    parser.add_argument("--velocity-fraction", type=finite_float(0.0, 1.0, min_open=True), default=None,
                         help="fraction of the joint velocity limits commands may use (default 0.5)")
-    parser.add_argument("--max-torso-angle", type=float, default=None, help="torso AngleX/AngleY that stops the run, rad (default 0.5)")
-    parser.add_argument("--max-late-periods", type=float, default=None,
+    parser.add_argument("--max-torso-angle", type=positive_float, default=None, help="torso AngleX/AngleY that stops the run, rad (default 0.5)")
+    parser.add_argument("--max-late-periods", type=positive_float, default=None,
                         help="a command sent more than this many periods after its period ended stops the run (default 2)")
-    parser.add_argument("--max-saturated-fraction", type=float, default=None,
+    parser.add_argument("--max-saturated-fraction", type=probability, default=None,
                         help="sim first: largest fraction of the walk with a motor at its torque limit (default 0.2)")
-    parser.add_argument("--max-saturated-run", type=float, default=None,
+    parser.add_argument("--max-saturated-run", type=positive_float, default=None,
                         help="sim first: longest time one motor may stay at its torque limit, s (default 0.5)")
     parser.add_argument("--out", default="results/deploy", help="folder for the command stream, verdict and log")
 

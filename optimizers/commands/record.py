@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 
 from optimizers.commands import UserError
+from optimizers.commands._types import int_range, positive_float
 
 NAME = "record"
 ORDER = 81
@@ -20,8 +21,8 @@ def configure(parser: argparse.ArgumentParser) -> None:
     from nao_cpg_env.paper import GAITS
 
     parser.add_argument("--ip", required=True, help="the robot's address")
-    parser.add_argument("--port", type=int, default=9559, help="NAOqi port (default 9559)")
-    parser.add_argument("--seconds", type=float, default=30.0, help="seconds to record (default 30)")
+    parser.add_argument("--port", type=int_range(1, 65535), default=9559, help="NAOqi port (default 9559)")
+    parser.add_argument("--seconds", type=positive_float, default=30.0, help="seconds to record (default 30)")
     parser.add_argument("--out", required=True, help="CSV to write (e.g. walk.csv)")
     parser.add_argument("--walk", choices=GAITS + ("none",), default="straight",
                         help="start NAOqi's walk with the paper's parameters, or 'none' to record as you walk it")

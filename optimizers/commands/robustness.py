@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from optimizers.commands._types import positive_int, seed
 
 NAME = "robustness"
 ORDER = 57
@@ -24,12 +25,12 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     parser.add_argument("--gait", choices=("straight", "circular"), default=None,
                         help="the controller's gait (default: the one its file names; a mismatch is an error)")
-    parser.add_argument("--seeds", type=int, default=None, help="seeds per condition (default: the versioned set's)")
-    parser.add_argument("--base-seed", type=int, default=None, help="first seed (default: the versioned set's)")
+    parser.add_argument("--seeds", type=positive_int, default=None, help="seeds per condition (default: the versioned set's)")
+    parser.add_argument("--base-seed", type=seed, default=None, help="first seed (default: the versioned set's)")
     parser.add_argument("--conditions", default=None, metavar="A,B,...",
                         help="comma-separated condition names (default: the whole versioned set)")
-    parser.add_argument("--cycles", type=int, default=None, help="gait cycles per run (default: the versioned set's, 30)")
-    parser.add_argument("--workers", type=int, default=2, help="physics threads (default 2)")
+    parser.add_argument("--cycles", type=positive_int, default=None, help="gait cycles per run (default: the versioned set's, 30)")
+    parser.add_argument("--workers", type=positive_int, default=2, help="physics threads (default 2)")
     parser.add_argument("--force", action="store_true", help="overwrite an existing DIR/robustness.json")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+
 from optimizers.commands._types import positive_int, seed
 
 NAME = "robustness"

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 from pathlib import Path
+
 from optimizers.commands._types import positive_int
 
 NAME = "render"

@@ -165,6 +165,9 @@ class OpenLoopCPG:
     the simulator counts a failed rollout, the robot stops).
     """
 
+    #: Open loop: its targets do not depend on the sensors (a simulator may step it ahead).
+    reads_sensors: bool = False
+
     def __init__(self, genomes: ArrayLike, gait: str = "straight", *, control_period: float = CONTROL_PERIOD_V5,
                  cpg_dt: float = CPG_DT, cpg_warmup: float = CPG_WARMUP):
         for name, value in (("control_period", control_period), ("cpg_dt", cpg_dt)):
@@ -197,6 +200,7 @@ class OpenLoopCPG:
             self._k = 0
             self._diverged = np.zeros(self.n_population, dtype=bool)
             self._advance_to(self.warmup_steps)
+            self._forget_before(self.warmup_steps - 1)
             self._warm = copy.deepcopy((self._state, self._phase, self._samples, self._k, self._diverged))
         self._state, self._phase, self._samples, self._k, self._diverged = copy.deepcopy(self._warm)
         self.tick = 0
@@ -206,46 +210,91 @@ class OpenLoopCPG:
         """Rows whose CPG has diverged (their targets are NaN)."""
         return self._diverged.copy()
 
-    def _advance_to(self, k: int) -> None:
-        """Integrate the CPG until sample ``k`` exists; keeps only the last two samples' targets."""
-        while self._k < k:
-            state, y, div = self.net.step(self._state, self.params, self.cpg_dt, return_status=True)
+    def _advance_to(self, k: int, extra_input: NDArray[np.float64] | None = None) -> None:
+        """Integrate the CPG until sample ``k`` exists (``extra_input (P, n_neurons)`` added to every
+        step's tonic input); the target rule is applied once to all the new samples (it works sample
+        by sample, so this equals one sample at a time)."""
+        n = k - self._k
+        if n <= 0:
+            return
+        n_out = len(self.net.oscillator_names)
+        ys, phases = np.empty((self.n_population, n, n_out)), np.empty((self.n_population, n))
+        dead = np.empty((self.n_population, n), dtype=bool)
+        if extra_input is None and n > 1 and not self._diverged.any():
+            # open loop: the block in one integration (the same steps as one at a time)
+            out, div, state = self.net.simulate(self.genomes, duration=n * self.cpg_dt, dt=self.cpg_dt, return_status=True,
+                                                check_bounds=False, initial_state=self._state, return_state=True)
+            if out.shape[1] == n and not div.any():
+                for i in range(n):
+                    phases[:, i] = self._phase.update(out[:, i, _LEFT_HIP])
+                self._state = state
+                self._store_samples(self.rule(out, phases), n)
+                return
+        for i in range(n):
+            state, y, div = self.net.step(self._state, self.params, self.cpg_dt, extra_input=extra_input, return_status=True)
             self._diverged |= div
-            y = np.where(self._diverged[:, None], np.nan, y)
-            hip = np.where(self._diverged, 0.0, y[:, _LEFT_HIP])
-            phase = self._phase.update(hip)
-            targets = np.full((self.n_population, len(LEG_JOINTS)), np.nan)
-            rows = np.flatnonzero(~self._diverged)
-            if rows.size:
-                targets[rows] = self.rule(y[rows, None, :], phase[rows, None])[:, 0, :]
+            dead[:, i] = self._diverged
+            phases[:, i] = self._phase.update(np.where(self._diverged, 0.0, y[:, _LEFT_HIP]))
+            ys[:, i] = np.where(self._diverged[:, None], 0.0, y)
             # a diverged row cannot be stepped on: restart its state (its targets stay NaN)
             if div.any():
                 fresh = self.net.initial_state(self.n_population)
                 state = type(state)(np.where(self._diverged[:, None], fresh.x, state.x),
                                     np.where(self._diverged[:, None], fresh.v, state.v))
             self._state = state
-            self._k += 1
-            self._samples[self._k] = targets
-            self._samples.pop(self._k - 2, None)
+        targets = self.rule(ys, phases)
+        targets[dead] = np.nan
+        self._store_samples(targets, n)
+
+    def _store_samples(self, targets: NDArray[np.float64], n: int) -> None:
+        for i in range(n):
+            self._samples[self._k + 1 + i] = targets[:, i]
+        self._k += n
+
+    def _forget_before(self, k: int) -> None:
+        for key in [key for key in self._samples if key < k]:
+            del self._samples[key]
+
+    def steps_ahead(self, n: int) -> NDArray[np.float64]:
+        """The targets of the next ``n`` ticks at once, ``(P, n, 12)`` (equal to ``n`` calls of :meth:`step`
+        without sensors; open loop only)."""
+        if self.reads_sensors:
+            raise ValueError(f"{type(self).__name__} reads its sensors: step it one tick at a time")
+        if self.steps_per_tick is None:
+            return np.stack([self.step(None) for _ in range(n)], axis=1)
+        ks = self.warmup_steps + (self.tick + np.arange(n)) * self.steps_per_tick
+        self._advance_to(int(ks[-1]))
+        out = np.stack([self._samples[int(k)] for k in ks], axis=1)
+        self._forget_before(int(ks[-1]) - 1)
+        self.tick += n
+        return out
 
     def cpg_time(self, tick: int) -> float:
         """CPG time (s) the control tick ``tick`` follows."""
         return self.cpg_warmup + tick * self.control_period
 
+    def feedback_input(self, sensors: Sensors | None) -> NDArray[np.float64] | None:
+        """The sensory term added to the neurons' tonic input this tick, ``(P, n_neurons)``, or ``None``
+        (open loop: this class)."""
+        return None
+
     def step(self, sensors: Sensors | None = None) -> NDArray[np.float64]:
-        """Leg targets ``(P, 12)`` of the next tick (sensors are not used: open loop)."""
+        """Leg targets ``(P, 12)`` of the next tick (the CPG steps it integrates get :meth:`feedback_input`)."""
         n = self.tick
+        extra = self.feedback_input(sensors)
         if self.steps_per_tick is not None:
             k = self.warmup_steps + n * self.steps_per_tick
-            self._advance_to(k)
+            self._advance_to(k, extra)
             out = self._samples[k].copy()
+            self._forget_before(k - 1)
         else:
             pos = (self.warmup_steps * self.cpg_dt + n * self.control_period) / self.cpg_dt
             k0 = int(np.floor(pos + 1e-9))
             w = max(pos - k0, 0.0)
-            self._advance_to(k0 + 1)
+            self._advance_to(k0 + 1, extra)
             a = self._samples[k0] if k0 in self._samples else self._samples[k0 + 1]
             out = (1.0 - w) * a + w * self._samples[k0 + 1]
+            self._forget_before(k0)
         self.tick = n + 1
         return out
 
@@ -292,3 +341,79 @@ class StartBlend:
         a = self.blend_weight(self.tick)
         self.tick += 1
         return target if a == 1.0 else (1.0 - a) * self.start_pose + a * target
+
+
+#: Gains of :class:`AttitudeFeedbackCPG`, in gene order, and their bounds (per rad, per rad/s).
+ATTITUDE_GAIN_NAMES: tuple[str, ...] = ("k_roll", "k_roll_rate", "k_pitch", "k_pitch_rate")
+ATTITUDE_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-5.0, 5.0), (-1.0, 1.0), (-5.0, 5.0), (-1.0, 1.0))
+#: Oscillators the attitude terms enter: torso roll -> the hip-roll ones, torso pitch -> the ankle-pitch ones.
+ROLL_OSCILLATORS: tuple[str, ...] = ("lhr", "rhr")
+PITCH_OSCILLATORS: tuple[str, ...] = ("lap", "rap")
+
+
+class AttitudeFeedbackCPG(OpenLoopCPG):
+    """The CPG with vestibular (attitude) feedback in the neurons' inputs, the sensory-input form of
+    Taga (1991) and Matsuoka (1985) (sources: ``docs/feedback.md``).
+
+    Each tick the term ``u = k_roll * AngleX + k_roll_rate * GyroscopeX`` enters the hip-roll oscillators and
+    ``v = k_pitch * AngleY + k_pitch_rate * GyroscopeY`` the ankle-pitch ones, as ``-u`` on the
+    extensor neuron and ``+u`` on the flexor (an antagonist pair: the oscillator's output is pushed
+    by ``-u``). ``gains``: ``(4,)`` or ``(P, 4)`` in :data:`ATTITUDE_GAIN_NAMES` order, inside
+    :data:`ATTITUDE_GAIN_BOUNDS`. Zero gains give :class:`OpenLoopCPG` bit for bit.
+
+    Sensor dropout: a row whose torso angles or gyrometer reading is not finite (or ``sensors``
+    is ``None``) gets no feedback term that tick, i.e. runs open loop until the sensor returns.
+    """
+
+    n_gains = len(ATTITUDE_GAIN_NAMES)
+    reads_sensors = True
+
+    def __init__(self, genomes: ArrayLike, gains: ArrayLike, gait: str = "straight", **kwargs):
+        super().__init__(genomes, gait, **kwargs)
+        self.gains = check_gains(gains, self.n_population, ATTITUDE_GAIN_NAMES, ATTITUDE_GAIN_BOUNDS)
+        names = self.net.neuron_names
+
+        def signs(oscillators):  # -1 on each oscillator's extensor, +1 on its flexor, 0 elsewhere
+            out = np.zeros(len(names))
+            for o in oscillators:
+                out[names.index(f"{o}_e")], out[names.index(f"{o}_f")] = -1.0, 1.0
+            return out
+
+        self._roll_signs, self._pitch_signs = signs(ROLL_OSCILLATORS), signs(PITCH_OSCILLATORS)
+        self.dropouts = 0  # row-ticks run open loop for want of a finite reading
+
+    def feedback_input(self, sensors: Sensors | None) -> NDArray[np.float64] | None:
+        if sensors is None:
+            self.dropouts += self.n_population
+            return np.zeros((self.n_population, self._roll_signs.size))
+        if sensors.n_population != self.n_population:
+            raise ValueError(f"sensors for {sensors.n_population} rows, the controller has {self.n_population}")
+        k = self.gains
+        a, r = sensors.torso_angles, sensors.gyro
+        u = k[:, 0] * a[:, 0] + k[:, 1] * r[:, 0]
+        v = k[:, 2] * a[:, 1] + k[:, 3] * r[:, 1]
+        extra = u[:, None] * self._roll_signs + v[:, None] * self._pitch_signs
+        bad = ~(np.isfinite(u) & np.isfinite(v))  # a dropped reading (NaN), or an infinite one
+        if bad.any():
+            extra[bad] = 0.0
+            self.dropouts += int(np.count_nonzero(bad))
+        return extra
+
+
+def check_gains(gains: ArrayLike, n_population: int, names: tuple[str, ...],
+                bounds: tuple[tuple[float, float], ...]) -> NDArray[np.float64]:
+    """Feedback gains as ``(n_population, len(names))``, or ``ValueError`` naming the wrong one."""
+    g = np.asarray(gains, dtype=float)
+    if g.ndim == 1:
+        g = g[None, :]
+    if g.ndim != 2 or g.shape[1] != len(names):
+        raise ValueError(f"feedback gains must have {len(names)} entries ({', '.join(names)}), got shape {np.shape(gains)}")
+    if g.shape[0] == 1:
+        g = np.repeat(g, n_population, axis=0)
+    if g.shape[0] != n_population:
+        raise ValueError(f"feedback gains for {g.shape[0]} rows, the genomes have {n_population}")
+    for j, (name, (lo, hi)) in enumerate(zip(names, bounds)):
+        bad = ~np.isfinite(g[:, j]) | (g[:, j] < lo) | (g[:, j] > hi)
+        if bad.any():
+            raise ValueError(f"feedback gain {name} = {g[bad, j][0]!r} (row {int(np.flatnonzero(bad)[0])}) is not in [{lo}, {hi}]")
+    return g.copy()

@@ -32,7 +32,8 @@ def evaluator_for(gait: str = "straight", **env_kwargs: Any) -> GenomeWalkEvalua
     return _CACHE[key]
 
 
-def evaluate_population(genomes: ArrayLike, gait: str = "straight", workers: int = 1, **env_kwargs: Any) -> list[dict[str, Any]]:
+def evaluate_population(genomes: ArrayLike, gait: str = "straight", workers: int = 1, *, controller: Any = None,
+                        sensors: Any = None, **env_kwargs: Any) -> list[dict[str, Any]]:
     """Walk every genome ``(P, n_genes)`` (genome units, not actions) and score it.
 
     ``env_kwargs`` are ``NaoCPG-v0``'s keywords (``n_cycles``, reward weights, fall
@@ -41,6 +42,11 @@ def evaluate_population(genomes: ArrayLike, gait: str = "straight", workers: int
     (``info["action_clipped"]`` aside). Genes must lie within the network's bounds;
     a NaN, an out-of-bounds gene or a wrong shape raises ``ValueError`` naming it.
     ``workers``: threads for the physics (the caller's included).
+
+    ``controller``: a factory ``genomes (n, n_genes) -> Controller`` (e.g. ``lambda g:
+    AttitudeFeedbackCPG(g, gains, gait)``) stepped every control period inside the physics,
+    with ``sensors`` a :class:`~nao_cpg_env.envs.closed_loop.SensorModel` (default ideal);
+    see ``docs/feedback.md``.
     """
     for bad in ("render_mode", "width", "height"):
         if bad in env_kwargs:
@@ -48,7 +54,10 @@ def evaluate_population(genomes: ArrayLike, gait: str = "straight", workers: int
     g = real_array(genomes, "genomes")
     if g.ndim != 2:
         raise ValueError(f"genomes must be a (P, n_genes) array, got shape {g.shape}")
-    return evaluator_for(gait, **env_kwargs).evaluate(g, workers=workers)
+    ev = evaluator_for(gait, **env_kwargs)
+    if controller is None:
+        return ev.evaluate(g, workers=workers)
+    return ev.evaluate_with_states(g, workers=workers, controller=controller, sensors=sensors)[0]
 
 
 def rewards_of(results: list[dict[str, Any]]) -> np.ndarray:

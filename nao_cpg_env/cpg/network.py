@@ -293,12 +293,13 @@ class CPGNetwork:
         return out
 
     def simulate(self, genomes: ArrayLike, duration: float, dt: float = DEFAULT_DT, return_status: bool = False,
-                 check_bounds: bool = True, initial_state: CPGState | None = None):
+                 check_bounds: bool = True, initial_state: CPGState | None = None, return_state: bool = False):
         """Oscillator outputs ``c1 y_e - c2 y_f`` of every joint, ``(P, T, 8)``, at :meth:`times`.
 
         Accepts ``(n_genes,)`` or ``(P, n_genes)`` genomes. A row that diverges is NaN;
         ``return_status=True`` returns ``(outputs, diverged (P,) bool)``, otherwise any
-        divergence raises :class:`CPGDivergenceError` naming the rows.
+        divergence raises :class:`CPGDivergenceError` naming the rows. ``return_state=True``
+        appends the state after the last step (NaN rows where diverged), to continue from.
         """
         n_steps = self._n_steps(duration, dt)
         params = self.decode(genomes, check_bounds)
@@ -306,10 +307,15 @@ class CPGNetwork:
         state = self._state_for(initial_state, n_pop)
         every = np.arange(len(self.neuron_names), dtype=np.intp)
         args = self._kernel_args(params, every, np.arange(len(self.oscillator_names), dtype=np.intp))
-        out, _, _, diverged, _ = kernel.integrate(
+        out, x, v, diverged, _ = kernel.integrate(
             state.x, state.v, drive=np.zeros((n_steps, 2, 0)), dt=dt, n_steps=n_steps, bound=DIVERGENCE_BOUND, **args
         )
-        return self._finish(out, diverged, return_status)
+        result = self._finish(out, diverged, return_status)
+        if not return_state:
+            return result
+        x[diverged] = np.nan
+        v[diverged] = np.nan
+        return (*result, CPGState(x, v)) if return_status else (result, CPGState(x, v))
 
     def step(self, state: CPGState, params: CPGParams, dt: float = DEFAULT_DT, extra_input: ArrayLike | None = None,
              return_status: bool = False):

@@ -200,9 +200,17 @@ class GenomeWalkEvaluator:
         """
         return self.evaluate_with_states(genomes, workers)[0]
 
-    def evaluate_with_states(self, genomes: ArrayLike, workers: int = 1) -> tuple[list[dict[str, Any]], NDArray[np.float64]]:
+    def evaluate_with_states(self, genomes: ArrayLike, workers: int = 1, *, controller: Any = None,
+                             sensors: Any = None) -> tuple[list[dict[str, Any]], NDArray[np.float64]]:
         """:meth:`evaluate`, plus each genome's physics state where its rollout stopped
-        (``mjSTATE_INTEGRATION`` rows, ``(P, nstate)``; the stand keyframe's for a failed CPG)."""
+        (``mjSTATE_INTEGRATION`` rows, ``(P, nstate)``; the stand keyframe's for a failed CPG).
+
+        ``controller``: a factory ``genomes (n, n_genes) -> Controller`` (see
+        :mod:`nao_cpg_env.controllers`); the rollouts then step it inside the physics every
+        control period (:class:`~nao_cpg_env.envs.closed_loop.ControllerStepper`, with
+        ``sensors`` a :class:`~nao_cpg_env.envs.closed_loop.SensorModel`) instead of
+        playing the open-loop CPG's targets. The fit error stays the genome's open-loop CPG's.
+        """
         g = self.net.validate(genomes, check_bounds=True)
         if int(workers) != workers or workers < 1:
             raise ValueError(f"workers must be a positive integer, got {workers!r}")
@@ -213,8 +221,9 @@ class GenomeWalkEvaluator:
         traj = None
         sims = np.flatnonzero(ok)
         if sims.size:
+            controls = self._controls(outputs[sims]) if controller is None else self.stepper(controller(g[sims]), sensors)
             traj = rollout.simulate(
-                self.model, self.keyframe, self._controls(outputs[sims]), sims.size, self.n_steps, workers=int(workers),
+                self.model, self.keyframe, controls, sims.size, self.n_steps, workers=int(workers),
                 min_height=self.min_torso_height, max_tilt=self.max_torso_tilt, window_start=self.walk_start_step,
             )
         states = np.tile(self.stand_state(), (n_pop, 1))
@@ -258,6 +267,26 @@ class GenomeWalkEvaluator:
                 yield k, data
             if fallen and stop_on_fall:
                 return
+
+    def stepper(self, controller: Any, sensors: Any = None):
+        """A :class:`~nao_cpg_env.envs.closed_loop.ControllerStepper` of ``controller`` on this
+        evaluator's schedule (settle, blend; with ``control_period == cpg_dt`` its interpolation
+        weights are this evaluator's, so the open-loop CPG gives :meth:`evaluate`'s ctrl exactly)."""
+        from nao_cpg_env.envs import closed_loop  # it imports the controllers, which import this module
+
+        for name in ("cpg_dt", "cpg_warmup"):
+            mine, theirs = getattr(self, name), getattr(controller, name, getattr(self, name))
+            if abs(theirs - mine) > 1e-12:
+                raise ValueError(f"the controller's {name} is {theirs!r}, the evaluator's {mine!r}: make it with the same")
+
+        schedule = None
+        if abs(controller.control_period - self.cpg_dt) < 1e-12:
+            key0 = int(round(self._i0[self.walk_start_step] + self._w[0, self.walk_start_step, 0]))
+            schedule = (self._i0 - key0, self._w[0, :, 0])
+        return closed_loop.ControllerStepper(
+            controller, self.model, stand_ctrl=self.stand_ctrl, walk_start_step=self.walk_start_step,
+            blend=self._blend[0, :, 0], sensors=closed_loop.IDEAL_SENSORS if sensors is None else sensors,
+            schedule=schedule, max_step=self.ctrl_max_step)
 
     def _controls(self, outputs: NDArray[np.float64]) -> rollout.ControlFn:
         """Controls of rollout steps ``start..stop-1`` from finite CPG outputs ``(n, cpg_steps, 8)``.

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import mujoco
 import numpy as np
@@ -148,6 +149,20 @@ class FootSampler:
         return low, xy, yaw, force, touch
 
 
+class Stepper(Protocol):
+    """Closed loop: steps simulations itself, reading their state as it goes
+    (:class:`nao_cpg_env.envs.closed_loop.ControllerStepper`)."""
+
+    def advance(self, batch: Batch, ids: NDArray[np.intp], start: int, stop: int, record: tuple[str, ...],
+                out: dict[str, NDArray[np.float64]], control: NDArray[np.float64] | None = None,
+                control_spec: int = int(mujoco.mjtState.mjSTATE_CTRL)) -> NDArray[np.bool_]:
+        """Step ``ids`` over steps ``start..stop-1`` recording into ``out``; returns which raised a MuJoCo error
+        (its message in ``errors``, by simulation). ``control``: the chunk's full ``control_spec`` inputs
+        (pushes), whose first ``nu`` columns the stepper fills with its ctrl."""
+
+    errors: dict[int, str]
+
+
 @dataclass
 class RolloutTrajectories:
     """Per-simulation records of a batched rollout, one sample after every physics step.
@@ -188,7 +203,7 @@ def root_qpos_address(model: mujoco.MjModel) -> int:
 def simulate(
     model: mujoco.MjModel,
     keyframe: int,
-    controls: ControlFn,
+    controls: ControlFn | Stepper,
     n_sims: int,
     n_steps: int,
     *,
@@ -204,7 +219,8 @@ def simulate(
 ) -> RolloutTrajectories:
     """Roll ``n_sims`` simulations out from ``keyframe`` for ``n_steps`` physics steps.
 
-    ``controls`` gives each chunk's ctrl. ``workers`` threads (the calling one
+    ``controls`` gives each chunk's ctrl, or is a :class:`Stepper` that steps the chunk
+    itself (a closed-loop controller). ``workers`` threads (the calling one
     included) share the simulations. With ``stop_on_fall`` a simulation stops at
     the end of the chunk in which it fell; the records up to its fall are the
     same either way. ``window_start``: first step the actuator tally counts (a
@@ -257,10 +273,12 @@ def simulate(
     start = 0
     while start < n_steps and active.size:
         stop = min(start + chunk_steps, n_steps)
-        ctrl = np.asarray(controls(active, start, stop), dtype=np.float64)
-        expected = (active.size, stop - start, model.nu)
-        if ctrl.shape != expected:
-            raise ValueError(f"controls returned shape {ctrl.shape}, expected {expected}")
+        stepper = getattr(controls, "advance", None)
+        if stepper is None:
+            ctrl = np.asarray(controls(active, start, stop), dtype=np.float64)
+            expected = (active.size, stop - start, model.nu)
+            if ctrl.shape != expected:
+                raise ValueError(f"controls returned shape {ctrl.shape}, expected {expected}")
         n_active, n_chunk = active.size, stop - start
         rec = {
             "qpos": np.empty((n_active, n_chunk, model.nq)),
@@ -271,17 +289,24 @@ def simulate(
             rec["sensordata"] = np.empty((n_active, n_chunk, model.nsensordata))
         if pushes is not None:
             full = np.zeros((n_active, n_chunk, n_control))
-            full[..., :ctrl_size] = ctrl
+            if stepper is None:
+                full[..., :ctrl_size] = ctrl
             full[..., xfrc_slice] = pushes(active, start, stop)
             ctrl = full
         raised = np.zeros(n_active, dtype=bool)
         try:
-            batch.rollout(n_chunk, ctrl, control_spec=spec_ctrl, record=record, ids=active, out=rec)
+            if stepper is None:
+                batch.rollout(n_chunk, ctrl, control_spec=spec_ctrl, record=record, ids=active, out=rec)
+            else:
+                raised = stepper(batch, active, start, stop, record, rec,
+                                 control=full if pushes is not None else None, control_spec=spec_ctrl)
         except SimulationError as err:
             # the simulations in err.ids kept their state; the others ran to completion
             raised = np.isin(active, err.ids)
+        if raised.any():
             for i in active[raised]:
-                failure[i] = f"MuJoCo error: {batch.error(int(i))}"
+                message = controls.errors.get(int(i), "") if stepper is not None else batch.error(int(i))
+                failure[i] = f"MuJoCo error: {message}"
             for arr in rec.values():
                 arr[raised] = np.nan
         qpos = rec["qpos"]

@@ -1,0 +1,140 @@
+"""Benchmark the controller seam inside the batched physics against the open-loop population path.
+
+In one run, interleaved (a load change hits all alike), on the same population:
+(a) ``GenomeWalkEvaluator.evaluate`` (today's open-loop path: the CPG simulated whole,
+    then ``mujoco.batch`` rollouts in 250-step chunks);
+(b) the same genomes through the seam: :class:`~nao_cpg_env.controllers.OpenLoopCPG`
+    stepped every control period inside the physics (:mod:`nao_cpg_env.envs.closed_loop`);
+    its results must equal (a)'s bit for bit (checked, reported);
+(c) closed loop: :class:`~nao_cpg_env.controllers.AttitudeFeedbackCPG` (reads the torso
+    angles and gyrometer every period), ideal sensors;
+(d) as (c) with NAO-like sensors (noise and a one-cycle delay).
+
+Falls are switched off for the timing (every simulation runs every step, so all paths
+simulate the same number of steps). Throughput = simulated physics steps per second.
+Prints the figures and writes ``results/bench_closed_loop.json``.
+
+    python scripts/bench/bench_closed_loop.py                     # default: 16 genomes, 2 threads, 3 rounds
+    python scripts/bench/bench_closed_loop.py --population 8 --repeats 1   # quick look
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+
+import mujoco
+import numpy as np
+
+from nao_cpg_env.controllers import AttitudeFeedbackCPG, OpenLoopCPG
+from nao_cpg_env.envs.closed_loop import SensorModel
+from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
+from nao_cpg_env.genomes import resolve_genome
+from nao_cpg_env.jsonio import write_json
+
+NO_FALLS = dict(min_torso_height=-np.inf, max_torso_tilt=np.inf)
+#: Gains of the closed-loop controller timed in (c) and (d) (any non-zero values: only the cost is measured).
+BENCH_GAINS = (0.2, 0.02, 0.2, 0.02)
+#: NAO-like sensors for (d): joint encoders 0.1 deg, FSR 0.5 N, gyro 0.01 rad/s, angles 0.5 deg, one cycle late.
+NAO_LIKE_SENSORS = SensorModel(joint_noise=np.deg2rad(0.1), fsr_noise=0.5, gyro_noise=0.01,
+                               angle_noise=np.deg2rad(0.5), delay_ticks=1, seed=0)
+
+
+def population(genome: np.ndarray, lower: np.ndarray, upper: np.ndarray, n: int, scale: float, seed: int) -> np.ndarray:
+    """``genome`` and ``n - 1`` perturbations of it (``scale`` x gene range, inside the bounds)."""
+    rng = np.random.default_rng(seed)
+    noise = scale * (upper - lower) * rng.standard_normal((n - 1, genome.size))
+    return np.vstack([genome, np.clip(genome + noise, lower, upper)])
+
+
+def same_results(a: list[dict], b: list[dict]) -> tuple[bool, list[str]]:
+    """Whether two result lists are equal entry by entry (NaN equal to NaN); the differing keys."""
+    diff = set()
+    for x, y in zip(a, b):
+        for k in x:
+            u, v = x[k], y.get(k)
+            if isinstance(u, float) and isinstance(v, float) and np.isnan(u) and np.isnan(v):
+                continue
+            if u != v:
+                diff.add(k)
+    return not diff and len(a) == len(b), sorted(diff)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--genome", default=None, help="genome file (default: the shipped straight walker)")
+    ap.add_argument("--gait", default="straight")
+    ap.add_argument("--population", type=int, default=16)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--n-cycles", type=int, default=2)
+    ap.add_argument("--scale", type=float, default=0.01, help="perturbation of the population, x gene range")
+    ap.add_argument("--out", default="results/bench_closed_loop.json")
+    args = ap.parse_args(argv)
+
+    gait = args.gait
+    genome = resolve_genome(args.genome, gait)
+    path = args.genome or f"shipped {gait} genome"
+    timing = GenomeWalkEvaluator(gait, n_cycles=args.n_cycles, **NO_FALLS)
+    falls = GenomeWalkEvaluator(gait, n_cycles=args.n_cycles)
+    pop = population(genome, timing.net.lower, timing.net.upper, args.population, args.scale, seed=0)
+    kw = dict(control_period=timing.cpg_dt, cpg_dt=timing.cpg_dt, cpg_warmup=timing.cpg_warmup)
+    open_loop = lambda rows: OpenLoopCPG(rows, gait, **kw)
+    attitude = lambda rows: AttitudeFeedbackCPG(rows, BENCH_GAINS, gait, **kw)
+
+    # bit-identity, with the default fall thresholds and without
+    checks = {}
+    for name, ev in (("default_falls", falls), ("no_falls", timing)):
+        ra, sa = ev.evaluate_with_states(pop, workers=args.workers)
+        rb, sb = ev.evaluate_with_states(pop, workers=args.workers, controller=open_loop)
+        same, keys = same_results(ra, rb)
+        checks[name] = {"results_identical": same, "differing_keys": keys,
+                        "final_states_identical": bool(np.array_equal(sa, sb)),
+                        "max_state_difference": float(np.nanmax(np.abs(sa - sb))),
+                        "falls": int(sum(r["fell"] for r in ra))}
+
+    paths = {
+        "evaluate (open loop, today)": lambda: timing.evaluate(pop, workers=args.workers),
+        "seam, OpenLoopCPG": lambda: timing.evaluate_with_states(pop, workers=args.workers, controller=open_loop),
+        "seam, AttitudeFeedbackCPG, ideal sensors": lambda: timing.evaluate_with_states(pop, workers=args.workers, controller=attitude),
+        "seam, AttitudeFeedbackCPG, NAO-like sensors": lambda: timing.evaluate_with_states(
+            pop, workers=args.workers, controller=attitude, sensors=NAO_LIKE_SENSORS),
+    }
+    for fn in paths.values():  # compile and warm caches once
+        fn()
+    best = dict.fromkeys(paths, np.inf)
+    for _ in range(args.repeats):
+        for name, fn in paths.items():
+            t0 = time.perf_counter()
+            fn()
+            best[name] = min(best[name], time.perf_counter() - t0)
+    steps = args.population * timing.n_steps
+    base = best["evaluate (open loop, today)"]
+    rows = {name: {"seconds": t, "physics_steps_per_second": steps / t, "throughput_vs_evaluate": base / t}
+            for name, t in best.items()}
+
+    print(f"{args.population} genomes x {timing.n_steps} physics steps ({args.n_cycles} cycles), {args.workers} threads, "
+          f"best of {args.repeats} (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
+    for name, r in rows.items():
+        print(f"  {name:45s} {r['seconds']:7.2f} s  {r['physics_steps_per_second']:9.0f} steps/s  x{r['throughput_vs_evaluate']:.3f}")
+    for name, c in checks.items():
+        print(f"  seam open loop == evaluate ({name}, {c['falls']} falls): results {c['results_identical']}, "
+              f"final states {c['final_states_identical']}")
+    payload = {
+        "population": args.population, "workers": args.workers, "repeats": args.repeats, "n_cycles": args.n_cycles,
+        "physics_steps_per_rollout": timing.n_steps, "control_period": timing.cpg_dt, "gait": gait, "genome": path,
+        "bench_gains": list(BENCH_GAINS), "timings": rows, "bit_identity": checks,
+        "load_average": os.getloadavg()[0], "cpus": os.cpu_count(),
+        "versions": {"python": platform.python_version(), "mujoco": mujoco.__version__, "numpy": np.__version__},
+    }
+    write_json(args.out, payload)
+    print(f"wrote {args.out}")
+    ok = all(c["results_identical"] and c["final_states_identical"] for c in checks.values())
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

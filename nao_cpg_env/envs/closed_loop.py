@@ -1,0 +1,314 @@
+"""A controller stepped inside the batched physics: sensors in, leg targets out, every control period.
+
+:class:`ControllerStepper` advances the simulations of a :class:`mujoco.batch.Batch`
+(through :func:`nao_cpg_env.envs.rollout.simulate`) one control period at a time. At the
+start of each period it reads every simulation's sensors (:func:`read_sensors`, as NAOqi
+names them: leg joint angles, the 8 FSRs, the torso gyrometer and AngleX/AngleY), passes
+them through a :class:`SensorModel` (noise, a one-cycle delay), steps the controller once
+for the whole population and turns its leg targets into ``ctrl``. Within the period the
+ctrl moves linearly from the previous command to the new one, reaching it at the period's
+end (a timed command, as NAO's DCM interpolates), and the evaluator's start schedule is
+applied per physics step: the stand pose while settling, then the half-cosine blend.
+
+Timing: command ``j`` is computed at physics step ``walk_start - n_sub + j n_sub`` and
+reached at ``walk_start + j n_sub`` (``n_sub`` physics steps per period). The sensors of
+command ``j`` are MuJoCo's sensor stage of the period's last physics step before it (the
+state one physics step before the period ends: ``mj_step`` computes sensors before it
+integrates), with the torso angles from that same state.
+
+With ``control_period`` equal to the CPG step, the per-step weights are the evaluator's
+own arrays, so the open-loop CPG through this path gives the evaluator's ctrl bit for bit
+(``tests/test_closed_loop.py``; throughput: ``docs/feedback.md``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+from mujoco.batch import Batch, SimulationError
+from numpy.typing import NDArray
+
+from nao_cpg_env import robot
+from nao_cpg_env.controllers import Controller, Sensors
+from nao_cpg_env.joints import LEG_JOINTS
+from nao_cpg_env.targets import limit_target_steps
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """What the controller sees of the simulator's sensors.
+
+    Gaussian noise (standard deviations, SI units: rad, N, rad/s, rad) is drawn per
+    reading from ``seed``; ``delay_ticks`` control periods of delay (0: this period's
+    reading, 1: the previous period's, as on a robot whose sensor read and command
+    write fall in different DCM cycles). The defaults are ideal sensors.
+    """
+
+    joint_noise: float = 0.0
+    fsr_noise: float = 0.0
+    gyro_noise: float = 0.0
+    angle_noise: float = 0.0
+    delay_ticks: int = 0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("joint_noise", "fsr_noise", "gyro_noise", "angle_noise"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"SensorModel.{name} must be a finite standard deviation >= 0, got {value!r}")
+        if int(self.delay_ticks) != self.delay_ticks or self.delay_ticks < 0:
+            raise ValueError(f"SensorModel.delay_ticks must be an integer >= 0, got {self.delay_ticks!r}")
+
+    @property
+    def ideal(self) -> bool:
+        return self.delay_ticks == 0 and not any((self.joint_noise, self.fsr_noise, self.gyro_noise, self.angle_noise))
+
+
+IDEAL_SENSORS = SensorModel()
+
+
+def torso_angles(quat: NDArray[np.float64]) -> NDArray[np.float64]:
+    """AngleX (roll) and AngleY (pitch, forward lean positive) of root quaternions ``(..., 4)`` (w, x, y, z),
+    the Z-Y-X Euler angles NAOqi's inertial unit reports, ``(..., 2)``."""
+    w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
+    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    return np.stack([roll, pitch], axis=-1)
+
+
+class SensorLayout:
+    """Where the controller's sensors sit in a NAO model's ``sensordata`` and ``qpos``."""
+
+    def __init__(self, model: mujoco.MjModel):
+        adr = lambda name: int(model.sensor(name).adr[0])
+        self.joints = np.array([adr(f"{j}_pos") for j in LEG_JOINTS], dtype=np.intp)
+        self.fsr = np.array([adr(n) for n in robot.FSR_NAMES], dtype=np.intp)
+        g = adr(robot.IMU_SENSOR_NAMES[0])
+        self.gyro = np.arange(g, g + 3, dtype=np.intp)
+        free = np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_FREE)
+        if free.size == 0:
+            raise ValueError("the model has no free joint: the torso angles need a floating base")
+        self.quat = int(model.jnt_qposadr[free[0]]) + 3
+
+    def read(self, sensordata: NDArray[np.float64], qpos: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
+        """``(joint_angles, fsr, gyro, torso_angles)`` of rows of ``sensordata (n, nsensordata)`` and ``qpos (n, nq)``."""
+        return (sensordata[:, self.joints], sensordata[:, self.fsr], sensordata[:, self.gyro],
+                torso_angles(qpos[:, self.quat : self.quat + 4]))
+
+
+def read_sensors(model: mujoco.MjModel, data: mujoco.MjData, time: float = 0.0) -> Sensors:
+    """One simulation's :class:`~nao_cpg_env.controllers.Sensors` now (population of one)."""
+    j, f, g, a = SensorLayout(model).read(data.sensordata[None, :], data.qpos[None, :])
+    return Sensors(j, f, g, a, time)
+
+
+#: ``make_controller(genomes (n, n_genes))`` -> a controller of ``n`` rows.
+ControllerFactory = Callable[[NDArray[np.float64]], Controller]
+
+
+class ControllerStepper:
+    """Steps ``controller`` (population ``n_sims``) inside :func:`~nao_cpg_env.envs.rollout.simulate`.
+
+    ``stand_ctrl (nu,)``: the ctrl while settling; ``walk_start_step``: the physics step at
+    which command 0 is reached (the end of settling); ``blend (n_steps,)``: the start blend
+    weight per physics step (0: stand ctrl, 1: the controller's).
+    ``schedule``: optional ``(lower, weight)`` per physics step, the command index the
+    step's ctrl starts from and its weight towards the next (default: linear within each
+    period); the evaluator passes its own arrays so that the open-loop CPG is bit-identical.
+    ``max_step (nu,)``: the rate limit of the ctrl per physics step
+    (:func:`nao_cpg_env.targets.limit_target_steps`, from the stand ctrl on), or ``None``.
+    """
+
+    def __init__(self, controller: Controller, model: mujoco.MjModel, *, stand_ctrl: NDArray[np.float64],
+                 walk_start_step: int, blend: NDArray[np.float64], sensors: SensorModel = IDEAL_SENSORS,
+                 schedule: tuple[NDArray[np.intp], NDArray[np.float64]] | None = None,
+                 max_step: NDArray[np.float64] | None = None):
+        dt = float(model.opt.timestep)
+        ratio = controller.control_period / dt
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(f"control_period {controller.control_period!r} s is not a whole number of physics steps of {dt!r} s")
+        self.controller = controller
+        #: False for a controller that declares ``reads_sensors = False`` (open loop): it is stepped ahead.
+        self.reads_sensors = bool(getattr(controller, "reads_sensors", True))
+        self.n_sims = int(controller.n_population)
+        self.n_sub = int(round(ratio))
+        self.dt = dt
+        self.nu = model.nu
+        self.layout = SensorLayout(model)
+        self.sensor_model = sensors
+        self.stand_ctrl = np.asarray(stand_ctrl, dtype=float)
+        self.walk_start_step = int(walk_start_step)
+        self.blend = np.asarray(blend, dtype=float).reshape(-1)
+        self.max_step = None if max_step is None else np.asarray(max_step, dtype=float)
+        n_steps = self.blend.size
+        k = np.arange(n_steps)
+        if schedule is None:
+            u = (k - self.walk_start_step) / self.n_sub
+            lower = np.floor(u).astype(np.intp)
+            weight = u - lower
+        else:
+            lower, weight = (np.asarray(a) for a in schedule)
+            if lower.shape != (n_steps,) or weight.shape != (n_steps,):
+                raise ValueError(f"schedule arrays must have shape ({n_steps},)")
+        self.lower, self.weight = lower.astype(np.intp), weight.astype(float)
+        # the physics step at which command j is computed
+        self.first_tick_step = self.walk_start_step - self.n_sub
+        active = self.blend > 0
+        if np.any(active & ((k < self.first_tick_step + self.n_sub * (self.lower + 1)) | (self.lower < 0))):
+            raise ValueError("the schedule reads a command before it is computed")
+        self.reset()
+
+    def reset(self) -> None:
+        self.controller.reset()
+        self.rng = np.random.default_rng(self.sensor_model.seed)
+        self.commands: dict[int, NDArray[np.float64]] = {}  # command index -> ctrl (n_sims, nu)
+        self.next_tick = 0
+        self._reading: tuple | None = None  # per simulation: the sensors of the state one step before its current one
+        self._prev_qpos: NDArray[np.float64] | None = None
+        self._next_start = 0
+        self.errors: dict[int, str] = {}  # simulation -> MuJoCo's error message
+        self._last_ctrl = np.tile(self.stand_ctrl, (self.n_sims, 1))  # the rate limiter's state
+        self.history: list[Sensors] = []
+        self.ticks_run = 0
+
+    # ------------------------------------------------------------ sensors
+    def _sensors(self, reading: tuple, tick: int) -> Sensors | None:
+        joints, fsr, gyro, angles = (np.array(a, dtype=float) for a in reading)
+        m = self.sensor_model
+        if not m.ideal:
+            for arr, sd in ((joints, m.joint_noise), (fsr, m.fsr_noise), (gyro, m.gyro_noise), (angles, m.angle_noise)):
+                if sd > 0:
+                    arr += sd * self.rng.standard_normal(arr.shape)
+        now = Sensors(joints, fsr, gyro, angles, time=tick * self.controller.control_period)
+        self.history.append(now)
+        if len(self.history) > m.delay_ticks + 1:
+            self.history.pop(0)
+        return self.history[0]
+
+    def _tick(self, reading: tuple | None) -> None:
+        """Step the controller once: command ``next_tick`` from ``reading`` (``None``: open loop)."""
+        j = self.next_tick
+        self._store(np.asarray(self.controller.step(None if reading is None else self._sensors(reading, j)), dtype=float))
+
+    def _store(self, targets: NDArray[np.float64]) -> None:
+        """Keep ``targets (P, 12)`` as command ``next_tick``, in ctrl form."""
+        j = self.next_tick
+        if targets.shape != (self.n_sims, len(LEG_JOINTS)):
+            raise ValueError(f"the controller returned targets of shape {targets.shape}, expected ({self.n_sims}, {len(LEG_JOINTS)})")
+        bad = ~np.all(np.isfinite(targets), axis=1)
+        c = robot.leg_targets_to_ctrl(np.where(bad[:, None], 0.0, targets))
+        c[bad] = np.nan  # MuJoCo flags NaN ctrl as an unstable simulation: a failed rollout
+        self.commands[j] = c
+        self.next_tick = j + 1
+        self.ticks_run += 1
+
+    def _ticks_ahead(self, n: int) -> None:
+        """Commands of the next ``n`` ticks of an open-loop controller (``steps_ahead`` where it has one)."""
+        ahead = getattr(self.controller, "steps_ahead", None)
+        if ahead is None:
+            for _ in range(n):
+                self._tick(None)
+            return
+        targets = np.asarray(ahead(n), dtype=float)
+        if targets.shape != (self.n_sims, n, len(LEG_JOINTS)):
+            raise ValueError(f"steps_ahead({n}) returned shape {targets.shape}, expected ({self.n_sims}, {n}, {len(LEG_JOINTS)})")
+        bad = ~np.all(np.isfinite(targets), axis=2)
+        c = robot.leg_targets_to_ctrl(np.where(bad[..., None], 0.0, targets))
+        c[bad] = np.nan
+        for i in range(n):
+            self.commands[self.next_tick] = c[:, i]
+            self.next_tick += 1
+        self.ticks_run += n
+
+    def _ctrl(self, ids: NDArray[np.intp], start: int, stop: int) -> NDArray[np.float64]:
+        """ctrl of simulations ``ids`` for physics steps ``start..stop-1`` (their commands already computed)."""
+        a = self.blend[start:stop]
+        out = np.empty((ids.size, stop - start, self.nu))
+        out[:] = self.stand_ctrl
+        live = np.flatnonzero(a > 0)
+        if live.size:
+            lo, w = self.lower[start:stop][live], self.weight[start:stop][live]
+            first = int(lo.min())
+            cmds = np.stack([self.commands[i][ids] for i in range(first, int(lo.max()) + 2)], axis=1)  # (n, m, nu)
+            w, a = w[None, :, None], a[live][None, :, None]
+            cmd = (1.0 - w) * cmds[:, lo - first] + w * cmds[:, lo - first + 1]
+            out[:, live] = (1.0 - a) * self.stand_ctrl + a * cmd
+        if self.max_step is not None:
+            out = limit_target_steps(out, self._last_ctrl[ids], self.max_step)
+            self._last_ctrl[ids] = out[:, -1]
+        return out
+
+    # ------------------------------------------------------------ stepping
+    def advance(self, batch: Batch, ids: NDArray[np.intp], start: int, stop: int, record: tuple[str, ...],
+                out: dict[str, NDArray[np.float64]], control: NDArray[np.float64] | None = None,
+                control_spec: int = int(mujoco.mjtState.mjSTATE_CTRL)) -> NDArray[np.bool_]:
+        """Step simulations ``ids`` of ``batch`` over physics steps ``start..stop-1`` (in order, from 0),
+        recording ``record`` into ``out`` (``(len(ids), stop - start, ...)``). ``control``: the chunk's
+        full ``control_spec`` inputs (e.g. pushes), whose first ``nu`` columns get the ctrl. Returns which
+        of ``ids`` raised a MuJoCo error (they stop; the others go on)."""
+        if start == 0:
+            self.reset()
+            if batch.nsim != self.n_sims:
+                raise ValueError(f"the batch holds {batch.nsim} simulations, the controller {self.n_sims}")
+            sd, qpos = batch.bind("sensordata"), batch.bind("qpos")
+            batch.forward()  # the sensors of the start state (the state itself is not changed)
+            self._prev_qpos = np.array(qpos, dtype=float)
+            self._reading = tuple(np.array(a) for a in self.layout.read(np.array(sd, dtype=float), self._prev_qpos))
+        elif start != self._next_start:
+            raise ValueError(f"physics steps {start}..{stop} asked for out of order (expected {self._next_start})")
+        rec = tuple(dict.fromkeys(tuple(record) + ("qpos", "sensordata")))
+        raised = np.zeros(ids.size, dtype=bool)
+        live = np.arange(ids.size)
+        k = start
+        while k < stop and live.size:
+            if self.reads_sensors:
+                while self.first_tick_step + self.next_tick * self.n_sub <= k:
+                    self._tick(self._reading)
+                seg_stop = min(stop, self.first_tick_step + self.next_tick * self.n_sub)
+            else:  # an open-loop controller is stepped ahead for the whole chunk: one rollout
+                n_ticks = -(-(stop - self.first_tick_step) // self.n_sub) - self.next_tick  # ticks at steps < stop
+                if n_ticks > 0:
+                    self._ticks_ahead(n_ticks)
+                seg_stop = stop
+            sim_ids = ids[live]
+            ctrl = self._ctrl(sim_ids, k, seg_stop)
+            if control is not None:
+                full = control[live, k - start : seg_stop - start].copy()
+                full[..., : self.nu] = ctrl
+                ctrl = full
+            part = {name: np.empty((sim_ids.size, seg_stop - k) + out_shape(out, name, batch)) for name in rec}
+            failed_now = np.zeros(sim_ids.size, dtype=bool)
+            try:
+                batch.rollout(seg_stop - k, ctrl, control_spec=control_spec, record=rec, ids=sim_ids, out=part)
+            except SimulationError as err:
+                failed_now = np.isin(sim_ids, err.ids)
+                for i in sim_ids[failed_now]:
+                    self.errors[int(i)] = batch.error(int(i))
+            for name in record:
+                out[name][live, k - start : seg_stop - start] = part[name]
+            self._remember(sim_ids, part, seg_stop - k)
+            raised[live[failed_now]] = True
+            live = live[~failed_now]
+            k = seg_stop
+            oldest = int(self.lower[min(k, self.lower.size - 1)]) - 1  # commands before it are not read again
+            for j in [j for j in self.commands if j < oldest]:
+                del self.commands[j]
+        self._next_start = stop
+        return raised
+
+    def _remember(self, sim_ids: NDArray[np.intp], part: dict, n: int) -> None:
+        """Keep each simulation's reading of the state one physics step before its current one."""
+        before_last = part["qpos"][:, -2] if n >= 2 else self._prev_qpos[sim_ids]
+        for dst, src in zip(self._reading, self.layout.read(part["sensordata"][:, -1], before_last)):
+            dst[sim_ids] = src
+        self._prev_qpos[sim_ids] = part["qpos"][:, -1]
+
+
+def out_shape(out: dict, name: str, batch: Batch) -> tuple[int, ...]:
+    """Trailing shape of record ``name`` (from ``out`` where it is there, else the batch's field)."""
+    if name in out:
+        return out[name].shape[2:]
+    return np.shape(batch.bind(name))[1:]

@@ -1,0 +1,186 @@
+"""The controller seam stepped inside the batched physics (nao_cpg_env.envs.closed_loop) and the
+attitude-feedback controller: against the open-loop evaluator, the sensors' definitions and analytic terms."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+import pytest
+
+from nao_cpg_env import robot
+from nao_cpg_env.controllers import (
+    ATTITUDE_GAIN_BOUNDS, ATTITUDE_GAIN_NAMES, AttitudeFeedbackCPG, OpenLoopCPG, Sensors,
+)
+from nao_cpg_env.envs.closed_loop import SensorModel, read_sensors, torso_angles
+from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
+from nao_cpg_env.genomes import default_genome
+from nao_cpg_env.joints import LEG_JOINTS
+
+
+@pytest.fixture(scope="module")
+def evaluator():
+    return GenomeWalkEvaluator("straight", n_cycles=1)
+
+
+@pytest.fixture(scope="module")
+def population(evaluator):
+    net = evaluator.net
+    g = default_genome("straight")
+    rng = np.random.default_rng(3)
+    noise = 0.02 * (net.upper - net.lower) * rng.standard_normal((2, g.size))
+    return np.vstack([g, np.clip(g + noise, net.lower, net.upper)])
+
+
+def _kw(ev):
+    return dict(control_period=ev.cpg_dt, cpg_dt=ev.cpg_dt, cpg_warmup=ev.cpg_warmup)
+
+
+def _same(a, b):
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert x.keys() == y.keys()
+        for k in x:
+            assert x[k] == y[k] or (isinstance(x[k], float) and np.isnan(x[k]) and np.isnan(y[k])), k
+
+
+def test_open_loop_cpg_through_the_seam_is_the_evaluator_bit_for_bit(evaluator, population):
+    ref, ref_states = evaluator.evaluate_with_states(population, workers=2)
+    got, states = evaluator.evaluate_with_states(population, workers=2, controller=lambda g: OpenLoopCPG(g, **_kw(evaluator)))
+    _same(ref, got)
+    assert np.array_equal(ref_states, states)
+
+
+def test_zero_gain_feedback_stepped_every_period_is_the_open_loop_bit_for_bit(evaluator, population):
+    # a sensor-reading controller: one rollout call per control period, sensors read every time
+    ref, ref_states = evaluator.evaluate_with_states(population, workers=1)
+    zero = lambda g: AttitudeFeedbackCPG(g, np.zeros(len(ATTITUDE_GAIN_NAMES)), **_kw(evaluator))
+    got, states = evaluator.evaluate_with_states(population, workers=2, controller=zero, sensors=SensorModel(delay_ticks=1))
+    _same(ref, got)
+    assert np.array_equal(ref_states, states)
+
+
+def test_feedback_changes_the_walk(evaluator, population):
+    ref = evaluator.evaluate(population[:1])
+    gains = [2.0, 0.5, 2.0, 0.5]
+    got = evaluator.evaluate_with_states(population[:1], controller=lambda g: AttitudeFeedbackCPG(g, gains, **_kw(evaluator)))[0]
+    assert got[0]["forward_distance"] != ref[0]["forward_distance"]
+
+
+class _Recorder:
+    """A controller that holds the stand pose and keeps every reading it is given."""
+
+    reads_sensors = True
+
+    def __init__(self, n, control_period):
+        self.n_population, self.control_period = n, control_period
+        self.pose = robot.stand_pose_vector()
+        self.readings = []
+
+    def reset(self):
+        self.readings = []
+
+    def step(self, sensors):
+        self.readings.append(sensors)
+        return np.tile(self.pose, (self.n_population, 1))
+
+
+def _record(ev, sensors=None):
+    made = []
+
+    def factory(g):
+        made.append(_Recorder(g.shape[0], ev.cpg_dt))
+        return made[-1]
+
+    ev.evaluate_with_states(np.tile(default_genome("straight"), (2, 1)), controller=factory, sensors=sensors)
+    return made[0].readings
+
+
+def test_one_cycle_delay_gives_the_previous_reading_and_noise_has_the_stated_size(evaluator):
+    ideal = _record(evaluator)
+    late = _record(evaluator, SensorModel(delay_ticks=1))
+    assert len(ideal) == len(late) > 100
+    for now, before in zip(late[1:], ideal[:-1]):
+        assert np.array_equal(now.fsr, before.fsr) and np.array_equal(now.torso_angles, before.torso_angles)
+    noisy = _record(evaluator, SensorModel(angle_noise=0.01, seed=1))
+    d = np.concatenate([n.torso_angles - i.torso_angles for n, i in zip(noisy, ideal)]).ravel()
+    assert abs(d.std() - 0.01) < 0.001 and abs(d.mean()) < 0.001
+    # standing on both feet: the FSRs carry the robot's weight
+    weight = float(np.sum(evaluator.model.body_mass) * -evaluator.model.opt.gravity[2])
+    assert ideal[-1].fsr.sum(axis=1) == pytest.approx(weight, rel=0.1)
+
+
+def test_sensors_are_the_named_mujoco_sensors_and_naoqi_angles():
+    model = robot.load_model()
+    data = mujoco.MjData(model)
+    robot.reset_to_stand(model, data)
+    roll, pitch = 0.1, -0.2  # Z-Y-X: pitch then roll about the rotated axes
+    q_pitch = np.array([np.cos(pitch / 2), 0, np.sin(pitch / 2), 0])
+    q_roll = np.array([np.cos(roll / 2), np.sin(roll / 2), 0, 0])
+    quat = np.empty(4)
+    mujoco.mju_mulQuat(quat, q_pitch, q_roll)
+    data.qpos[3:7] = quat
+    mujoco.mj_forward(model, data)
+    s = read_sensors(model, data)
+    assert np.allclose(s.torso_angles[0], [roll, pitch])
+    assert np.array_equal(s.fsr[0], [data.sensor(n).data[0] for n in robot.FSR_NAMES])
+    assert np.array_equal(s.joint_angles[0], [data.sensor(f"{j}_pos").data[0] for j in LEG_JOINTS])
+    assert np.array_equal(s.gyro[0], data.sensor("gyrometer").data)
+    # forward lean (nose down) is positive AngleY, as NAOqi's inertial unit reports it
+    lean = np.array([np.cos(0.05), 0, np.sin(0.05), 0])
+    assert torso_angles(lean)[1] == pytest.approx(0.1)
+
+
+def _sensors(n, angles, gyro):
+    return Sensors(np.zeros((n, 12)), np.zeros((n, 8)), np.asarray(gyro, float), np.asarray(angles, float))
+
+
+def test_attitude_term_is_minus_k_s_on_the_extensors_of_the_hip_roll_and_ankle_oscillators():
+    g = default_genome("straight")
+    gains = [1.5, -0.25, -2.0, 0.75]
+    c = AttitudeFeedbackCPG(np.tile(g, (2, 1)), gains)
+    angles, gyro = [[0.1, -0.2], [0.0, 0.3]], [[0.5, 1.0, 9.0], [-1.0, 0.0, 9.0]]
+    extra = c.feedback_input(_sensors(2, angles, gyro))
+    names = c.net.neuron_names
+    for p in range(2):
+        u = gains[0] * angles[p][0] + gains[1] * gyro[p][0]
+        v = gains[2] * angles[p][1] + gains[3] * gyro[p][1]
+        expect = {f"{o}_{t}": (-1 if t == "e" else 1) * val for o, val in (("lhr", u), ("rhr", u), ("lap", v), ("rap", v))
+                  for t in "ef"}
+        for j, name in enumerate(names):
+            assert extra[p, j] == pytest.approx(expect.get(name, 0.0), abs=1e-15), name
+
+
+def test_nan_sensors_fall_back_to_open_loop_for_that_row_only():
+    g = default_genome("straight")
+    pop = np.tile(g, (2, 1))
+    fb = AttitudeFeedbackCPG(pop, [3.0, 0.5, 3.0, 0.5])
+    ol = OpenLoopCPG(pop)
+    angles = np.array([[np.nan, 0.1], [0.2, 0.1]])  # row 0: an IMU dropout
+    for _ in range(50):
+        a, b = fb.step(_sensors(2, angles, np.zeros((2, 3)))), ol.step(None)
+    assert np.array_equal(a[0], b[0])
+    assert not np.array_equal(a[1], b[1])
+    assert fb.dropouts == 50
+
+
+def test_bad_gains_are_named():
+    g = default_genome("straight")
+    with pytest.raises(ValueError, match="4 entries"):
+        AttitudeFeedbackCPG(g, [1.0, 2.0])
+    lo, hi = ATTITUDE_GAIN_BOUNDS[2]
+    with pytest.raises(ValueError, match="k_pitch "):
+        AttitudeFeedbackCPG(g, [0.0, 0.0, hi + 1, 0.0])
+    with pytest.raises(ValueError, match="k_roll_rate"):
+        AttitudeFeedbackCPG(g, [0.0, np.nan, 0.0, 0.0])
+    with pytest.raises(ValueError, match="rows"):
+        AttitudeFeedbackCPG(np.tile(g, (3, 1)), np.zeros((2, 4)))
+
+
+def test_bad_sensor_model_and_control_period_are_named(evaluator):
+    with pytest.raises(ValueError, match="delay_ticks"):
+        SensorModel(delay_ticks=0.5)
+    with pytest.raises(ValueError, match="gyro_noise"):
+        SensorModel(gyro_noise=-1.0)
+    odd = OpenLoopCPG(default_genome("straight"), control_period=0.0105, cpg_warmup=evaluator.cpg_warmup)
+    with pytest.raises(ValueError, match="whole number of physics steps"):
+        evaluator.stepper(odd)

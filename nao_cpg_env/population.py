@@ -57,7 +57,9 @@ def evaluate_population(genomes: ArrayLike, gait: str = "straight", workers: int
     ev = evaluator_for(gait, **env_kwargs)
     if controller is None:
         return ev.evaluate(g, workers=workers)
-    return ev.evaluate_with_states(g, workers=workers, controller=controller, sensors=sensors)[0]
+    from nao_cpg_env.envs.closed_loop import evaluate_controllers  # imports the controllers
+
+    return evaluate_controllers(ev, g, controller, workers=workers, sensors=sensors)[0]
 
 
 def rewards_of(results: list[dict[str, Any]]) -> np.ndarray:

@@ -11,7 +11,7 @@ from nao_cpg_env import robot
 from nao_cpg_env.controllers import (
     ATTITUDE_GAIN_BOUNDS, ATTITUDE_GAIN_NAMES, AttitudeFeedbackCPG, OpenLoopCPG, Sensors,
 )
-from nao_cpg_env.envs.closed_loop import SensorModel, read_sensors, torso_angles
+from nao_cpg_env.envs.closed_loop import SensorModel, evaluate_controllers, evaluator_stepper, read_sensors, torso_angles
 from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
 from nao_cpg_env.genomes import default_genome
 from nao_cpg_env.joints import LEG_JOINTS
@@ -45,7 +45,7 @@ def _same(a, b):
 
 def test_open_loop_cpg_through_the_seam_is_the_evaluator_bit_for_bit(evaluator, population):
     ref, ref_states = evaluator.evaluate_with_states(population, workers=2)
-    got, states = evaluator.evaluate_with_states(population, workers=2, controller=lambda g: OpenLoopCPG(g, **_kw(evaluator)))
+    got, states = evaluate_controllers(evaluator, population, lambda g: OpenLoopCPG(g, **_kw(evaluator)), workers=2)
     _same(ref, got)
     assert np.array_equal(ref_states, states)
 
@@ -54,7 +54,7 @@ def test_zero_gain_feedback_stepped_every_period_is_the_open_loop_bit_for_bit(ev
     # a sensor-reading controller: one rollout call per control period, sensors read every time
     ref, ref_states = evaluator.evaluate_with_states(population, workers=1)
     zero = lambda g: AttitudeFeedbackCPG(g, np.zeros(len(ATTITUDE_GAIN_NAMES)), **_kw(evaluator))
-    got, states = evaluator.evaluate_with_states(population, workers=2, controller=zero, sensors=SensorModel(delay_ticks=1))
+    got, states = evaluate_controllers(evaluator, population, zero, workers=2, sensors=SensorModel(delay_ticks=1))
     _same(ref, got)
     assert np.array_equal(ref_states, states)
 
@@ -62,7 +62,7 @@ def test_zero_gain_feedback_stepped_every_period_is_the_open_loop_bit_for_bit(ev
 def test_feedback_changes_the_walk(evaluator, population):
     ref = evaluator.evaluate(population[:1])
     gains = [2.0, 0.5, 2.0, 0.5]
-    got = evaluator.evaluate_with_states(population[:1], controller=lambda g: AttitudeFeedbackCPG(g, gains, **_kw(evaluator)))[0]
+    got = evaluate_controllers(evaluator, population[:1], lambda g: AttitudeFeedbackCPG(g, gains, **_kw(evaluator)))[0]
     assert got[0]["forward_distance"] != ref[0]["forward_distance"]
 
 
@@ -91,7 +91,7 @@ def _record(ev, sensors=None):
         made.append(_Recorder(g.shape[0], ev.cpg_dt))
         return made[-1]
 
-    ev.evaluate_with_states(np.tile(default_genome("straight"), (2, 1)), controller=factory, sensors=sensors)
+    evaluate_controllers(ev, np.tile(default_genome("straight"), (2, 1)), factory, sensors=sensors)
     return made[0].readings
 
 
@@ -183,4 +183,7 @@ def test_bad_sensor_model_and_control_period_are_named(evaluator):
         SensorModel(gyro_noise=-1.0)
     odd = OpenLoopCPG(default_genome("straight"), control_period=0.0105, cpg_warmup=evaluator.cpg_warmup)
     with pytest.raises(ValueError, match="whole number of physics steps"):
-        evaluator.stepper(odd)
+        evaluator_stepper(evaluator, odd)
+    other_warmup = OpenLoopCPG(default_genome("straight"), cpg_warmup=evaluator.cpg_warmup + 0.5)
+    with pytest.raises(ValueError, match="cpg_warmup"):
+        evaluator_stepper(evaluator, other_warmup)

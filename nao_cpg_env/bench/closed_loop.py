@@ -30,7 +30,7 @@ import mujoco
 import numpy as np
 
 from nao_cpg_env.controllers import AttitudeFeedbackCPG, OpenLoopCPG
-from nao_cpg_env.envs.closed_loop import SensorModel
+from nao_cpg_env.envs.closed_loop import SensorModel, evaluate_controllers
 from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
 from nao_cpg_env.genomes import resolve_genome
 from nao_cpg_env.jsonio import write_json
@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     checks = {}
     for name, ev in (("default_falls", falls), ("no_falls", timing)):
         ra, sa = ev.evaluate_with_states(pop, workers=args.workers)
-        rb, sb = ev.evaluate_with_states(pop, workers=args.workers, controller=open_loop)
+        rb, sb = evaluate_controllers(ev, pop, open_loop, workers=args.workers)
         same, keys = same_results(ra, rb)
         checks[name] = {"results_identical": same, "differing_keys": keys,
                         "final_states_identical": bool(np.array_equal(sa, sb)),
@@ -98,10 +98,9 @@ def main(argv: list[str] | None = None) -> int:
 
     paths = {
         "evaluate (open loop, today)": lambda: timing.evaluate(pop, workers=args.workers),
-        "seam, OpenLoopCPG": lambda: timing.evaluate_with_states(pop, workers=args.workers, controller=open_loop),
-        "seam, AttitudeFeedbackCPG, ideal sensors": lambda: timing.evaluate_with_states(pop, workers=args.workers, controller=attitude),
-        "seam, AttitudeFeedbackCPG, NAO-like sensors": lambda: timing.evaluate_with_states(
-            pop, workers=args.workers, controller=attitude, sensors=NAO_LIKE_SENSORS),
+        "seam, OpenLoopCPG": lambda: evaluate_controllers(timing, pop, open_loop, workers=args.workers),
+        "seam, AttitudeFeedbackCPG, ideal sensors": lambda: evaluate_controllers(timing, pop, attitude, workers=args.workers),
+        "seam, AttitudeFeedbackCPG, NAO-like sensors": lambda: evaluate_controllers(timing, pop, attitude, workers=args.workers, sensors=NAO_LIKE_SENSORS),
     }
     for fn in paths.values():  # compile and warm caches once
         fn()

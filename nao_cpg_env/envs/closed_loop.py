@@ -25,14 +25,16 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
 from mujoco.batch import Batch, SimulationError
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env import robot
 from nao_cpg_env.controllers import Controller, Sensors
+from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
 from nao_cpg_env.joints import LEG_JOINTS
 from nao_cpg_env.targets import limit_target_steps
 
@@ -107,6 +109,35 @@ def read_sensors(model: mujoco.MjModel, data: mujoco.MjData, time: float = 0.0) 
 
 #: ``make_controller(genomes (n, n_genes))`` -> a controller of ``n`` rows.
 ControllerFactory = Callable[[NDArray[np.float64]], Controller]
+
+
+def evaluator_stepper(evaluator: GenomeWalkEvaluator, controller: Controller,
+                      sensors: "SensorModel | None" = None) -> "ControllerStepper":
+    """A :class:`ControllerStepper` of ``controller`` on ``evaluator``'s schedule (settle, blend, rate
+    limit; with ``control_period == cpg_dt`` its interpolation weights are the evaluator's, so the
+    open-loop CPG gives ``evaluate``'s ctrl exactly)."""
+    for name in ("cpg_dt", "cpg_warmup"):
+        mine, theirs = getattr(evaluator, name), getattr(controller, name, getattr(evaluator, name))
+        if abs(theirs - mine) > 1e-12:
+            raise ValueError(f"the controller's {name} is {theirs!r}, the evaluator's {mine!r}: make it with the same")
+    sch = evaluator.control_schedule()
+    schedule = None
+    if abs(controller.control_period - evaluator.cpg_dt) < 1e-12:
+        start = sch["walk_start_step"]
+        key0 = int(round(sch["cpg_index"][start] + sch["cpg_weight"][start]))  # the CPG sample command 0 is
+        schedule = (sch["cpg_index"] - key0, sch["cpg_weight"])
+    return ControllerStepper(controller, evaluator.model, stand_ctrl=sch["stand_ctrl"], walk_start_step=sch["walk_start_step"],
+                             blend=sch["blend"], sensors=IDEAL_SENSORS if sensors is None else sensors,
+                             schedule=schedule, max_step=sch["max_step"])
+
+
+def evaluate_controllers(evaluator: GenomeWalkEvaluator, genomes: ArrayLike, make_controller: ControllerFactory,
+                         workers: int = 1, sensors: "SensorModel | None" = None,
+                         ) -> tuple[list[dict[str, Any]], NDArray[np.float64]]:
+    """``evaluator.evaluate_with_states`` with ``make_controller(genomes of the simulated rows)`` stepped
+    inside the physics every control period (``sensors``: a :class:`SensorModel`, default ideal)."""
+    return evaluator.evaluate_with_states(
+        genomes, workers, stepper=lambda rows: evaluator_stepper(evaluator, make_controller(rows), sensors))
 
 
 class ControllerStepper:

@@ -26,6 +26,7 @@ same genome gives the same figures and reward either way. Each genome:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -200,16 +201,16 @@ class GenomeWalkEvaluator:
         """
         return self.evaluate_with_states(genomes, workers)[0]
 
-    def evaluate_with_states(self, genomes: ArrayLike, workers: int = 1, *, controller: Any = None,
-                             sensors: Any = None) -> tuple[list[dict[str, Any]], NDArray[np.float64]]:
+    def evaluate_with_states(self, genomes: ArrayLike, workers: int = 1, *,
+                             stepper: Callable[[NDArray[np.float64]], rollout.Stepper] | None = None,
+                             ) -> tuple[list[dict[str, Any]], NDArray[np.float64]]:
         """:meth:`evaluate`, plus each genome's physics state where its rollout stopped
         (``mjSTATE_INTEGRATION`` rows, ``(P, nstate)``; the stand keyframe's for a failed CPG).
 
-        ``controller``: a factory ``genomes (n, n_genes) -> Controller`` (see
-        :mod:`nao_cpg_env.controllers`); the rollouts then step it inside the physics every
-        control period (:class:`~nao_cpg_env.envs.closed_loop.ControllerStepper`, with
-        ``sensors`` a :class:`~nao_cpg_env.envs.closed_loop.SensorModel`) instead of
-        playing the open-loop CPG's targets. The fit error stays the genome's open-loop CPG's.
+        ``stepper``: ``genomes (n, n_genes) -> rollout.Stepper`` of the simulated rows, which
+        steps the rollouts itself (a closed-loop controller, see
+        :func:`nao_cpg_env.envs.closed_loop.evaluate_controllers`) instead of playing the
+        open-loop CPG's targets. The fit error stays the genome's open-loop CPG's.
         """
         g = self.net.validate(genomes, check_bounds=True)
         if int(workers) != workers or workers < 1:
@@ -221,7 +222,7 @@ class GenomeWalkEvaluator:
         traj = None
         sims = np.flatnonzero(ok)
         if sims.size:
-            controls = self._controls(outputs[sims]) if controller is None else self.stepper(controller(g[sims]), sensors)
+            controls = self._controls(outputs[sims]) if stepper is None else stepper(g[sims])
             traj = rollout.simulate(
                 self.model, self.keyframe, controls, sims.size, self.n_steps, workers=int(workers),
                 min_height=self.min_torso_height, max_tilt=self.max_torso_tilt, window_start=self.walk_start_step,
@@ -268,25 +269,14 @@ class GenomeWalkEvaluator:
             if fallen and stop_on_fall:
                 return
 
-    def stepper(self, controller: Any, sensors: Any = None):
-        """A :class:`~nao_cpg_env.envs.closed_loop.ControllerStepper` of ``controller`` on this
-        evaluator's schedule (settle, blend; with ``control_period == cpg_dt`` its interpolation
-        weights are this evaluator's, so the open-loop CPG gives :meth:`evaluate`'s ctrl exactly)."""
-        from nao_cpg_env.envs import closed_loop  # it imports the controllers, which import this module
-
-        for name in ("cpg_dt", "cpg_warmup"):
-            mine, theirs = getattr(self, name), getattr(controller, name, getattr(self, name))
-            if abs(theirs - mine) > 1e-12:
-                raise ValueError(f"the controller's {name} is {theirs!r}, the evaluator's {mine!r}: make it with the same")
-
-        schedule = None
-        if abs(controller.control_period - self.cpg_dt) < 1e-12:
-            key0 = int(round(self._i0[self.walk_start_step] + self._w[0, self.walk_start_step, 0]))
-            schedule = (self._i0 - key0, self._w[0, :, 0])
-        return closed_loop.ControllerStepper(
-            controller, self.model, stand_ctrl=self.stand_ctrl, walk_start_step=self.walk_start_step,
-            blend=self._blend[0, :, 0], sensors=closed_loop.IDEAL_SENSORS if sensors is None else sensors,
-            schedule=schedule, max_step=self.ctrl_max_step)
+    def control_schedule(self) -> dict[str, Any]:
+        """The per-physics-step schedule the rollout's ctrl follows, for a closed-loop stepper
+        (:func:`nao_cpg_env.envs.closed_loop.evaluator_stepper`): ``stand_ctrl``, ``walk_start_step``,
+        ``blend (n_steps,)``, ``cpg_index``/``cpg_weight (n_steps,)`` (the CPG samples each step
+        interpolates between, and the weight of the later one) and ``max_step (nu,)`` (the rate limit)."""
+        return {"stand_ctrl": self.stand_ctrl.copy(), "walk_start_step": self.walk_start_step,
+                "blend": self._blend[0, :, 0].copy(), "cpg_index": self._i0.copy(), "cpg_weight": self._w[0, :, 0].copy(),
+                "max_step": self.ctrl_max_step.copy()}
 
     def _controls(self, outputs: NDArray[np.float64]) -> rollout.ControlFn:
         """Controls of rollout steps ``start..stop-1`` from finite CPG outputs ``(n, cpg_steps, 8)``.

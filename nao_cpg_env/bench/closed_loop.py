@@ -11,7 +11,9 @@ In one run, interleaved (a load change hits all alike), on the same population:
 (d) as (c) with NAO-like sensors (noise and a one-cycle delay).
 
 Falls are switched off for the timing (every simulation runs every step, so all paths
-simulate the same number of steps). Throughput = simulated physics steps per second.
+simulate the same number of steps; a rollout that fails, e.g. a diverging CPG, still stops
+early, and each path's count of failed rollouts is reported). Throughput = physics steps of
+the population per second.
 Prints the figures and writes ``results/bench_closed_loop.json``.
 
     python scripts/bench/bench_closed_loop.py                     # default: 16 genomes, 2 threads, 3 rounds
@@ -105,20 +107,24 @@ def main(argv: list[str] | None = None) -> int:
     for fn in paths.values():  # compile and warm caches once
         fn()
     best = dict.fromkeys(paths, np.inf)
+    failed = {}
     for _ in range(args.repeats):
         for name, fn in paths.items():
             t0 = time.perf_counter()
-            fn()
+            out = fn()
             best[name] = min(best[name], time.perf_counter() - t0)
+            results = out[0] if isinstance(out, tuple) else out
+            failed[name] = int(sum(r["failed"] for r in results))  # a failed rollout stops early: fewer steps
     steps = args.population * timing.n_steps
     base = best["evaluate (open loop, today)"]
-    rows = {name: {"seconds": t, "physics_steps_per_second": steps / t, "throughput_vs_evaluate": base / t}
-            for name, t in best.items()}
+    rows = {name: {"seconds": t, "physics_steps_per_second": steps / t, "throughput_vs_evaluate": base / t,
+                   "failed_rollouts": failed[name]} for name, t in best.items()}
 
     print(f"{args.population} genomes x {timing.n_steps} physics steps ({args.n_cycles} cycles), {args.workers} threads, "
           f"best of {args.repeats} (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
     for name, r in rows.items():
-        print(f"  {name:45s} {r['seconds']:7.2f} s  {r['physics_steps_per_second']:9.0f} steps/s  x{r['throughput_vs_evaluate']:.3f}")
+        print(f"  {name:45s} {r['seconds']:7.2f} s  {r['physics_steps_per_second']:9.0f} steps/s  x{r['throughput_vs_evaluate']:.3f}"
+              f"  ({r['failed_rollouts']} failed rollouts)")
     for name, c in checks.items():
         print(f"  seam open loop == evaluate ({name}, {c['falls']} falls): results {c['results_identical']}, "
               f"final states {c['final_states_identical']}")

@@ -187,3 +187,20 @@ def test_bad_sensor_model_and_control_period_are_named(evaluator):
     other_warmup = OpenLoopCPG(default_genome("straight"), cpg_warmup=evaluator.cpg_warmup + 0.5)
     with pytest.raises(ValueError, match="cpg_warmup"):
         evaluator_stepper(evaluator, other_warmup)
+
+
+def test_pushes_reach_the_simulations_a_stepper_drives(evaluator, population):
+    from nao_cpg_env.envs import rollout
+
+    ev, g = evaluator, population[:2]
+    force = np.zeros((2, ev.n_steps, 3))
+    force[:, ev.walk_start_step + 600 : ev.walk_start_step + 650, 1] = 15.0
+    pushes = lambda ids, a, b: force[ids, a:b]
+    outputs = ev.net.simulate(g, duration=ev.cpg_duration, dt=ev.cpg_dt)
+    run = lambda controls, p: rollout.simulate(ev.model, ev.keyframe, controls, 2, ev.n_steps, workers=2, pushes=p,
+                                               window_start=ev.walk_start_step, stop_on_fall=False)
+    ref = run(ev._controls(outputs), pushes)
+    got = run(evaluator_stepper(ev, OpenLoopCPG(g, **_kw(ev))), pushes)
+    calm = run(evaluator_stepper(ev, OpenLoopCPG(g, **_kw(ev))), None)
+    assert np.array_equal(ref.position, got.position)
+    assert not np.array_equal(calm.position, got.position)

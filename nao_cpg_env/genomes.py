@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env._checks import real_array
-from nao_cpg_env.cpg import CPGNetwork
+from nao_cpg_env.cpg import DEFAULT_DT, CPGNetwork
 from nao_cpg_env.jsonio import write_json
 from nao_cpg_env.networks import paper_genome, paper_network
 from nao_cpg_env.paths import asset_path
@@ -73,10 +73,27 @@ def resolve_genome(genome: str | Path | ArrayLike | None, gait: str) -> NDArray[
     return paper_network(gait).validate(g, check_bounds=True)[0]
 
 
+def integration_record(net: CPGNetwork, genome: ArrayLike, dt: float = DEFAULT_DT, substeps: Any = "auto") -> dict[str, Any]:
+    """How the genome's CPG is integrated (to reproduce it elsewhere, e.g. on the robot)."""
+    from nao_cpg_env.cpg import MAX_STEP, MAX_STEP_PER_TAU
+
+    n_sub = int(net.substeps(np.asarray(genome, dtype=float)[None, :], dt, substeps, check_bounds=False)[0])
+    return {"method": "Heun", "output_dt": float(dt), "substeps": n_sub, "step": float(dt) / n_sub,
+            "rule": str(substeps), "max_step": MAX_STEP, "max_step_per_tau": MAX_STEP_PER_TAU}
+
+
 def genome_record(net: CPGNetwork, genome: ArrayLike, **extra: Any) -> dict[str, Any]:
-    """The JSON form of a genome file: topology, gene names, values, then ``extra`` (provenance)."""
-    return {"topology": net.topology.name, "gene_names": list(net.gene_names),
-            "genome": [float(v) for v in np.asarray(genome, dtype=float)], **extra}
+    """The JSON form of a genome file: topology, gene names, values, then ``extra`` (provenance),
+    the ``integration`` (unless given) and, when ``gait`` is given and no ``fit`` is, both fit
+    objectives against that gait's shipped reference (:func:`nao_cpg_env.fit.fit_record`)."""
+    record = {"topology": net.topology.name, "gene_names": list(net.gene_names),
+              "genome": [float(v) for v in np.asarray(genome, dtype=float)], **extra}
+    record.setdefault("integration", integration_record(net, genome))
+    if "fit" not in record and extra.get("gait"):
+        from nao_cpg_env.fit import fit_record, load_periodic_reference
+
+        record["fit"] = fit_record(net, genome, load_periodic_reference(str(extra["gait"])))
+    return record
 
 
 def write_genome(path: str | Path, record: dict[str, Any]) -> Path:

@@ -18,14 +18,15 @@ from numpy.typing import NDArray
 from nao_cpg_env import paper
 from nao_cpg_env import asset_path
 from nao_cpg_env.cpg import DEFAULT_DT
-from nao_cpg_env.genomes import read_genome
+from nao_cpg_env.fit import fit_record
+from nao_cpg_env.genomes import integration_record, read_genome
 from nao_cpg_env.metrics import overall
 
 from . import results as out
 from .backends import make_backend
 from . import registry
 from .checkpoint import CHECKPOINT_NAME, StopOnSignal, as_data, load_checkpoint, save_checkpoint
-from .fitness import FitWindow, PeriodicReference, load_periodic_reference
+from .fitness import FitWindow, PeriodicReference, check_objective, load_periodic_reference, window_for
 from .ga import GASettings
 from .outdir import RunLock, check_fresh
 from .staging import StagedRun, stage_plans
@@ -50,6 +51,10 @@ class RunConfig:
     fitness: str = "fit"
     window: tuple[float, float] = paper.FIT_WINDOW
     dt: float = DEFAULT_DT
+    #: "window": the paper's fit window; "cycle": the settled orbit (nao_cpg_env.fit, docs/fit.md).
+    objective: str = "window"
+    #: CPG Heun substeps per dt: "auto" (the accurate default, nao_cpg_env.cpg.substeps_for) or an int.
+    substeps: str | int = "auto"
     #: Circular gait: the genome whose inhibition genes stay frozen (default: the shipped straight genome).
     straight_genome: str | None = None
     #: The optimizer's settings (any registered optimizer's settings type; default the paper's GA).
@@ -69,6 +74,9 @@ class RunConfig:
         if self.period is not None and not self.period > 0:
             raise ValueError(f"period must be > 0 s, got {self.period}")
         self.window = tuple(float(w) for w in self.window)
+        check_objective(self.objective)
+        if not (self.substeps == "auto" or (isinstance(self.substeps, int) and self.substeps >= 1)):
+            raise ValueError(f"substeps must be 'auto' or an int >= 1, got {self.substeps!r}")
         if len(self.window) != 2 or not 0.0 <= self.window[0] < self.window[1]:
             raise ValueError(f"fit window must be (start, end) seconds with 0 <= start < end, got {self.window}")
 
@@ -117,7 +125,8 @@ def load_reference_for(cfg: RunConfig, reference: PeriodicReference | None = Non
     if reference is not None:
         return reference
     name = cfg.reference or cfg.gait
-    return load_periodic_reference(name, period=cfg.period, allow_out_of_range=cfg.allow_out_of_range)
+    return load_periodic_reference(name, period=cfg.period, allow_out_of_range=cfg.allow_out_of_range,
+                                   require_periodic=cfg.objective == "cycle")
 
 
 def run_protocol(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, backend: str = "serial",
@@ -149,7 +158,7 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
                   command: str | None, optimiser: Callable[[Any], Any] | None) -> dict[str, Any]:
     net = network_for(cfg.gait)
     ref = load_reference_for(cfg, reference)
-    window = FitWindow.build(net, ref, cfg.window, cfg.dt)
+    window = window_for(cfg.objective, net, ref, cfg.dt, cfg.window)
     genome0, frozen, frozen_source = base_genome(cfg, net)
     plans = stage_plans(net, frozen, cfg.plan)
     # the fitness option only adds a stage after the fit stages: a finished fit resumes into it
@@ -162,7 +171,8 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
         else:
             stage_optimiser = registry.create(registry.name_of(cfg.settings), cfg.settings, pool, progress=progress)
         run = StagedRun(net, window, genome0, plans, stage_optimiser, cfg.seed, out_dir / CHECKPOINT_NAME,
-                        phase_search=cfg.phase == "free", config=identity)
+                        phase_search=cfg.phase == "free", config=identity, fit_objective=cfg.objective,
+                        substeps=cfg.substeps)
         genome, stage_results = run.run(resume=resume)
     walk_stage = None
     if cfg.fitness != "fit":
@@ -185,6 +195,10 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
         # the fit window holds under two cycles: what the fitted CPG does when left running
         "limit_cycle": out.limit_cycle(net, window, genome, shift),
         "paper_stage_errors": list(paper.STAGE_ERRORS),
+        # both objectives, one definition each (nao_cpg_env.fit; each at the genome's own best shift)
+        "objective": cfg.objective,
+        "fit": fit_record(net, genome, ref, cfg.dt, cfg.substeps, cfg.window),
+        "integration": integration_record(net, genome, cfg.dt, cfg.substeps),
         "reference": {"source": cfg.reference or cfg.gait, "period": ref.period, "shift": shift,
                       "cycle_sha1": identity["reference_cycle_sha"]},
         "walk_stage": walk_stage,
@@ -196,7 +210,7 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
     }
     out.write_json(out_dir / "result.json", result)
     title = f"{cfg.gait} gait, {cfg.plan} {result['optimizer']}, seed {cfg.seed}"
-    out.write_tables(out_dir, net, genome, title)
+    out.write_tables(out_dir, net, genome, title, fit=result["fit"])
     if figures:
         out.plot_fit(out_dir / "fit.png", net, window, genome, shift, title + " (reference dashed, CPG solid)")
         out.plot_limit_cycle(out_dir / "limit_cycle.png", net, window, genome, shift,

@@ -76,13 +76,27 @@ def _markdown(headers: Sequence[str], rows: Sequence[Sequence[Any]], fmt: str = 
     return "\n".join(lines)
 
 
-def write_tables(out_dir: Path, net, genome: NDArray[np.float64], title: str) -> None:
-    """``table.md`` (parameters as Table 1/2, then the inhibition matrix as the appendix) and
-    ``table.csv`` (the parameters) plus ``inhibition.csv``."""
+def fit_lines(fit: dict[str, Any]) -> list[str]:
+    """Markdown lines of a :func:`nao_cpg_env.fit.fit_record`: window error, orbit error, period, settled."""
+    def pct(v):
+        return "-" if v is None else f"{100 * v:.2f} %"
+
+    period = "no rhythm" if fit.get("period") is None else f"{fit['period']:.4f} s"
+    return ["| window error (10-15 s) | orbit error | orbit shape error | period term | period (reference) | settled |",
+            "|---|---|---|---|---|---|",
+            f"| {pct(fit.get('window_error'))} | {pct(fit.get('orbit_error'))} | {pct(fit.get('orbit_shape_error'))} | "
+            f"{pct(fit.get('period_term'))} | {period} ({fit.get('reference_period', float('nan')):.4f} s) | "
+            f"{'yes' if fit.get('settled') else 'no'} |"]
+
+
+def write_tables(out_dir: Path, net, genome: NDArray[np.float64], title: str, fit: dict[str, Any] | None = None) -> None:
+    """``table.md`` (the fit by both objectives when ``fit`` is given, parameters as Table 1/2,
+    then the inhibition matrix as the appendix) and ``table.csv`` (the parameters) plus ``inhibition.csv``."""
     out_dir = Path(out_dir)
     groups, rows = parameter_table(net, genome)
     neurons, W = inhibition_matrix(net, genome)
-    md = [f"# {title}", "", "Internal parameters and inputs (layout of the paper's Table 1 / Table 2):", "",
+    head = ["Fit by both objectives (docs/fit.md; each at the genome's own best shift):", "", *fit_lines(fit), ""] if fit else []
+    md = [f"# {title}", "", *head, "Internal parameters and inputs (layout of the paper's Table 1 / Table 2):", "",
           _markdown([""] + groups, rows), "",
           "Inhibition weights W[i <- j] (row: inhibited neuron i, column: source j; as the paper's appendix):", "",
           _markdown([""] + list(neurons), [[n] + [None if w == 0 else float(w) for w in W[i]] for i, n in enumerate(neurons)]), ""]

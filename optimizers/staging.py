@@ -60,6 +60,11 @@ class StageResult:
     seconds: float
     shift: float
     history: list[float] = field(default_factory=list)
+    #: The objective the stage minimised, its value (``relative_error`` + ``period_term``) and the
+    #: left hip pitch's period over the window (None where the stage does not simulate it).
+    objective: str = "window"
+    period_term: float = 0.0
+    period: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -91,10 +96,14 @@ class StagedRun:
     shift: float = 0.0
     config: dict[str, Any] = field(default_factory=dict)
     on_stage_start: Callable[[StagePlan, CPGObjective], None] | None = None
+    #: "window" (the paper's) or "cycle" (the settled orbit; ``window`` is then the orbit window).
+    fit_objective: str = "window"
+    #: CPG integration substeps ("auto": per genome, see ``CPGNetwork.simulate``).
+    substeps: Any = "auto"
 
     def objective(self, plan: StagePlan, genome: NDArray[np.float64], shift: float, search: bool) -> CPGObjective:
         return CPGObjective(self.net, self.window, plan.genes, genome, stage=plan.stage, joints=plan.joints,
-                            shift=shift, search_shift=search)
+                            shift=shift, search_shift=search, objective=self.fit_objective, substeps=self.substeps)
 
     def run(self, resume: bool = False) -> tuple[NDArray[np.float64], list[StageResult]]:
         """Optimise every stage; returns (final genome, stage results). With ``resume`` it
@@ -147,10 +156,13 @@ class StagedRun:
                     label = "the joint run" if plan.stage is None else f"stage {plan.stage}"
                     raise ValueError(f"{label}: the best of the {evaluations} genomes evaluated makes the CPG diverge, "
                                      "so nothing can build on it; give it a larger budget (population, generations or evaluations)")
+                period = float(scored.periods(values[None, :])[0])
+                term = float(scored(values[None, :])[0] - overall(per_joint)) if self.fit_objective == "cycle" else 0.0
                 results.append(StageResult(
                     plan.stage, list(objective.gene_names), float(overall(per_joint)),
                     {name: float(e) for name, e in zip(scored.joint_names, per_joint)},
-                    int(evaluations), float(spent + time.perf_counter() - start), shift, [float(h) for h in history]))
+                    int(evaluations), float(spent + time.perf_counter() - start), shift, [float(h) for h in history],
+                    self.fit_objective, term, period if np.isfinite(period) else None))
             if self.checkpoint_path is not None:
                 save_checkpoint(self.checkpoint_path, {
                     "config": self.config, "rng": rng.bit_generator.state, "genome": genome, "shift": shift,

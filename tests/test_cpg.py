@@ -155,8 +155,8 @@ def test_single_oscillator_oscillates_and_period_scales_with_time_constants():
 def test_heun_is_second_order(case):
     net, g = (single_oscillator(), None) if case == "single" else (paper_network("straight"), paper_genome("straight"))
     g = net.from_dict(OSC_PARAMS) if g is None else g
-    ref = net.simulate(g, 2.0, dt=0.01 / 32)[0][31::32]
-    err = [np.abs(net.simulate(g, 2.0, dt=0.01 / k)[0][k - 1::k] - ref).max() for k in (2, 4)]
+    ref = net.simulate(g, 2.0, dt=0.01 / 32, substeps=1)[0][31::32]
+    err = [np.abs(net.simulate(g, 2.0, dt=0.01 / k, substeps=1)[0][k - 1::k] - ref).max() for k in (2, 4)]
     assert 3.2 < err[0] / err[1] < 4.8
 
 
@@ -164,7 +164,9 @@ def test_heun_is_second_order(case):
 def test_simulate_equals_plain_numpy_heun(name):
     net = paper_network(name)
     g = perturbed(net, paper_genome(name), 1, seed=3)[0]
-    np.testing.assert_allclose(net.simulate(g, 3.0)[0], reference_heun(net, g, 300, 0.01), rtol=0, atol=1e-10)
+    np.testing.assert_allclose(net.simulate(g, 3.0, substeps=1)[0], reference_heun(net, g, 300, 0.01), rtol=0, atol=1e-10)
+    s = int(net.substeps(g)[0])  # the default: s Heun steps per 10 ms
+    np.testing.assert_allclose(net.simulate(g, 3.0)[0], reference_heun(net, g, 300 * s, 0.01 / s)[s - 1 :: s], rtol=0, atol=1e-10)
 
 
 def test_batched_equals_one_at_a_time():

@@ -20,8 +20,8 @@ import nao_cpg_env  # noqa: F401  (registers the environments)
 from nao_cpg_env import evaluate_population, robot
 from nao_cpg_env.networks import paper_genome, paper_network
 from nao_cpg_env.envs import rollout, walking
-from nao_cpg_env.envs.evaluation import _FitWindow, half_cosine_ramp
-from nao_cpg_env.envs.gaits import reference_cycle
+from nao_cpg_env.envs.evaluation import half_cosine_ramp
+from nao_cpg_env.fit import FitWindow, ShiftSearch, load_periodic_reference
 from nao_cpg_env.joints import CPG_JOINTS
 from nao_cpg_env.paper import GAIT_PERIOD
 
@@ -174,19 +174,14 @@ def test_diverging_physics_is_a_flagged_failure_not_an_exception(model, tmp_path
 # ------------------------------------------------------------------ fit error
 def test_fit_error_of_the_reference_itself_is_zero_at_any_phase():
     net = paper_network("straight")
-    times = net.times(16.0, 0.01)
-    fit = _FitWindow("straight", times, 0.01)
-    phase_time, cycle = reference_cycle("straight", 0.01)
-    period = phase_time[-1] + 0.01
-    outputs = []
-    for shift in (0.0, 0.37, 1.5):
-        ph = np.mod(times - shift, period)
-        outputs.append(np.column_stack([np.interp(ph, np.append(phase_time, period), np.append(cycle[:, j], cycle[0, j]))
-                                        for j in range(8)]))
-    rel, rmse = fit.errors(np.array(outputs))
-    assert np.all(rel < 1e-12) and np.all(rmse < 1e-12)
+    ref = load_periodic_reference("straight")
+    win = FitWindow.build(net, ref, (10.0, 15.0), 0.01)
+    search = ShiftSearch(win, np.arange(8))
+    outputs = np.array([win.target(shift) for shift in (0.0, 0.37, 1.5)])
+    _, rel = search.best(outputs)
+    assert np.all(rel < 1e-12)
     # a silent CPG misses the whole reference: relative error exactly 1 (100 %) per joint
-    rel, _ = fit.errors(np.zeros((1, times.size, 8)))
+    _, rel = search.best(np.zeros((1, win.times.size, 8)))
     assert np.allclose(rel, 1.0, rtol=1e-12)
 
 
@@ -426,11 +421,15 @@ def test_shift_search_agrees_with_the_metrics_module():
     from nao_cpg_env.metrics import relative_error_shifted
 
     net = paper_network("straight")
-    times = net.times(16.0, 0.01)
-    fit = _FitWindow("straight", times, 0.01)
-    y = net.simulate(_genomes("straight", 3), 16.0)[:, fit.mask]
-    for row in y:
-        assert fit.best_shift(row) == int(np.argmin(relative_error_shifted(row, fit.refs).mean(axis=-1)))
+    win = FitWindow.build(net, load_periodic_reference("straight"), (10.0, 15.0), 0.01)
+    search = ShiftSearch(win, np.arange(8))
+    y = net.simulate(_genomes("straight", 3), 16.0)[:, win.rows]
+    refs = np.stack([search.target(k) for k in range(search.shifts.size)])
+    best, per_joint = search.best(y)
+    for row, b, e in zip(y, best, per_joint):
+        direct = relative_error_shifted(row, refs).mean(axis=-1)
+        assert b == int(np.argmin(direct))
+        assert np.allclose(e.mean(), direct.min(), rtol=1e-9)
 
 
 def test_control_sequences_replayed_by_plain_mujoco_give_the_same_walk(model):

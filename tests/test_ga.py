@@ -219,11 +219,14 @@ def test_periodic_fast_shift_search_equals_the_general_one(net, synthetic):
     t, y = sine_reference(period=3.0)
     window = FitWindow.build(net, PeriodicReference.from_recording(t, y, CPG_JOINTS, period=3.0))
     obj = CPGObjective(net, window, net.stage_genes(1), genome, stage=1, search_shift=True)
-    assert obj._targets is None  # 3 s = 300 steps: the circular-correlation path
+    assert obj._search.periodic  # 3 s = 300 steps: the circular-correlation path
     rng = np.random.default_rng(0)
     out = rng.normal(size=(5, window.times.size, 2))
     general = relative_error_shifted(out, np.stack([window.target(s, obj.joints) for s in obj.shifts]))
-    np.testing.assert_allclose(obj._periodic_shift_errors(out), general, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(obj._search.mean_errors(out), general.mean(axis=-1), rtol=1e-9, atol=1e-12)
+    # the circular-correlation targets are the reference delayed by each candidate shift
+    for m in (0, 7, 150):
+        np.testing.assert_allclose(obj._search.target(m), window.target(obj.shifts[m], obj.joints), atol=1e-12)
 
 
 def test_known_optimum_scores_near_zero_and_stage_equals_whole_network(net, synthetic):

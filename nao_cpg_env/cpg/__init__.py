@@ -15,7 +15,10 @@ Equations (per neuron ``i``, ``y = max(x, 0)``; each oscillator owns an extensor
     output       = c1 y_e - c2 y_f
 
 ``W`` holds all inhibition (positive inhibits, negative excites), the within-oscillator
-mutual inhibition included. Heun's method (improved Euler), fixed step ``dt``.
+mutual inhibition included. Heun's method (improved Euler): every output step ``dt`` is
+``substeps`` Heun steps of ``dt / substeps``, by default (``substeps="auto"``, ``substeps_for``)
+steps of at most ``MAX_STEP`` (16 per 10 ms) and ``MAX_STEP_PER_TAU`` times the smallest
+``tau1`` (32 per 10 ms at its bound), at most ``MAX_SUBSTEPS``: within 1 % of the ODE's solution (docs/cpg.md).
 
 Topologies (one declarative description, :mod:`nao_cpg_env.cpg.topology`):
 
@@ -49,8 +52,7 @@ adds a seeded perturbation (never the global RNG).
 
 Divergence: any ``|x|`` or ``|v|`` above ``DIVERGENCE_BOUND`` (1e4) or non-finite. The row
 is returned as NaN with ``return_status=True``; otherwise :class:`CPGDivergenceError`
-(a ``ValueError``) names the population indices. Small ``tau`` with large ``|W|`` can make
-the fixed step ``dt = 0.01`` unstable (Heun's real stability limit is ``dt * rate < 2``).
+(a ``ValueError``) names the population indices.
 
 The paper genome (Table 1/2 + the reconstructed appendix) does not reproduce the paper's
 Fig. 5; see :mod:`nao_cpg_env.cpg.paper_values`.
@@ -59,12 +61,14 @@ Fig. 5; see :mod:`nao_cpg_env.cpg.paper_values`.
 from __future__ import annotations
 
 from nao_cpg_env.cpg.network import (
-    DEFAULT_DT, DIVERGENCE_BOUND, INITIAL_KICK, CPGDivergenceError, CPGNetwork, CPGParams, CPGState,
+    DEFAULT_DT, DIVERGENCE_BOUND, INITIAL_KICK, MAX_STEP, MAX_STEP_PER_TAU, MAX_SUBSTEPS, CPGDivergenceError, CPGNetwork,
+    CPGParams, CPGState, substeps_for,
 )
 from nao_cpg_env.cpg.paper_values import APPENDIX_W, TABLE1, TABLE2
 from nao_cpg_env.cpg.topology import NEURONS, OSCILLATORS, PAPER_NETWORKS, Coupling, Topology, paper_topologies
 
 __all__ = [
     "paper_topologies", "PAPER_NETWORKS", "APPENDIX_W", "TABLE1", "TABLE2", "CPGNetwork", "CPGParams", "CPGState", "CPGDivergenceError",
-    "DEFAULT_DT", "DIVERGENCE_BOUND", "INITIAL_KICK", "Topology", "Coupling", "OSCILLATORS", "NEURONS",
+    "DEFAULT_DT", "DIVERGENCE_BOUND", "INITIAL_KICK", "MAX_STEP", "MAX_STEP_PER_TAU", "MAX_SUBSTEPS", "substeps_for",
+    "Topology", "Coupling", "OSCILLATORS", "NEURONS",
 ]

@@ -29,7 +29,7 @@ from numba import get_num_threads, njit, prange
 
 @njit(cache=True, fastmath=False)
 def _integrate_row(p, x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive,
-                   c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged):
+                   c1, c2, dt, n_sub, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged):
     n = x0.shape[1]
     n_drive = drive.shape[2]
     n_out = c1.shape[1]
@@ -43,39 +43,45 @@ def _integrate_row(p, x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, d
     k1v = np.empty(n)
     xp = np.empty(n)
     vp = np.empty(n)
-    half_dt = 0.5 * dt
+    S = n_sub[p]
+    h = dt / S
+    half_h = 0.5 * h
     for t in range(n_steps):
-        for i in range(n):
-            y[i] = x[i] if x[i] > 0.0 else 0.0
-        for d in range(n_drive):
-            y[n + d] = drive[t, 0, d]
-        for q in range(n_rec):
-            rec[p, t, 0, q] = y[rec_idx[q]]
-        for i in range(n):
-            s = 0.0
-            for k in range(indptr[i], indptr[i + 1]):
-                s += wp[k] * y[indices[k]]
-            k1x[i] = (-x[i] - bp[i] * v[i] - s + rp[i]) * it1[i]
-            k1v[i] = (-v[i] + y[i]) * it2[i]
-            xp[i] = x[i] + dt * k1x[i]
-            vp[i] = v[i] + dt * k1v[i]
-        for i in range(n):
-            y[i] = xp[i] if xp[i] > 0.0 else 0.0
-        for d in range(n_drive):
-            y[n + d] = drive[t, 1, d]
-        for q in range(n_rec):
-            rec[p, t, 1, q] = y[rec_idx[q]]
         ok = True
-        for i in range(n):
-            s = 0.0
-            for k in range(indptr[i], indptr[i + 1]):
-                s += wp[k] * y[indices[k]]
-            k2x = (-xp[i] - bp[i] * vp[i] - s + rp[i]) * it1[i]
-            k2v = (-vp[i] + y[i]) * it2[i]
-            x[i] = x[i] + half_dt * (k1x[i] + k2x)
-            v[i] = v[i] + half_dt * (k1v[i] + k2v)
-            if not (abs(x[i]) <= bound and abs(v[i]) <= bound):  # also catches NaN
-                ok = False
+        for u in range(S):
+            tu = t * S + u
+            for i in range(n):
+                y[i] = x[i] if x[i] > 0.0 else 0.0
+            for d in range(n_drive):
+                y[n + d] = drive[tu, 0, d]
+            for q in range(n_rec):
+                rec[p, tu, 0, q] = y[rec_idx[q]]
+            for i in range(n):
+                s = 0.0
+                for k in range(indptr[i], indptr[i + 1]):
+                    s += wp[k] * y[indices[k]]
+                k1x[i] = (-x[i] - bp[i] * v[i] - s + rp[i]) * it1[i]
+                k1v[i] = (-v[i] + y[i]) * it2[i]
+                xp[i] = x[i] + h * k1x[i]
+                vp[i] = v[i] + h * k1v[i]
+            for i in range(n):
+                y[i] = xp[i] if xp[i] > 0.0 else 0.0
+            for d in range(n_drive):
+                y[n + d] = drive[tu, 1, d]
+            for q in range(n_rec):
+                rec[p, tu, 1, q] = y[rec_idx[q]]
+            for i in range(n):
+                s = 0.0
+                for k in range(indptr[i], indptr[i + 1]):
+                    s += wp[k] * y[indices[k]]
+                k2x = (-xp[i] - bp[i] * vp[i] - s + rp[i]) * it1[i]
+                k2v = (-vp[i] + y[i]) * it2[i]
+                x[i] = x[i] + half_h * (k1x[i] + k2x)
+                v[i] = v[i] + half_h * (k1v[i] + k2v)
+                if not (abs(x[i]) <= bound and abs(v[i]) <= bound):  # also catches NaN
+                    ok = False
+            if not ok:
+                break
         if not ok:
             diverged[p] = True
             break
@@ -90,18 +96,18 @@ def _integrate_row(p, x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, d
 
 @njit(cache=True)
 def _integrate_serial(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive,
-                      c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged):
+                      c1, c2, dt, n_sub, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged):
     for p in range(x0.shape[0]):
         _integrate_row(p, x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive,
-                       c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged)
+                       c1, c2, dt, n_sub, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged)
 
 
 @njit(cache=True, parallel=True)
 def _integrate_parallel(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive,
-                        c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged):
+                        c1, c2, dt, n_sub, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged):
     for p in prange(x0.shape[0]):
         _integrate_row(p, x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive,
-                       c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged)
+                       c1, c2, dt, n_sub, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged)
 
 
 # --------------------------------------------------------------------------- population-major
@@ -165,9 +171,9 @@ def _leading_sums(s, wl, src, y, ka, kf, na):
 
 
 @njit(cache=True, fastmath=False)
-def _integrate_lanes(p0, p1, x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, wk, drive,
+def _integrate_lanes(p0, p1, order, n_sub, x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, wk, drive,
                      c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged):
-    """Rows ``p0 .. p1-1`` (at most ``_LANES``) as lanes: every array is ``[neuron (or term), lane]``
+    """Rows ``order[p0 .. p1-1]`` (at most ``_LANES``, all with ``n_sub`` substeps) as lanes: every array is ``[neuron (or term), lane]``
     and the innermost loops run over the live lanes, which stay packed in ``0 .. na-1`` (a
     diverged lane is replaced by the last live one). Same IEEE operations per row as
     :func:`_integrate_row`. The fixed lane width lets the compiler address fields by constant offsets."""
@@ -188,10 +194,10 @@ def _integrate_lanes(p0, p1, x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, w
     row = np.empty(_LANES, dtype=np.intp)
     ob = np.empty((_OUT_BLOCK, n_out, _LANES))  # outputs of steps t0 .. t, written out per row
     for l in range(L):
-        row[l] = p0 + l
+        row[l] = order[p0 + l]
     for i in range(n):
         for l in range(L):
-            p = p0 + l
+            p = row[l]
             xi = x0[p, i]
             st[i, _X, l] = xi
             st[i, _V, l] = v0[p, i]
@@ -203,114 +209,120 @@ def _integrate_lanes(p0, p1, x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, w
     for e in range(n_terms):
         k = wk[e]
         for l in range(L):
-            wl[e, l] = w[p0 + l, k] if k >= 0 else 0.0
+            wl[e, l] = w[row[l], k] if k >= 0 else 0.0
     for m in range(n_out):
         for l in range(L):
-            g1[m, l] = c1[p0 + l, m]
-            g2[m, l] = c2[p0 + l, m]
-    half_dt = 0.5 * dt
+            g1[m, l] = c1[row[l], m]
+            g2[m, l] = c2[row[l], m]
+    S = n_sub
+    h = dt / S
+    half_h = 0.5 * h
     na = L
     t0 = 0
     for t in range(n_steps):
         if na == 0:
             break
-        for d in range(n_drive):
-            d1 = drive[t, 0, d]
-            d2 = drive[t, 1, d]
-            for l in range(na):
-                y1[n + d, l] = d1
-                y2[n + d, l] = d2
-        for q in range(n_rec):
-            j = rec_idx[q]
-            for l in range(na):
-                rec[row[l], t, 0, q] = y1[j, l]
-        # k1 and the predictor's outputs y2 (the predictor itself is recomputed below)
-        for i in range(n):
-            ka = ptr[i]
-            kf = ptr[i + 1] - _FUSED
-            many = _leading_sums(s, wl, src, y1, ka, kf, na)
-            j0, j1, j2, j3 = src[kf], src[kf + 1], src[kf + 2], src[kf + 3]
-            for l in range(na):
-                acc = s[l] if many else 0.0
-                sm = (acc + wl[kf, l] * y1[j0, l] + wl[kf + 1, l] * y1[j1, l] + wl[kf + 2, l] * y1[j2, l]
-                      + wl[kf + 3, l] * y1[j3, l])
-                xi = st[i, _X, l]
-                vi = st[i, _V, l]
-                ax = (-xi - st[i, _B, l] * vi - sm + st[i, _R, l]) * st[i, _IT1, l]
-                av = (-vi + y1[i, l]) * st[i, _IT2, l]
-                st[i, _K1X, l] = ax
-                st[i, _K1V, l] = av
-                xq = xi + dt * ax
-                y2[i, l] = xq if xq > 0.0 else 0.0
-        for q in range(n_rec):
-            j = rec_idx[q]
-            for l in range(na):
-                rec[row[l], t, 1, q] = y2[j, l]
-        # k2, the corrected state and its outputs y1
-        for i in range(n):
-            ka = ptr[i]
-            kf = ptr[i + 1] - _FUSED
-            many = _leading_sums(s, wl, src, y2, ka, kf, na)
-            j0, j1, j2, j3 = src[kf], src[kf + 1], src[kf + 2], src[kf + 3]
-            for l in range(na):
-                acc = s[l] if many else 0.0
-                sm = (acc + wl[kf, l] * y2[j0, l] + wl[kf + 1, l] * y2[j1, l] + wl[kf + 2, l] * y2[j2, l]
-                      + wl[kf + 3, l] * y2[j3, l])
-                xi = st[i, _X, l]
-                vi = st[i, _V, l]
-                ax = st[i, _K1X, l]
-                av = st[i, _K1V, l]
-                xq = xi + dt * ax
-                vq = vi + dt * av
-                bx = (-xq - st[i, _B, l] * vq - sm + st[i, _R, l]) * st[i, _IT1, l]
-                bv = (-vq + y2[i, l]) * st[i, _IT2, l]
-                xn = xi + half_dt * (ax + bx)
-                vn = vi + half_dt * (av + bv)
-                st[i, _X, l] = xn
-                st[i, _V, l] = vn
-                y1[i, l] = xn if xn > 0.0 else 0.0
-                bad[l] |= not ((abs(xn) <= bound) & (abs(vn) <= bound))  # also catches NaN
-        n_bad = 0
-        for l in range(na):
-            n_bad += bad[l]
         tb = t - t0
-        if n_bad:
-            l = 0
-            while l < na:
-                if not bad[l]:
-                    l += 1
-                    continue
-                p = row[l]
-                diverged[p] = True
-                for i in range(n):
-                    x_end[p, i] = st[i, _X, l]
-                    v_end[p, i] = st[i, _V, l]
-                for u in range(tb):
-                    for m in range(n_out):
-                        out[p, t0 + u, m] = ob[u, m, l]
-                for u in range(t, n_steps):
-                    for m in range(n_out):
-                        out[p, u, m] = np.nan
-                na -= 1
-                bad[l] = bad[na]  # move the last live lane into slot l and look at it again
-                bad[na] = False
-                if l < na:
-                    row[l] = row[na]
+        for u in range(S):
+            if na == 0:
+                break
+            tu = t * S + u
+            for d in range(n_drive):
+                d1 = drive[tu, 0, d]
+                d2 = drive[tu, 1, d]
+                for l in range(na):
+                    y1[n + d, l] = d1
+                    y2[n + d, l] = d2
+            for q in range(n_rec):
+                j = rec_idx[q]
+                for l in range(na):
+                    rec[row[l], tu, 0, q] = y1[j, l]
+            # k1 and the predictor's outputs y2 (the predictor itself is recomputed below)
+            for i in range(n):
+                ka = ptr[i]
+                kf = ptr[i + 1] - _FUSED
+                many = _leading_sums(s, wl, src, y1, ka, kf, na)
+                j0, j1, j2, j3 = src[kf], src[kf + 1], src[kf + 2], src[kf + 3]
+                for l in range(na):
+                    acc = s[l] if many else 0.0
+                    sm = (acc + wl[kf, l] * y1[j0, l] + wl[kf + 1, l] * y1[j1, l] + wl[kf + 2, l] * y1[j2, l]
+                          + wl[kf + 3, l] * y1[j3, l])
+                    xi = st[i, _X, l]
+                    vi = st[i, _V, l]
+                    ax = (-xi - st[i, _B, l] * vi - sm + st[i, _R, l]) * st[i, _IT1, l]
+                    av = (-vi + y1[i, l]) * st[i, _IT2, l]
+                    st[i, _K1X, l] = ax
+                    st[i, _K1V, l] = av
+                    xq = xi + h * ax
+                    y2[i, l] = xq if xq > 0.0 else 0.0
+            for q in range(n_rec):
+                j = rec_idx[q]
+                for l in range(na):
+                    rec[row[l], tu, 1, q] = y2[j, l]
+            # k2, the corrected state and its outputs y1
+            for i in range(n):
+                ka = ptr[i]
+                kf = ptr[i + 1] - _FUSED
+                many = _leading_sums(s, wl, src, y2, ka, kf, na)
+                j0, j1, j2, j3 = src[kf], src[kf + 1], src[kf + 2], src[kf + 3]
+                for l in range(na):
+                    acc = s[l] if many else 0.0
+                    sm = (acc + wl[kf, l] * y2[j0, l] + wl[kf + 1, l] * y2[j1, l] + wl[kf + 2, l] * y2[j2, l]
+                          + wl[kf + 3, l] * y2[j3, l])
+                    xi = st[i, _X, l]
+                    vi = st[i, _V, l]
+                    ax = st[i, _K1X, l]
+                    av = st[i, _K1V, l]
+                    xq = xi + h * ax
+                    vq = vi + h * av
+                    bx = (-xq - st[i, _B, l] * vq - sm + st[i, _R, l]) * st[i, _IT1, l]
+                    bv = (-vq + y2[i, l]) * st[i, _IT2, l]
+                    xn = xi + half_h * (ax + bx)
+                    vn = vi + half_h * (av + bv)
+                    st[i, _X, l] = xn
+                    st[i, _V, l] = vn
+                    y1[i, l] = xn if xn > 0.0 else 0.0
+                    bad[l] |= not ((abs(xn) <= bound) & (abs(vn) <= bound))  # also catches NaN
+            n_bad = 0
+            for l in range(na):
+                n_bad += bad[l]
+            if n_bad:
+                l = 0
+                while l < na:
+                    if not bad[l]:
+                        l += 1
+                        continue
+                    p = row[l]
+                    diverged[p] = True
                     for i in range(n):
-                        st[i, _X, l] = st[i, _X, na]
-                        st[i, _V, l] = st[i, _V, na]
-                        y1[i, l] = y1[i, na]
-                        st[i, _IT1, l] = st[i, _IT1, na]
-                        st[i, _IT2, l] = st[i, _IT2, na]
-                        st[i, _B, l] = st[i, _B, na]
-                        st[i, _R, l] = st[i, _R, na]
-                    for e in range(n_terms):
-                        wl[e, l] = wl[e, na]
-                    for m in range(n_out):
-                        g1[m, l] = g1[m, na]
-                        g2[m, l] = g2[m, na]
-                        for u in range(tb):
-                            ob[u, m, l] = ob[u, m, na]
+                        x_end[p, i] = st[i, _X, l]
+                        v_end[p, i] = st[i, _V, l]
+                    for b in range(tb):
+                        for m in range(n_out):
+                            out[p, t0 + b, m] = ob[b, m, l]
+                    for b in range(t, n_steps):
+                        for m in range(n_out):
+                            out[p, b, m] = np.nan
+                    na -= 1
+                    bad[l] = bad[na]  # move the last live lane into slot l and look at it again
+                    bad[na] = False
+                    if l < na:
+                        row[l] = row[na]
+                        for i in range(n):
+                            st[i, _X, l] = st[i, _X, na]
+                            st[i, _V, l] = st[i, _V, na]
+                            y1[i, l] = y1[i, na]
+                            st[i, _IT1, l] = st[i, _IT1, na]
+                            st[i, _IT2, l] = st[i, _IT2, na]
+                            st[i, _B, l] = st[i, _B, na]
+                            st[i, _R, l] = st[i, _R, na]
+                        for e in range(n_terms):
+                            wl[e, l] = wl[e, na]
+                        for m in range(n_out):
+                            g1[m, l] = g1[m, na]
+                            g2[m, l] = g2[m, na]
+                            for b in range(tb):
+                                ob[b, m, l] = ob[b, m, na]
         for m in range(n_out):
             for l in range(na):
                 ob[tb, m, l] = g1[m, l] * y1[2 * m, l] - g2[m, l] * y1[2 * m + 1, l]
@@ -329,26 +341,43 @@ def _integrate_lanes(p0, p1, x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, w
 
 
 @njit(cache=True)
-def _lanes_serial(bounds, x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, wk, drive,
+def _lanes_serial(bounds, order, chunk_sub, x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, wk, drive,
                   c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged):
     for c in range(bounds.shape[0] - 1):
-        _integrate_lanes(bounds[c], bounds[c + 1], x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, wk, drive,
+        _integrate_lanes(bounds[c], bounds[c + 1], order, chunk_sub[c], x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, wk, drive,
                          c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged)
 
 
 @njit(cache=True, parallel=True)
-def _lanes_parallel(bounds, x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, wk, drive,
+def _lanes_parallel(bounds, order, chunk_sub, x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, wk, drive,
                     c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged):
     for c in prange(bounds.shape[0] - 1):
-        _integrate_lanes(bounds[c], bounds[c + 1], x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, wk, drive,
+        _integrate_lanes(bounds[c], bounds[c + 1], order, chunk_sub[c], x0, v0, inv_tau1, inv_tau2, beta, r, w, ptr, src, wk, drive,
                          c1, c2, dt, n_steps, bound, out, rec_idx, rec, x_end, v_end, diverged)
 
 
-def _prepare(x0: np.ndarray, n_steps: int, rec_idx):
+def _substeps(n_pop: int, substeps, n_steps: int, drive: np.ndarray, rec_idx) -> np.ndarray:
+    """Heun substeps per output step of every row, ``(P,)`` ints >= 1 (``None``: 1). Driven
+    neurons and recordings are sampled at every substep, so a call with either needs one count."""
+    n_sub = np.ones(n_pop, dtype=np.intp) if substeps is None else \
+        np.ascontiguousarray(np.broadcast_to(np.asarray(substeps, dtype=np.intp), (n_pop,)))
+    if n_sub.size and n_sub.min() < 1:
+        raise ValueError(f"substeps must be >= 1, got {int(n_sub.min())}")
+    uniform = int(n_sub[0]) if n_sub.size and np.all(n_sub == n_sub[0]) else None
+    if drive.shape[2] or (rec_idx is not None and len(rec_idx)):
+        if uniform is None:
+            raise ValueError("driven neurons or recorded neurons need one substep count for every row")
+        if drive.shape[2] and drive.shape[0] != n_steps * uniform:
+            raise ValueError(f"drive has {drive.shape[0]} rows, expected n_steps * substeps = {n_steps * uniform}")
+    return n_sub
+
+
+def _prepare(x0: np.ndarray, n_steps: int, rec_idx, n_sub: np.ndarray):
     """``(rec_idx, rec, x_end, v_end, diverged)`` buffers for one call."""
     rec_idx = np.zeros(0, dtype=np.intp) if rec_idx is None else np.ascontiguousarray(rec_idx, dtype=np.intp)
     n_pop = x0.shape[0]
-    rec = np.full((n_pop, n_steps, 2, rec_idx.shape[0]), np.nan)
+    n_rec_steps = n_steps * (int(n_sub[0]) if rec_idx.shape[0] and n_pop else 1)
+    rec = np.full((n_pop, n_rec_steps, 2, rec_idx.shape[0]), np.nan)
     return rec_idx, rec, np.empty(x0.shape), np.empty(x0.shape), np.zeros(n_pop, dtype=np.bool_)
 
 
@@ -358,15 +387,17 @@ def _use_threads(n_pop: int, parallel: bool | None) -> bool:
 
 def integrate_rows(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2,
                    dt: float, n_steps: int, bound: float, rec_idx=None,
-                   parallel: bool | None = None) -> tuple[np.ndarray, ...]:
+                   parallel: bool | None = None, substeps=None) -> tuple[np.ndarray, ...]:
     """:func:`integrate` with the row-by-row kernel."""
     c = np.ascontiguousarray
     x0 = c(x0, dtype=np.float64)
-    rec_idx, rec, x_end, v_end, diverged = _prepare(x0, n_steps, rec_idx)
+    drive = c(drive)
+    n_sub = _substeps(x0.shape[0], substeps, int(n_steps), drive, rec_idx)
+    rec_idx, rec, x_end, v_end, diverged = _prepare(x0, n_steps, rec_idx, n_sub)
     out = np.full((x0.shape[0], n_steps, c1.shape[1]), np.nan)
     kernel = _integrate_parallel if _use_threads(x0.shape[0], parallel) else _integrate_serial
-    kernel(x0, c(v0), c(inv_tau1), c(inv_tau2), c(beta), c(r), c(w), c(indptr), c(indices), c(drive),
-           c(c1), c(c2), float(dt), int(n_steps), float(bound), out, rec_idx, rec, x_end, v_end, diverged)
+    kernel(x0, c(v0), c(inv_tau1), c(inv_tau2), c(beta), c(r), c(w), c(indptr), c(indices), drive,
+           c(c1), c(c2), float(dt), n_sub, int(n_steps), float(bound), out, rec_idx, rec, x_end, v_end, diverged)
     return out, x_end, v_end, diverged, rec
 
 
@@ -384,31 +415,50 @@ def _chunk_bounds(n_pop: int, n_threads: int) -> np.ndarray:
     return np.array(b, dtype=np.intp)
 
 
+def _grouped_chunks(n_sub: np.ndarray, n_threads: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(order, bounds, chunk_substeps)``: rows ordered by substep count (stable), cut into
+    chunks that never mix two counts; each group is split as :func:`_chunk_bounds` would split
+    a population of its size."""
+    order = np.argsort(n_sub, kind="stable").astype(np.intp)
+    counts, starts = np.unique(n_sub[order], return_index=True)
+    bounds, subs = [0], []
+    for value, start, stop in zip(counts, starts, list(starts[1:]) + [n_sub.size]):
+        for edge in _chunk_bounds(int(stop - start), n_threads)[1:]:
+            bounds.append(int(start + edge))
+            subs.append(int(value))
+    return order, np.array(bounds, dtype=np.intp), np.array(subs, dtype=np.intp)
+
+
 def integrate_lanes(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2,
                     dt: float, n_steps: int, bound: float, rec_idx=None,
-                    parallel: bool | None = None) -> tuple[np.ndarray, ...]:
-    """:func:`integrate` with the population-major kernel: rows split into chunks of at most
-    ``_LANES`` (as many per thread), each integrated as lanes by :func:`_integrate_lanes`."""
+                    parallel: bool | None = None, substeps=None) -> tuple[np.ndarray, ...]:
+    """:func:`integrate` with the population-major kernel: rows grouped by substep count and
+    split into chunks of at most ``_LANES`` (as many per thread), each integrated as lanes by
+    :func:`_integrate_lanes`."""
     c = np.ascontiguousarray
     x0 = c(x0, dtype=np.float64)
     drive = c(drive)
-    rec_idx, rec, x_end, v_end, diverged = _prepare(x0, n_steps, rec_idx)
     n_pop = x0.shape[0]
+    n_sub = _substeps(n_pop, substeps, int(n_steps), drive, rec_idx)
+    rec_idx, rec, x_end, v_end, diverged = _prepare(x0, n_steps, rec_idx, n_sub)
     out = np.empty((n_pop, n_steps, c1.shape[1]))  # every element is written (NaN after divergence)
     threads = _use_threads(n_pop, parallel)
-    bounds = _chunk_bounds(n_pop, get_num_threads() if threads else 1)
+    order, bounds, chunk_sub = _grouped_chunks(n_sub, get_num_threads() if threads else 1)
     ptr, src, wk = _pad_sources(c(indptr, dtype=np.intp), c(indices, dtype=np.intp), x0.shape[1] + drive.shape[2])
     kernel = _lanes_parallel if threads and bounds.size > 2 else _lanes_serial
-    kernel(bounds, x0, c(v0), c(inv_tau1), c(inv_tau2), c(beta), c(r), c(w), ptr, src, wk, drive,
+    kernel(bounds, order, chunk_sub, x0, c(v0), c(inv_tau1), c(inv_tau2), c(beta), c(r), c(w), ptr, src, wk, drive,
            c(c1), c(c2), float(dt), int(n_steps), float(bound), out, rec_idx, rec, x_end, v_end, diverged)
     return out, x_end, v_end, diverged, rec
 
 
 def integrate(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2,
               dt: float, n_steps: int, bound: float, rec_idx=None,
-              parallel: bool | None = None) -> tuple[np.ndarray, ...]:
-    """Run the kernel; returns ``(out (P,T,M), x_end, v_end, diverged (P,), rec (P,T,2,R))``.
+              parallel: bool | None = None, substeps=None) -> tuple[np.ndarray, ...]:
+    """Run the kernel; returns ``(out (P,T,M), x_end, v_end, diverged (P,), rec (P,T*S,2,R))``.
 
+    Every output step ``dt`` is made of ``substeps`` Heun steps of ``dt / substeps`` (per row,
+    ``(P,)`` or one int; default 1); outputs are sampled once per output step. Driven neurons
+    (``drive (T*S, 2, D)``) and recordings are per substep and need one count for all rows.
     Rows that diverge stop early; their remaining outputs are left as NaN (``x_end``,
     ``v_end``: the first state out of bounds). ``parallel=None`` uses threads when the
     population has more than one row and numba has more than one thread
@@ -420,4 +470,4 @@ def integrate(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1
     lanes = n_pop >= MIN_LANES_ROWS and n_pop * int(n_steps) >= MIN_LANES_WORK
     run = integrate_lanes if lanes else integrate_rows
     return run(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2, dt, n_steps, bound,
-               rec_idx=rec_idx, parallel=parallel)
+               rec_idx=rec_idx, parallel=parallel, substeps=substeps)

@@ -19,12 +19,57 @@ from nao_cpg_env.cpg.topology import (
 DIVERGENCE_BOUND: float = 1e4
 #: Default integration step, seconds (the GA's 100 Hz grid, = the reference gaits' sampling).
 DEFAULT_DT: float = 0.01
+#: Largest Heun step of the default integration, seconds (16 steps per 10 ms output step), and
+#: the largest as a fraction of a genome's smallest ``tau1`` (binding below tau1 = 0.1 s: 32
+#: steps per 10 ms at the bound 0.05 s). Chosen from the accuracy study in docs/cpg.md
+#: ("Integration accuracy"): the steps that keep the outputs within 1 % of the converged ODE
+#: solution. Outputs stay on the ``dt`` grid.
+MAX_STEP: float = 0.01 / 16
+MAX_STEP_PER_TAU: float = 0.00625
+#: Most substeps the default integration takes per output step; a genome that would need more
+#: (time constants far below the bounds, or a coarse ``dt``) is an error, never a silently
+#: coarse integration.
+MAX_SUBSTEPS: int = 256
 #: Initial membrane state kick: extensor of left-side oscillators, flexor of right-side ones.
 INITIAL_KICK: float = 0.1
 #: How many ``CPGParams`` objects :meth:`CPGNetwork.step` keeps its kernel arrays for.
 _STEP_ARGS_CACHE_SIZE: int = 4
 
 Array = NDArray[np.float64]
+
+
+def substeps_for(tau1: ArrayLike, tau2: ArrayLike, dt: float = DEFAULT_DT) -> NDArray[np.intp]:
+    """Heun substeps per output step ``dt`` of each row of ``tau1``, ``tau2`` ``(P, n_oscillators)``:
+    ``ceil(dt / min(MAX_STEP, MAX_STEP_PER_TAU * min tau1))``; ``ValueError`` naming the rows
+    beyond ``MAX_SUBSTEPS``. (``tau2`` sets no bound: the accuracy study finds the error does
+    not follow it; it is accepted so that callers pass both time constants.)"""
+    del tau2
+    tau_min = np.min(np.atleast_2d(tau1), axis=1)
+    step = np.minimum(MAX_STEP, MAX_STEP_PER_TAU * tau_min)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        need = np.ceil(dt / step - 1e-9)
+    over = np.flatnonzero(~(need <= MAX_SUBSTEPS))
+    if over.size:
+        row = int(over[0])
+        raise ValueError(
+            f"row(s) {over[:10].tolist()} would need {need[row]:g} Heun substeps per dt = {dt:g} s (smallest time "
+            f"constant {tau_min[row]:g} s; cap MAX_SUBSTEPS = {MAX_SUBSTEPS}): raise the time constants or lower dt"
+        )
+    return np.maximum(need, 1).astype(np.intp)
+
+
+def _resolve_substeps(substeps, params: "CPGParams", dt: float) -> NDArray[np.intp]:
+    """``substeps`` of a call as ``(P,)`` ints: ``"auto"`` -> :func:`substeps_for`, an int >= 1 -> that
+    (an explicit count is the caller's choice and is not capped)."""
+    n_pop = params.r.shape[0]
+    if isinstance(substeps, str):
+        if substeps != "auto":
+            raise ValueError(f"substeps must be 'auto' or an int >= 1, got {substeps!r}")
+        return substeps_for(params.tau1, params.tau2, dt)
+    value = int(substeps) if np.ndim(substeps) == 0 else None
+    if value is None or value != substeps or value < 1:
+        raise ValueError(f"substeps must be 'auto' or an int >= 1, got {substeps!r}")
+    return np.full(n_pop, value, dtype=np.intp)
 
 
 class CPGDivergenceError(ValueError):
@@ -67,8 +112,9 @@ class CPGNetwork:
     """A Matsuoka CPG network built from a :class:`~nao_cpg_env.cpg.topology.Topology`.
 
     Genomes are float arrays ``(n_genes,)`` or ``(P, n_genes)`` in :attr:`gene_names` order.
-    Outputs are sampled after every Heun step: :meth:`times` is ``dt, 2 dt, ..., T dt``
-    (t = 0 is *not* included), ``T = duration / dt``.
+    Outputs are sampled every ``dt``: :meth:`times` is ``dt, 2 dt, ..., T dt`` (t = 0 is *not*
+    included), ``T = duration / dt``. Each output step is ``substeps`` Heun steps of
+    ``dt / substeps``; the default ``"auto"`` picks them per genome (:func:`substeps_for`).
     """
 
     def __init__(self, topology: Topology):
@@ -292,11 +338,17 @@ class CPGNetwork:
             raise CPGDivergenceError(np.flatnonzero(diverged))
         return out
 
+    def substeps(self, genomes: ArrayLike, dt: float = DEFAULT_DT, substeps="auto", check_bounds: bool = True) -> NDArray[np.intp]:
+        """Heun substeps per output step that :meth:`simulate` uses for each genome, ``(P,)``."""
+        return _resolve_substeps(substeps, self.decode(genomes, check_bounds), dt)
+
     def simulate(self, genomes: ArrayLike, duration: float, dt: float = DEFAULT_DT, return_status: bool = False,
-                 check_bounds: bool = True, initial_state: CPGState | None = None, return_state: bool = False):
+                 check_bounds: bool = True, initial_state: CPGState | None = None, return_state: bool = False,
+                 substeps="auto"):
         """Oscillator outputs ``c1 y_e - c2 y_f`` of every joint, ``(P, T, 8)``, at :meth:`times`.
 
-        Accepts ``(n_genes,)`` or ``(P, n_genes)`` genomes. A row that diverges is NaN;
+        Accepts ``(n_genes,)`` or ``(P, n_genes)`` genomes. ``substeps``: Heun steps per output
+        step, ``"auto"`` (per genome, :func:`substeps_for`) or an int. A row that diverges is NaN;
         ``return_status=True`` returns ``(outputs, diverged (P,) bool)``, otherwise any
         divergence raises :class:`CPGDivergenceError` naming the rows. ``return_state=True``
         appends the state after the last step (NaN rows where diverged), to continue from.
@@ -307,8 +359,10 @@ class CPGNetwork:
         state = self._state_for(initial_state, n_pop)
         every = np.arange(len(self.neuron_names), dtype=np.intp)
         args = self._kernel_args(params, every, np.arange(len(self.oscillator_names), dtype=np.intp))
+        n_sub = _resolve_substeps(substeps, params, dt)
         out, x, v, diverged, _ = kernel.integrate(
-            state.x, state.v, drive=np.zeros((n_steps, 2, 0)), dt=dt, n_steps=n_steps, bound=DIVERGENCE_BOUND, **args
+            state.x, state.v, drive=np.zeros((n_steps, 2, 0)), dt=dt, n_steps=n_steps, bound=DIVERGENCE_BOUND,
+            substeps=n_sub, **args
         )
         result = self._finish(out, diverged, return_status)
         if not return_state:
@@ -318,8 +372,9 @@ class CPGNetwork:
         return (*result, CPGState(x, v)) if return_status else (result, CPGState(x, v))
 
     def step(self, state: CPGState, params: CPGParams, dt: float = DEFAULT_DT, extra_input: ArrayLike | None = None,
-             return_status: bool = False):
-        """One Heun step of the online form: ``(state, params) -> (new state, y (P, 8))``.
+             return_status: bool = False, substeps="auto"):
+        """One output step ``dt`` of the online form: ``(state, params) -> (new state, y (P, 8))``,
+        ``substeps`` Heun steps as in :meth:`simulate` (the same outputs, step after step).
 
         ``extra_input`` (``(P, n_neurons)``, optional) is added to ``r`` for this step (sensory feedback).
         ``state`` is not modified. Divergence is reported as in :meth:`simulate`
@@ -339,8 +394,10 @@ class CPGNetwork:
         args = self._step_args(params)
         if extra_input is not None:
             args = {**args, "r": params.r + extra}  # = (r + extra)[:, every neuron]
+        n_sub = _resolve_substeps(substeps, params, dt)
         out, x, v, diverged, _ = kernel.integrate(
-            state.x, state.v, drive=np.zeros((1, 2, 0)), dt=dt, n_steps=1, bound=DIVERGENCE_BOUND, parallel=False, **args
+            state.x, state.v, drive=np.zeros((1, 2, 0)), dt=dt, n_steps=1, bound=DIVERGENCE_BOUND, parallel=False,
+            substeps=n_sub, **args
         )
         y = out[:, 0, :]
         if diverged.any():
@@ -355,14 +412,16 @@ class CPGNetwork:
 
     # -------------------------------------------------------- stage-wise
     def stage_simulator(self, k: int, base_genome: ArrayLike, duration: float, dt: float = DEFAULT_DT,
-                        check_bounds: bool = True) -> Callable:
+                        check_bounds: bool = True, substeps="auto") -> Callable:
         """``f(values, return_status=False)`` -> outputs ``(P, T, len(stage_joints(k)))`` of stage ``k``'s joints
         for ``base_genome`` with the genes :meth:`stage_genes` ``(k)`` replaced by ``values (P, n_stage_genes)``.
 
         Only stage ``k``'s oscillators are integrated; the neurons they listen to (the hip
         pitches) are simulated once from ``base_genome`` and fed in at both Heun substeps,
-        which is exact because nothing feeds back into them (one-way coupling). Raises
-        ``ValueError`` for a topology where stage ``k`` is not one-way coupled.
+        which is exact because nothing feeds back into them (one-way coupling). Each genome
+        is integrated at its own substeps (as :meth:`simulate` would); the hip pitches are
+        simulated once per substep count in use. Raises ``ValueError`` for a topology where
+        stage ``k`` is not one-way coupled.
         """
         n_steps = self._n_steps(duration, dt)
         base = self.validate(base_genome, check_bounds)
@@ -380,22 +439,32 @@ class CPGNetwork:
                 f"stage {k} of the {self.topology.name!r} network is not one-way coupled: the neurons it listens to "
                 f"depend on its own neuron(s) {[self.neuron_names[i] for i in loop]}"
             )
+        base_params = self.decode(base, check_bounds)
+        drives: dict[int, NDArray[np.float64]] = {}
+
+        def drive_for(n_sub: int) -> NDArray[np.float64]:
+            """The upstream neurons' outputs at both Heun stages of every substep, ``(T * n_sub, 2, D)``."""
+            if n_sub not in drives:
+                if not upstream.size:
+                    drives[n_sub] = np.zeros((n_steps * n_sub, 2, 0))
+                else:
+                    args = self._kernel_args(base_params, ancestors, np.zeros(0, dtype=np.intp))  # no outputs needed
+                    state0 = self.initial_state(1)
+                    _, _, _, div, rec = kernel.integrate(
+                        state0.x[:, ancestors], state0.v[:, ancestors], drive=np.zeros((n_steps, 2, 0)), dt=dt,
+                        n_steps=n_steps, bound=DIVERGENCE_BOUND, rec_idx=np.searchsorted(ancestors, upstream),
+                        parallel=False, substeps=n_sub, **args,
+                    )
+                    if div[0]:
+                        raise ValueError(
+                            f"base_genome's upstream neurons {[self.neuron_names[i] for i in upstream]} diverge; "
+                            f"stage {k} cannot be fed"
+                        )
+                    drives[n_sub] = np.ascontiguousarray(rec[0])
+            return drives[n_sub]
+
         if upstream.size:
-            params = self.decode(base, check_bounds)
-            args = self._kernel_args(params, ancestors, np.zeros(0, dtype=np.intp))  # no outputs needed
-            state0 = self.initial_state(1)
-            _, _, _, div, rec = kernel.integrate(
-                state0.x[:, ancestors], state0.v[:, ancestors], drive=np.zeros((n_steps, 2, 0)), dt=dt,
-                n_steps=n_steps, bound=DIVERGENCE_BOUND, rec_idx=np.searchsorted(ancestors, upstream),
-                parallel=False, **args,
-            )
-            if div[0]:
-                raise ValueError(
-                    f"base_genome's upstream neurons {[self.neuron_names[i] for i in upstream]} diverge; stage {k} cannot be fed"
-                )
-            drive = np.ascontiguousarray(rec[0])
-        else:
-            drive = np.zeros((n_steps, 2, 0))
+            drive_for(int(_resolve_substeps(substeps, base_params, dt)[0]))  # a diverging base fails here
 
         def simulate_stage(values: ArrayLike, return_status: bool = False):
             vals = np.asarray(values, dtype=float)
@@ -406,12 +475,20 @@ class CPGNetwork:
             genomes = np.repeat(base, vals.shape[0], axis=0)
             genomes[:, genes] = vals
             params = self.decode(genomes, check_bounds)
+            n_sub = _resolve_substeps(substeps, params, dt)
             state0 = self.initial_state(vals.shape[0])
             args = self._kernel_args(params, neurons, oscillators, upstream)
-            out, _, _, diverged, _ = kernel.integrate(
-                state0.x[:, neurons], state0.v[:, neurons], drive=drive, dt=dt, n_steps=n_steps,
-                bound=DIVERGENCE_BOUND, **args,
-            )
+            out = np.empty((vals.shape[0], n_steps, oscillators.size))
+            diverged = np.zeros(vals.shape[0], dtype=bool)
+            for count in np.unique(n_sub):
+                rows = np.flatnonzero(n_sub == count)
+                whole = rows.size == n_sub.size
+                part = {key: (val if whole or key in ("indptr", "indices") else val[rows]) for key, val in args.items()}
+                o, _, _, d, _ = kernel.integrate(
+                    state0.x[rows][:, neurons], state0.v[rows][:, neurons], drive=drive_for(int(count)), dt=dt,
+                    n_steps=n_steps, bound=DIVERGENCE_BOUND, substeps=int(count), **part,
+                )
+                out[rows], diverged[rows] = o, d
             return self._finish(out, diverged, return_status)
 
         simulate_stage.genes = tuple(genes.tolist())

@@ -7,8 +7,9 @@ same genome gives the same figures and reward either way. Each genome:
 
 1. the CPG network runs from its initial state for ``cpg_duration`` seconds
    (one batched call for the whole population, at ``cpg_dt``);
-2. the trajectory-fit error is computed on :data:`nao_cpg_env.paper.FIT_WINDOW`
-   against the gait's reference (see :func:`fit_errors`);
+2. the trajectory-fit errors are computed by :mod:`nao_cpg_env.fit` (the optimizers' own
+   pipeline): the window objective over :data:`nao_cpg_env.paper.FIT_WINDOW` and the
+   cycle objective over the settled orbit; ``fit_objective`` picks the one in the reward;
 3. the CPG outputs from ``cpg_warmup`` seconds on (the oscillators' start-up
    transient left out) become the 12 leg targets by the project's fixed rule
    (:mod:`nao_cpg_env.targets`), interpolated to the physics step;
@@ -38,14 +39,15 @@ from nao_cpg_env import robot
 from nao_cpg_env.networks import paper_network
 from nao_cpg_env.cpg.network import DEFAULT_DT
 from nao_cpg_env.envs import rollout
-from nao_cpg_env.envs.gaits import GaitSpec, cpg_phase, gait_spec, reference_cycle
+from nao_cpg_env.envs.gaits import GaitSpec, cpg_phase, gait_spec
+from nao_cpg_env.fit import FitScorer, check_objective, load_periodic_reference
 from nao_cpg_env.envs.walking import (
     MAX_TORSO_TILT, MIN_TORSO_HEIGHT, check_fall_thresholds, cost_of_transport, cycle_chord_per_cycle, gait_figures,
     heading_error_per_cycle,
     lateral_drift_per_metre, quat_tilt, walking_metrics,
 )
 from nao_cpg_env.joints import CPG_JOINTS
-from nao_cpg_env.metrics import overall, range_normalised_rmse, relative_error
+from nao_cpg_env.metrics import overall, range_normalised_rmse
 from nao_cpg_env.targets import limit_target_steps, rule_for_gait, velocity_limits
 from nao_cpg_env.paper import FIT_WINDOW, GAIT_PERIOD, YAW_PER_STEP
 
@@ -134,6 +136,7 @@ class GenomeWalkEvaluator:
         max_torso_tilt: float = MAX_TORSO_TILT,
         weights: RewardWeights = RewardWeights(),
         model: mujoco.MjModel | None = None,
+        fit_objective: str = "window",
     ):
         if int(n_cycles) != n_cycles or n_cycles < 1:
             raise ValueError(f"n_cycles must be a positive integer, got {n_cycles!r}")
@@ -153,6 +156,7 @@ class GenomeWalkEvaluator:
         self.cpg_warmup = float(cpg_warmup)
         self.min_torso_height, self.max_torso_tilt = check_fall_thresholds(min_torso_height, max_torso_tilt)
         self.weights = weights
+        self.fit_objective = check_objective(fit_objective)
 
         # a variant of the NAO model (e.g. another timestep or floor, with the probes) may be given
         self.model = rollout.probed_model() if model is None else model
@@ -168,11 +172,11 @@ class GenomeWalkEvaluator:
         self.duration = self.n_steps * self.dt
 
         # CPG time grid, long enough for the fit window and for the walk
-        needed = max(FIT_WINDOW[1], self.cpg_warmup + self.transition_time + walk_time + self.cpg_dt)
+        self._fit = FitScorer(self.net, load_periodic_reference(self.gait), self.cpg_dt, FIT_WINDOW)
+        needed = max(self._fit.duration, self.cpg_warmup + self.transition_time + walk_time + self.cpg_dt)
         self.cpg_steps = int(np.ceil(needed / self.cpg_dt - 1e-9))
         self.cpg_duration = self.cpg_steps * self.cpg_dt
         self.cpg_times = self.net.times(self.cpg_duration, self.cpg_dt)
-        self._fit = _FitWindow(self.gait, self.cpg_times, self.cpg_dt)
 
         # physics step k applies ctrl during [k dt, (k+1) dt): CPG time of step k and blend weight
         t_phys = np.arange(self.n_steps) * self.dt
@@ -217,7 +221,8 @@ class GenomeWalkEvaluator:
             raise ValueError(f"workers must be a positive integer, got {workers!r}")
         n_pop = g.shape[0]
         outputs, cpg_diverged = self.net.simulate(g, duration=self.cpg_duration, dt=self.cpg_dt, return_status=True)
-        fit_rel, fit_rmse = self._fit.errors(outputs)
+        fit = self._fit.scores(outputs)
+        fit_rmse = self._rmse(outputs, fit)
         ok = ~cpg_diverged & np.all(np.isfinite(outputs), axis=(1, 2))
         traj = None
         sims = np.flatnonzero(ok)
@@ -234,7 +239,7 @@ class GenomeWalkEvaluator:
         row_of = {int(s): j for j, s in enumerate(sims)}
         for p in range(n_pop):
             j = row_of.get(p)
-            results.append(self._score(p, j, traj, fit_rel[p], fit_rmse[p], bool(cpg_diverged[p] or not ok[p])))
+            results.append(self._score(p, j, traj, fit, fit_rmse[p], bool(cpg_diverged[p] or not ok[p])))
         return results, states
 
     def control_sequences(self, genomes: ArrayLike) -> NDArray[np.float64]:
@@ -327,12 +332,29 @@ class GenomeWalkEvaluator:
         return state
 
     # ------------------------------------------------------------ internals
-    def _score(self, p: int, j: int | None, traj, fit_rel, fit_rmse, cpg_failed: bool) -> dict[str, Any]:
+    def _rmse(self, outputs: NDArray[np.float64], fit) -> NDArray[np.float64]:
+        """Range-normalised RMSE per joint ``(P, 8)`` over the fit window at each genome's best window shift."""
+        win = self._fit.window
+        y = outputs[:, win.rows]
+        out = np.full((y.shape[0], len(CPG_JOINTS)), np.inf)
+        for p in np.flatnonzero(np.all(np.isfinite(y), axis=(1, 2))):
+            out[p] = range_normalised_rmse(y[p], win.target(float(fit.window_shift[p])))
+        return out
+
+    def _score(self, p: int, j: int | None, traj, fit, fit_rmse, cpg_failed: bool) -> dict[str, Any]:
         w = self.weights
-        fit_error = float(overall(fit_rel)) if np.all(np.isfinite(fit_rel)) else float("inf")
+        chosen = fit.window_per_joint[p] if self.fit_objective == "window" else fit.orbit_per_joint[p]
+        fit_error = float(fit.error(self.fit_objective)[p])
+        fit_error = fit_error if np.isfinite(fit_error) else float("inf")
+        orbit, period = float(fit.orbit_error[p]), float(fit.period[p])
         info: dict[str, Any] = {
             "fit_error": fit_error,
-            "fit_error_per_joint": dict(zip(CPG_JOINTS, map(float, fit_rel))),
+            "fit_error_per_joint": dict(zip(CPG_JOINTS, map(float, chosen))),
+            "fit_objective": self.fit_objective,
+            "fit_error_window": float(fit.window_error[p]) if np.isfinite(fit.window_error[p]) else float("inf"),
+            "fit_error_orbit": orbit if np.isfinite(orbit) else float("inf"),
+            "fit_period": period if np.isfinite(period) else float("inf"),  # inf: no rhythm
+            "fit_settled": bool(fit.settled[p]),
             "fit_rmse_range": float(overall(fit_rmse)) if np.all(np.isfinite(fit_rmse)) else float("inf"),
             "cpg_diverged": cpg_failed,
         }
@@ -413,50 +435,3 @@ class GenomeWalkEvaluator:
             "peak_speed_ratio": dict(zip(names, map(float, act["peak_speed_ratio"]))),
             "peak_speed_ratio_max": float(np.max(act["peak_speed_ratio"])),
         }
-
-
-class _FitWindow:
-    """The reference on the CPG grid over the fit window, at every candidate time shift."""
-
-    def __init__(self, gait: str, cpg_times: NDArray[np.float64], dt: float):
-        t0, t1 = FIT_WINDOW
-        self.mask = (cpg_times >= t0 - 1e-9) & (cpg_times <= t1 + 1e-9)
-        times = cpg_times[self.mask]
-        cycle_time, cycle = reference_cycle(gait, dt)
-        period = cycle_time[-1] + (cycle_time[1] - cycle_time[0])
-        n_shifts = max(int(round(period / dt)), 1)
-        shifts = np.arange(n_shifts) * (period / n_shifts)
-        grid = np.append(cycle_time, period)
-        closed = np.vstack([cycle, cycle[:1]])
-        refs = np.empty((n_shifts, times.size, len(CPG_JOINTS)))
-        for s, shift in enumerate(shifts):
-            phase = np.mod(times - shift, period)
-            for jnt in range(len(CPG_JOINTS)):
-                refs[s, :, jnt] = np.interp(phase, grid, closed[:, jnt])
-        self.refs = refs
-        self._refs_t = np.ascontiguousarray(refs.transpose(2, 0, 1))  # (8, S, W)
-        self._r2 = np.sum(refs**2, axis=1)  # (S, 8)
-        self._r_norm = np.maximum(np.sqrt(self._r2), 1e-12)
-
-    def errors(self, outputs: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Per-joint relative error ``(P, 8)`` at each genome's best shift, and the range-normalised RMSE there."""
-        y = outputs[:, self.mask]
-        finite = np.all(np.isfinite(y), axis=(1, 2))
-        rel = np.full((y.shape[0], len(CPG_JOINTS)), np.inf)
-        rmse = np.full_like(rel, np.inf)
-        for r in np.flatnonzero(finite):
-            best = self.best_shift(y[r])
-            rel[r] = relative_error(y[r], self.refs[best])
-            rmse[r] = range_normalised_rmse(y[r], self.refs[best])
-        return rel, rmse
-
-    def best_shift(self, y: NDArray[np.float64]) -> int:
-        """Index of the shift with the lowest mean relative error for one genome's window ``(W, 8)``.
-
-        The quantity of :func:`nao_cpg_env.metrics.relative_error_shifted`, computed as one
-        matrix-vector product per joint: fast, and for one genome independent of the rest of
-        the population (a population-wide matrix product is not, in its last bits).
-        """
-        cross = np.matmul(self._refs_t, np.ascontiguousarray(y.T)[:, :, None])[:, :, 0].T  # (S, 8)
-        sq = np.maximum(np.sum(y * y, axis=0) - 2.0 * cross + self._r2, 0.0)
-        return int(np.argmin(np.mean(np.sqrt(sq) / self._r_norm, axis=-1)))

@@ -1,11 +1,9 @@
 """The two gaits of the paper as the environments see them: targets, context vector, and the
-adapters to the project's target rule (the gait phase) and to the reference cycle."""
+adapter to the project's target rule (the gait phase). The reference cycle is :mod:`nao_cpg_env.fit`'s."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -48,37 +46,3 @@ def cpg_phase(rule: LegTargetRule, outputs: NDArray[np.float64], dt: float) -> N
     needs it: estimated from the left hip-pitch output (:func:`nao_cpg_env.targets.estimate_phase`,
     the batch form of the online :class:`~nao_cpg_env.targets.HipPhaseEstimator`)."""
     return estimate_phase(outputs[..., CPG_JOINTS.index("LHipPitch")], dt, crossing_phase=rule.hip_crossing_phase)
-
-
-@lru_cache(maxsize=8)
-def reference_cycle(gait: str, dt: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """One mean cycle of the shipped reference of ``gait`` for the CPG joints: ``(phase_time (N,), angles (N, 8))``.
-
-    The reference (:func:`nao_cpg_env.reference.load_reference`, resampled to ``dt``) is
-    cut into whole periods from its first sample; with three or more, the first and the
-    last are dropped (start-up and stopping) and the rest averaged. ``phase_time`` starts
-    at the reference's phase zero, so ``phase_time[k] = k * period / N``.
-    """
-    from nao_cpg_env.reference import load_reference
-
-    ref = load_reference(gait)
-    n = max(int(round(ref.period / dt)), 2)
-    n_cycles = int(np.floor((ref.time[-1] - ref.time[0]) / ref.period + 1e-9))
-    if n_cycles < 1:
-        raise ValueError(f"reference {ref.name!r} ({ref.time[-1] - ref.time[0]:.2f} s) is shorter than its period {ref.period} s")
-    use = range(1, n_cycles - 1) if n_cycles >= 3 else range(n_cycles)
-    angles = ref.select(CPG_JOINTS)
-    phase_time = np.arange(n) * (ref.period / n)
-    start0 = ref.phase_zero_time + np.ceil((ref.time[0] - ref.phase_zero_time) / ref.period - 1e-9) * ref.period
-    cycles = []
-    for c in use:
-        t = start0 + c * ref.period + phase_time
-        if t[-1] > ref.time[-1] + 1e-9:
-            continue
-        cycles.append(np.column_stack([np.interp(t, ref.time, angles[:, j]) for j in range(angles.shape[1])]))
-    if not cycles:
-        raise ValueError(f"reference {ref.name!r} holds no whole cycle after its phase zero")
-    mean = np.mean(cycles, axis=0)
-    mean.setflags(write=False)
-    phase_time.setflags(write=False)
-    return phase_time, mean

@@ -78,8 +78,9 @@ class NaoCPGEnv(gymnasium.Env, utils.EzPickle):
     | 3   | gait cycle (3.0)                              | 0    | 10  | s       |
 
     ## Episode (one step)
-    1. CPG from its initial state, `cpg_dt` steps, long enough for the fit window
-       (10-15 s, `nao_cpg_env.paper.FIT_WINDOW`) and for the walk;
+    1. CPG from its initial state, `cpg_dt` output steps (each made of Heun substeps, see
+       `nao_cpg_env.cpg`), long enough for the fit window (10-15 s,
+       `nao_cpg_env.paper.FIT_WINDOW`), the orbit window (20-32 s, docs/fit.md) and the walk;
     2. leg targets by the project's rule (`nao_cpg_env.targets`) from the CPG outputs from
        `cpg_warmup` s on, linearly interpolated to the 2 ms physics step;
     3. from the `stand` keyframe: `settle_time` s holding the stand pose, `transition_time`
@@ -97,15 +98,20 @@ class NaoCPGEnv(gymnasium.Env, utils.EzPickle):
     | `reward_alive`   | `alive_reward * walk_duration / walking window length - fall_penalty * fell`; `-failure_penalty` for a failed rollout |
     | `reward_upright` | `-upright_cost_weight * mean_tilt` (rad)                                                    |
     | `reward_energy`  | `-energy_cost_weight * energy / walk_duration` (mean absolute actuator power, W)            |
-    | `reward_fit`     | `-fit_cost_weight * min(fit_error, 10)`                                                     |
+    | `reward_fit`     | `-fit_cost_weight * min(fit_error, 10)`; `fit_error` is the `fit_objective`'s error         |
 
     A failed rollout (CPG or physics diverged) gets 0 for the forward, heading, upright and
     energy terms.
 
-    `info` also holds the raw figures: `fit_error` (overall relative error of the CPG
-    outputs to the reference over the fit window, `nao_cpg_env.metrics.relative_error`,
-    mean of the 8 joints, at the time shift of the reference that fits best: the CPG's
-    phase is its own), `fit_error_per_joint` (dict by joint), `fit_rmse_range`
+    `info` also holds the raw figures: `fit_error` (the `fit_objective`'s error, from
+    `nao_cpg_env.fit`, the optimizers' own pipeline: for `"window"` the overall relative
+    error of the CPG outputs to the reference over the fit window,
+    `nao_cpg_env.metrics.relative_error`, mean of the 8 joints, at the time shift of the
+    reference that fits best: the CPG's phase is its own; for `"cycle"` the same over 4
+    reference periods from 20 s on plus the period term, docs/fit.md), `fit_error_window`,
+    `fit_error_orbit` (both objectives, whichever is chosen), `fit_period` (s, the left hip
+    pitch's over the orbit window; inf: no rhythm), `fit_settled`, `fit_objective`,
+    `fit_error_per_joint` (dict by joint, the chosen objective's), `fit_rmse_range`
     (range-normalised RMSE, stricter), `forward_distance` (along the initial heading, m),
     `lateral_drift` (perpendicular to it, left positive, m), `path_distance` (along the
     torso's own heading, m), `yaw` and `yaw_per_step` (rad, left positive), `energy`
@@ -148,6 +154,7 @@ class NaoCPGEnv(gymnasium.Env, utils.EzPickle):
     | `upright_cost_weight`   | float   | `1.0`        | see Rewards                                                      |
     | `energy_cost_weight`    | float   | `0.01`       | see Rewards                                                      |
     | `fit_cost_weight`       | float   | `1.0`        | see Rewards                                                      |
+    | `fit_objective`         | str     | `"window"`   | `"window"` (the paper's 10-15 s) or `"cycle"` (the settled orbit), docs/fit.md |
     | `render_mode`           | str     | `None`       | `"rgb_array"`: the robot where the last rollout stopped          |
     | `width`, `height`       | int     | `480`, `360` | render size, pixels                                              |
 
@@ -175,6 +182,7 @@ class NaoCPGEnv(gymnasium.Env, utils.EzPickle):
         upright_cost_weight: float = ev.UPRIGHT_COST_WEIGHT,
         energy_cost_weight: float = ev.ENERGY_COST_WEIGHT,
         fit_cost_weight: float = ev.FIT_COST_WEIGHT,
+        fit_objective: str = "window",
         render_mode: str | None = None,
         width: int = RENDER_WIDTH,
         height: int = RENDER_HEIGHT,
@@ -185,7 +193,7 @@ class NaoCPGEnv(gymnasium.Env, utils.EzPickle):
             forward_reward_weight=forward_reward_weight, heading_cost_weight=heading_cost_weight,
             alive_reward=alive_reward, fall_penalty=fall_penalty, failure_penalty=failure_penalty,
             upright_cost_weight=upright_cost_weight, energy_cost_weight=energy_cost_weight,
-            fit_cost_weight=fit_cost_weight,
+            fit_cost_weight=fit_cost_weight, fit_objective=fit_objective,
         )
         utils.EzPickle.__init__(self, gait, render_mode=render_mode, width=width, height=height, **kwargs)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:

@@ -62,6 +62,11 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
                     help="fit: trajectory fit only (the paper); walk / fit+walk: add a MuJoCo walking stage")
     ap.add_argument("--fit-window", type=finite_float(0.0), nargs=2, metavar=("START", "END"), default=None,
                     help="seconds of CPG simulation the fitness (and every reported error) covers; default 10 15 (Fig. 5)")
+    ap.add_argument("--objective", choices=("window", "cycle"), default="window",
+                    help="window: the paper's 10-15 s fit (default); cycle: the settled orbit, 4 periods from 20 s plus a "
+                         "period term (docs/fit.md)")
+    ap.add_argument("--substeps", default="auto",
+                    help="CPG Heun steps per 10 ms output step: auto (the accurate default, docs/cpg.md) or an int (1: the paper's)")
     ap.add_argument("--straight-genome", default=None,
                     help="circular gait: result.json or genome JSON whose inhibition genes stay frozen (default: assets/genomes/straight.json)")
     ap.add_argument("--workers", type=positive_int, default=None)
@@ -96,9 +101,16 @@ def run_config(args: argparse.Namespace, settings):
     from optimizers.protocol import RunConfig
 
     window = paper.FIT_WINDOW if args.fit_window is None else tuple(args.fit_window)
+    substeps = getattr(args, "substeps", "auto")
+    if substeps != "auto":
+        try:
+            substeps = int(substeps)
+        except ValueError:
+            raise ValueError(f"--substeps must be 'auto' or an integer >= 1, got {substeps!r}") from None
     return RunConfig(gait=args.gait, reference=args.reference, period=args.period, seed=args.seed, plan=args.plan,
                      phase=args.phase, fitness=args.fitness, window=window, straight_genome=args.straight_genome,
-                     settings=settings, allow_out_of_range=args.allow_out_of_range)
+                     settings=settings, allow_out_of_range=args.allow_out_of_range,
+                     objective=getattr(args, "objective", "window"), substeps=substeps)
 
 
 def run_protocol_cli(cfg, args: argparse.Namespace, command: str,

@@ -1,0 +1,509 @@
+"""The trajectory fit, defined once: reference cycle, fit windows, phase search and the two objectives.
+
+Used by the environments (``fit_error`` of ``NaoCPG-v0``) and by every optimizer
+(``optimizers.fitness.CPGObjective``), so that one genome gets one error. docs/fit.md defines
+the objectives:
+
+- ``"window"`` (the paper's): the mean over joints of the relative error
+  ``||y - r|| / ||r||`` over :data:`nao_cpg_env.paper.FIT_WINDOW` (10-15 s of CPG time),
+  ``r`` the reference delayed by a time shift;
+- ``"cycle"`` (the limit cycle's): the same error over :data:`ORBIT_CYCLES` reference periods
+  from :data:`ORBIT_SETTLE` s on, plus the period term ``x / (1 + x)``,
+  ``x = 2 pi (PERIOD_HORIZON / P) |T / P - 1|`` (``T`` the CPG's period measured on its left hip
+  pitch, ``P`` the reference's; 1 where the hip pitch shows no rhythm).
+
+The reference (:class:`PeriodicReference`) is the mean of the recording's full cycles counted
+back from its end, evaluable at any time; shifts are searched on the CPG's time grid over one
+reference period.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from numba import njit
+from numpy.typing import ArrayLike, NDArray
+
+from nao_cpg_env import paper
+from nao_cpg_env.cpg import DEFAULT_DT
+from nao_cpg_env.joints import CPG_JOINTS
+from nao_cpg_env.metrics import relative_error
+
+#: The objectives a fit can use (docs/fit.md).
+OBJECTIVES: tuple[str, ...] = ("window", "cycle")
+#: CPG time (s) at which the orbit objective starts scoring: the start-up transient left out.
+ORBIT_SETTLE: float = 20.0
+#: Reference periods the orbit objective scores, one contiguous window (a one-cycle slip or a
+#: period error cannot be hidden inside it).
+ORBIT_CYCLES: int = 4
+#: Time (s) over which the period term counts the phase a period error accumulates: its ``x`` is
+#: the linearised error of a sinusoid delayed by ``PERIOD_HORIZON * |T/P - 1|``.
+PERIOD_HORIZON: float = 120.0
+#: The period term's limit (``x / (1 + x)`` saturates smoothly, so that a large period error
+#: still has a slope), also its value where the hip pitch shows no rhythm.
+PERIOD_TERM_CAP: float = 1.0
+#: Hip-pitch crossings use a hysteresis of this fraction of the reference hip pitch's half range;
+#: an output that does not swing through it has no rhythm (it decayed to a fixed point).
+RHYTHM_HYSTERESIS: float = 0.25
+#: An orbit counts as settled when its last scored cycle differs from the one before by at most
+#: this relative error (every scored joint).
+SETTLED_TOLERANCE: float = 0.02
+#: The joint whose crossings give the CPG's period (stage 1's, the rhythm of the whole network).
+RHYTHM_JOINT: str = "LHipPitch"
+
+#: Error given to genomes whose CPG diverged or produced non-finite outputs.
+DIVERGED_ERROR: float = np.inf
+
+
+# ---------------------------------------------------------------------------- reference
+def detect_period(time: ArrayLike, angles: ArrayLike, min_period: float = 0.5) -> float:
+    """Period of a multi-joint recording from the summed, mean-removed autocorrelation: the
+    earliest peak (after the autocorrelation first turns negative, and longer than
+    ``min_period`` s) within 10 % of the highest one, refined by a parabola. Recordings must
+    hold at least two periods."""
+    t = np.asarray(time, dtype=float)
+    y = np.asarray(angles, dtype=float)
+    if t.ndim != 1 or y.ndim != 2 or y.shape[0] != t.size or t.size < 8:
+        raise ValueError(f"need time (T,) and angles (T, joints) with T >= 8, got {t.shape} and {y.shape}")
+    dt = float(np.median(np.diff(t)))
+    grid = np.arange(t[0], t[-1], dt)
+    y = np.stack([np.interp(grid, t, col) for col in y.T], axis=1)
+    y = y - y.mean(axis=0)
+    n = grid.size
+    spec = np.fft.rfft(y, n=2 * n, axis=0)
+    ac = np.fft.irfft(np.abs(spec) ** 2, n=2 * n, axis=0)[:n].sum(axis=1)
+    ac = ac / np.maximum(n - np.arange(n), 1)  # unbiased
+    if not ac[0] > 0:
+        raise ValueError("recording is constant: no period to detect")
+    hi = n // 2
+    negative = np.flatnonzero(ac[:hi] < 0)
+    lo = max(int(np.ceil(min_period / dt)), int(negative[0]) if negative.size else hi)
+    peaks = [k for k in range(lo, hi - 1) if ac[k] >= ac[k - 1] and ac[k] > ac[k + 1]]
+    if not peaks:
+        raise ValueError(f"recording of {t[-1] - t[0]:.2f} s shows no period above {min_period} s (needs two cycles)")
+    top = max(ac[k] for k in peaks)
+    if top <= 0.1 * ac[0]:
+        raise ValueError("recording is not periodic: its autocorrelation has no clear peak")
+    k = next(k for k in peaks if ac[k] >= 0.9 * top)
+    return _refine_period(grid, y, k * dt, dt)
+
+
+def _refine_period(t: NDArray[np.float64], y: NDArray[np.float64], guess: float, dt: float) -> float:
+    """The period within one sample of ``guess`` that best matches the recording with itself
+    delayed by one period (sub-sample, by interpolation); a period error would otherwise grow
+    into a phase error wherever the folded cycle is extrapolated."""
+    from scipy.optimize import minimize_scalar
+
+    late = t >= t[0] + guess + dt
+
+    def mismatch(period: float) -> float:
+        delayed = np.stack([np.interp(t[late] - period, t, col) for col in y.T], axis=1)
+        return float(np.mean((y[late] - delayed) ** 2))
+
+    res = minimize_scalar(mismatch, bounds=(guess - dt, guess + dt), method="bounded", options={"xatol": 1e-7})
+    steps = res.x / dt
+    # a period within 1e-4 samples of a whole number of samples is that number (solver tolerance)
+    return float(round(steps) * dt) if abs(steps - round(steps)) < 1e-4 else float(res.x)
+
+
+@dataclass(frozen=True)
+class PeriodicReference:
+    """One mean cycle of a reference gait for the CPG joints, evaluable at any time."""
+
+    period: float
+    phase_time: NDArray[np.float64]  # (N,) times in [t_end - period, t_end)
+    cycle: NDArray[np.float64]  # (N, 8) angles, CPG_JOINTS order
+    joint_names: tuple[str, ...] = CPG_JOINTS
+    source: str = ""
+
+    @classmethod
+    def from_recording(cls, time: ArrayLike, angles: ArrayLike, joint_names, period: float | None = None,
+                       source: str = "") -> "PeriodicReference":
+        """Fold a recording ``(T,)``, ``(T, J)`` onto ``period`` (detected if None): the mean of its
+        full cycles counted back from its end (the first dropped as a transient when there are >= 3).
+        ``source`` names the recording in error messages."""
+        where = f"reference {source}: " if source else "reference "
+        t = np.asarray(time, dtype=float)
+        y = np.asarray(angles, dtype=float)
+        names = tuple(joint_names)
+        if t.ndim != 1 or t.size < 2 or np.any(np.diff(t) <= 0):
+            raise ValueError(f"{where}time must be a 1-D, strictly increasing array")
+        if y.shape != (t.size, len(names)):
+            raise ValueError(f"{where}angles have shape {y.shape}, expected ({t.size}, {len(names)}) for its {len(names)} joint names")
+        missing = [j for j in CPG_JOINTS if j not in names]
+        if missing:
+            raise ValueError(f"{where}lacks the CPG joint(s) {missing}; it has {list(names)}")
+        y = y[:, [names.index(j) for j in CPG_JOINTS]]
+        if not np.isfinite(y).all():
+            row = int(np.flatnonzero(~np.isfinite(y).all(axis=1))[0])
+            raise ValueError(f"{where}has a non-finite angle at row {row} (t = {t[row]:.3f} s)")
+        if period is None:
+            try:
+                period = detect_period(t, y)
+            except ValueError as exc:
+                raise ValueError(f"{where}has no detectable period ({exc}); give its period") from None
+        period = float(period)
+        n_cycles = int(np.floor((t[-1] - t[0]) / period + 1e-9))
+        if not np.isfinite(period) or period <= 0 or n_cycles < 1:
+            raise ValueError(f"{where}of {t[-1] - t[0]:.3f} s does not hold one full period of {period} s")
+        dt = float(np.median(np.diff(t)))
+        n = max(int(round(period / dt)), 8)
+        start = t[-1] - period
+        phase_time = start + np.arange(n) * (period / n)
+        use = n_cycles - 1 if n_cycles >= 3 else n_cycles
+        total = np.zeros((n, y.shape[1]))
+        for c in range(use):  # a running sum: memory of one cycle, whatever the recording's length
+            total += np.stack([np.interp(phase_time - c * period, t, col) for col in y.T], axis=1)
+        return cls(period, phase_time, total / use, source=source)
+
+    def at(self, times: ArrayLike) -> NDArray[np.float64]:
+        """Angles ``(T, 8)`` at ``times`` (periodic extension of the mean cycle)."""
+        t = np.asarray(times, dtype=float)
+        phase = np.mod(t - self.phase_time[0], self.period)
+        grid = np.append(self.phase_time - self.phase_time[0], self.period)
+        cyc = np.vstack([self.cycle, self.cycle[:1]])
+        return np.stack([np.interp(phase, grid, cyc[:, j]) for j in range(cyc.shape[1])], axis=1)
+
+
+def load_periodic_reference(reference: str, period: float | None = None, require_periodic: bool = False, *,
+                            allow_out_of_range: bool = False) -> PeriodicReference:
+    """A reference through :func:`nao_cpg_env.reference.load_reference` (a shipped gait name or
+    a CSV such as a NAO log; its plausibility checks apply), folded onto ``period``: given, else
+    the shipped gait's own (its parameter file), else detected from the recording
+    (:func:`detect_period`, checked against the plausible range too; a recording whose period
+    cannot be detected is a ``ValueError`` naming it). ``require_periodic`` (the cycle
+    objective) also checks that the recording repeats at that period (:func:`check_periodic`)."""
+    from pathlib import Path
+
+    from nao_cpg_env.paper import GAITS
+    from nao_cpg_env.reference import check_period, load_reference
+
+    text = str(reference)
+    shipped = text.split("_")[0] in GAITS and "/" not in text and not text.endswith(".csv") \
+        and not Path(text).exists()
+    ref = load_reference(reference, period=period, allow_out_of_range=allow_out_of_range)
+    if period is None and not shipped:
+        names = list(ref.joint_names)
+        cols = [names.index(j) for j in CPG_JOINTS]
+        try:
+            period = detect_period(ref.time, ref.angles[:, cols])
+        except ValueError as exc:
+            raise ValueError(f"reference {text}: no period could be detected ({exc}); give it with --period") from None
+        period = check_period(period, f"{text} (detected)")
+    elif period is None:
+        period = ref.period
+    if require_periodic:
+        names = list(ref.joint_names)
+        check_periodic(ref.time, ref.angles[:, [names.index(j) for j in CPG_JOINTS if j in names]], float(period), text)
+    return PeriodicReference.from_recording(ref.time, ref.angles, ref.joint_names, period, source=text)
+
+
+def check_periodic(time: ArrayLike, angles: ArrayLike, period: float, source: str, tolerance: float = 0.5) -> None:
+    """``ValueError`` naming ``source`` unless the recording repeats at ``period``: its second half
+    against itself one period earlier must have a relative error of at most ``tolerance``
+    (over all joints together). The orbit objective needs a rhythm to compare with."""
+    t = np.asarray(time, dtype=float)
+    y = np.asarray(angles, dtype=float)
+    late = t >= t[0] + max(period, 0.5 * (t[-1] - t[0]))
+    if late.sum() < 8:
+        raise ValueError(f"reference {source}: too short ({t[-1] - t[0]:.2f} s) to show a period of {period} s twice")
+    delayed = np.stack([np.interp(t[late] - period, t, col) for col in y.T], axis=1)
+    dev = y[late] - y[late].mean(axis=0)
+    err = float(np.linalg.norm(y[late] - delayed) / max(np.linalg.norm(dev), 1e-12))
+    if not err <= tolerance:
+        raise ValueError(f"reference {source} is not periodic at {period:g} s (it differs from itself one period "
+                         f"later by {100 * err:.0f} %): the cycle objective needs a periodic reference")
+
+
+# ---------------------------------------------------------------------------- windows
+@dataclass(frozen=True)
+class FitWindow:
+    """The samples of the CPG time grid inside a fit window, and the reference there."""
+
+    dt: float
+    duration: float
+    mask: NDArray[np.bool_]  # over the simulated time grid
+    times: NDArray[np.float64]
+    reference: PeriodicReference
+
+    @cached_property
+    def rows(self) -> slice:
+        """The window's samples as a slice of the time grid (the mask is one contiguous run)."""
+        idx = np.flatnonzero(self.mask)
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+
+    @classmethod
+    def build(cls, net, reference: PeriodicReference, window: tuple[float, float] = paper.FIT_WINDOW,
+              dt: float = DEFAULT_DT) -> "FitWindow":
+        t0, t1 = map(float, window)
+        if not 0.0 <= t0 < t1:
+            raise ValueError(f"fit window must satisfy 0 <= start < end, got {window}")
+        grid = np.asarray(net.times(t1, dt), dtype=float)
+        mask = (grid >= t0 - 1e-9) & (grid <= t1 + 1e-9)
+        if mask.sum() < 2:
+            raise ValueError(f"fit window {window} holds fewer than 2 samples at dt = {dt}")
+        return cls(float(dt), t1, mask, grid[mask], reference)
+
+    def target(self, shift: float = 0.0, joints: ArrayLike | None = None) -> NDArray[np.float64]:
+        """Reference ``(T, J)`` delayed by ``shift`` seconds, columns ``joints`` (indices into CPG_JOINTS)."""
+        ref = self.reference.at(self.times - shift)
+        return ref if joints is None else ref[:, np.asarray(joints)]
+
+    def shift_candidates(self) -> NDArray[np.float64]:
+        """Candidate delays for the phase-invariant fit: one per time step over one period."""
+        n = max(int(round(self.reference.period / self.dt)), 1)
+        return np.arange(n) * (self.reference.period / n)
+
+
+def orbit_window_span(reference: PeriodicReference, dt: float, settle: float = ORBIT_SETTLE,
+                      cycles: int = ORBIT_CYCLES) -> tuple[float, float]:
+    """``(start, end)`` of the orbit objective's window: ``cycles`` reference periods from ``settle``
+    (rounded to the ``dt`` grid)."""
+    if not (np.isfinite(settle) and settle >= 0) or int(cycles) != cycles or cycles < 2:
+        raise ValueError(f"orbit window needs settle >= 0 s and cycles >= 2, got {settle!r}, {cycles!r}")
+    start = round(settle / dt) * dt
+    return float(start), float(start + round(cycles * reference.period / dt) * dt)
+
+
+def window_for(objective: str, net, reference: PeriodicReference, dt: float,
+               window: tuple[float, float] = paper.FIT_WINDOW) -> FitWindow:
+    """The :class:`FitWindow` an objective scores: ``window`` for ``"window"``, the orbit window for ``"cycle"``."""
+    check_objective(objective)
+    span = tuple(window) if objective == "window" else orbit_window_span(reference, dt)
+    return FitWindow.build(net, reference, span, dt)
+
+
+def check_objective(objective: str) -> str:
+    if objective not in OBJECTIVES:
+        raise ValueError(f"fit objective must be one of {OBJECTIVES}, got {objective!r}")
+    return objective
+
+
+# ---------------------------------------------------------------------------- errors
+def window_errors(y: NDArray[np.float64], target: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Per-joint relative error ``(P, J)`` of outputs ``(P, T, J)`` against one target ``(T, J)``;
+    ``DIVERGED_ERROR`` for rows that are not finite."""
+    err = relative_error(y, target)
+    return np.where(np.isfinite(err), err, DIVERGED_ERROR)
+
+
+class ShiftSearch:
+    """The best reference delay of each genome over a window: the mean over ``joints`` of the
+    relative error at each candidate shift (:meth:`FitWindow.shift_candidates`), computed as a
+    circular correlation where the period is a whole number of steps (the usual case)."""
+
+    def __init__(self, window: FitWindow, joints: ArrayLike):
+        self.window = window
+        self.joints = np.asarray(joints, dtype=np.intp)
+        self.shifts = window.shift_candidates()
+        steps = self.shifts[1] / window.dt if self.shifts.size > 1 else 1.0
+        self.periodic = abs(steps - 1.0) < 1e-9
+        if self.periodic:
+            n = self.shifts.size
+            cycle = window.reference.at(window.times[0] + window.dt * np.arange(n))[:, self.joints]
+            self._cycle = cycle  # (n, J): target at shift m is cycle[(k - m) mod n] at window sample k
+            self._cycle_fft = np.conj(np.fft.rfft(cycle.T, axis=-1))  # (J, n//2+1)
+            counts = np.bincount(np.arange(window.times.size) % n, minlength=n).astype(float)
+            ref_sq = np.fft.irfft(np.fft.rfft(counts)[None, :] * np.conj(np.fft.rfft(cycle.T**2, axis=-1)), n=n, axis=-1)
+            self._ref_sq = ref_sq  # (J, n): ||reference delayed by m dt||^2 over the window
+            self._inv_ref_norm = 1.0 / np.sqrt(np.maximum(ref_sq, 1e-24))
+        else:
+            self._targets = np.stack([window.target(s, self.joints) for s in self.shifts])
+
+    def target(self, index: int) -> NDArray[np.float64]:
+        """The reference ``(T, J)`` at candidate shift ``index``."""
+        if self.periodic:
+            k = np.arange(self.window.times.size)
+            return self._cycle[(k - int(index)) % self.shifts.size]
+        return self._targets[int(index)]
+
+    def mean_errors(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Mean relative error over joints at every shift, ``(P, S)`` (inf for non-finite rows)."""
+        from nao_cpg_env.metrics import overall, relative_error_shifted
+
+        if not self.periodic:
+            err = overall(relative_error_shifted(y, self._targets))
+            return np.where(np.isfinite(err), err, DIVERGED_ERROR)
+        n = self.shifts.size
+        p, t, j = y.shape
+        out = np.full((p, n), DIVERGED_ERROR)
+        ok = np.isfinite(y).all(axis=(1, 2))
+        yt = np.ascontiguousarray(y[ok].transpose(0, 2, 1))  # (P, J, T)
+        folded = np.zeros(yt.shape[:2] + (n,))
+        for start in range(0, t, n):
+            chunk = yt[:, :, start : start + n]
+            folded[:, :, : chunk.shape[2]] += chunk
+        cross = np.fft.irfft(np.fft.rfft(folded, axis=-1) * self._cycle_fft, n=n, axis=-1)  # (P, J, n)
+        y2 = np.einsum("pjt,pjt->pj", yt, yt)[:, :, None]
+        sq = np.maximum(y2 - 2.0 * cross + self._ref_sq, 0.0)
+        out[ok] = np.mean(np.sqrt(sq) * self._inv_ref_norm, axis=1)
+        return out
+
+    def best(self, y: NDArray[np.float64]) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+        """``(best shift index (P,), per-joint error there (P, J))``; the error is recomputed directly
+        at the chosen shift, so it is the same function of one genome as :func:`window_errors`."""
+        best = np.argmin(self.mean_errors(y), axis=1)
+        per_joint = np.full((y.shape[0], self.joints.size), DIVERGED_ERROR)
+        for s in np.unique(best):
+            rows = np.flatnonzero(best == s)
+            per_joint[rows] = window_errors(y[rows], self.target(int(s)))
+        return best, per_joint
+
+
+# ---------------------------------------------------------------------------- the rhythm
+@njit(cache=True)
+def _rhythm_rows(y, dt, t0, level, out_period, out_cycles):
+    """Per row: mean interval between upward crossings of ``mean + level`` after being below
+    ``mean - level`` (hysteresis), linearly interpolated; NaN with fewer than two crossings."""
+    for p in range(y.shape[0]):
+        m = 0.0
+        for k in range(y.shape[1]):
+            m += y[p, k]
+        m /= y.shape[1]
+        hi = m + level
+        lo = m - level
+        armed = False
+        first = np.nan
+        last = np.nan
+        count = 0
+        for k in range(1, y.shape[1]):
+            if y[p, k] < lo:
+                armed = True
+            elif armed and y[p, k - 1] < hi <= y[p, k]:
+                frac = (hi - y[p, k - 1]) / (y[p, k] - y[p, k - 1])
+                tc = t0 + (k - 1 + frac) * dt
+                if count == 0:
+                    first = tc
+                last = tc
+                count += 1
+                armed = False
+        out_cycles[p] = max(count - 1, 0)
+        out_period[p] = (last - first) / (count - 1) if count >= 2 else np.nan
+
+
+def measure_period(y: NDArray[np.float64], dt: float, level: float, t0: float = 0.0) -> tuple[NDArray, NDArray]:
+    """``(period (P,), whole cycles seen (P,))`` of signals ``(P, T)`` sampled every ``dt`` from hysteresis
+    crossings of ``mean +- level``; period NaN where fewer than two crossings (no rhythm)."""
+    y = np.ascontiguousarray(np.atleast_2d(y), dtype=float)
+    period = np.full(y.shape[0], np.nan)
+    cycles = np.zeros(y.shape[0], dtype=np.intp)
+    finite = np.isfinite(y).all(axis=1)
+    if finite.any():
+        sub_p, sub_c = np.empty(int(finite.sum())), np.zeros(int(finite.sum()), dtype=np.intp)
+        _rhythm_rows(y[finite], float(dt), float(t0), float(level), sub_p, sub_c)
+        period[finite], cycles[finite] = sub_p, sub_c
+    return period, cycles
+
+
+def period_term(period: NDArray[np.float64], reference_period: float) -> NDArray[np.float64]:
+    """``PERIOD_TERM_CAP * x / (1 + x)`` with ``x = 2 pi (PERIOD_HORIZON / P) |T / P - 1|``; the cap where ``T`` is NaN."""
+    p = float(reference_period)
+    x = 2.0 * np.pi * (PERIOD_HORIZON / p) * np.abs(np.asarray(period, dtype=float) / p - 1.0)
+    return np.where(np.isfinite(x), PERIOD_TERM_CAP * x / (1.0 + x), PERIOD_TERM_CAP)
+
+
+def rhythm_level(reference: PeriodicReference) -> float:
+    """The hysteresis of the period measurement: :data:`RHYTHM_HYSTERESIS` of the reference hip pitch's half range."""
+    col = reference.cycle[:, CPG_JOINTS.index(RHYTHM_JOINT)]
+    return RHYTHM_HYSTERESIS * 0.5 * float(np.ptp(col))
+
+
+def settled_change(y: NDArray[np.float64], dt: float, period: ArrayLike) -> NDArray[np.float64]:
+    """Largest per-joint relative change ``(P,)`` between the last ``period`` (per row, s) of
+    ``y (P, T, J)`` and the one before; inf where the period is unknown or too long for ``y``."""
+    steps = np.round(np.broadcast_to(np.asarray(period, dtype=float), (y.shape[0],)) / dt)
+    out = np.full(y.shape[0], np.inf)
+    for n in np.unique(steps[np.isfinite(steps)]):
+        n = int(n)
+        rows = np.flatnonzero(steps == n)
+        if n < 1 or 2 * n > y.shape[1]:
+            continue
+        last, before = y[rows, -n:], y[rows, -2 * n : -n]
+        num = np.sqrt(np.sum((last - before) ** 2, axis=1))
+        den = np.maximum(np.sqrt(np.sum(last**2, axis=1)), 1e-12)
+        err = np.max(num / den, axis=1)
+        out[rows] = np.where(np.isfinite(err), err, np.inf)
+    return out
+
+
+# ---------------------------------------------------------------------------- both objectives
+@dataclass(frozen=True)
+class FitScores:
+    """Both objectives of a population of whole-network outputs, phase-invariant (each genome at
+    its own best shift over each window). Arrays are ``(P,)`` or ``(P, 8)``."""
+
+    window_error: NDArray[np.float64]
+    window_per_joint: NDArray[np.float64]
+    window_shift: NDArray[np.float64]
+    orbit_error: NDArray[np.float64]
+    orbit_shape_error: NDArray[np.float64]
+    orbit_per_joint: NDArray[np.float64]
+    orbit_shift: NDArray[np.float64]
+    period: NDArray[np.float64]
+    period_term: NDArray[np.float64]
+    settled: NDArray[np.bool_]
+
+    def error(self, objective: str) -> NDArray[np.float64]:
+        return self.window_error if check_objective(objective) == "window" else self.orbit_error
+
+    def record(self, p: int = 0) -> dict:
+        """Row ``p`` as JSON-ready figures (what result.json, genome files and the env's info carry)."""
+        def num(v):
+            v = float(v)
+            return v if np.isfinite(v) else None
+
+        return {"window_error": num(self.window_error[p]), "orbit_error": num(self.orbit_error[p]),
+                "orbit_shape_error": num(self.orbit_shape_error[p]), "period": num(self.period[p]),
+                "period_term": num(self.period_term[p]), "settled": bool(self.settled[p]),
+                "window_per_joint": dict(zip(CPG_JOINTS, map(num, self.window_per_joint[p]))),
+                "orbit_per_joint": dict(zip(CPG_JOINTS, map(num, self.orbit_per_joint[p]))),
+                "window_shift": num(self.window_shift[p]), "orbit_shift": num(self.orbit_shift[p])}
+
+
+class FitScorer:
+    """Scores whole-network outputs ``(P, T, 8)`` on the grid ``net.times(duration, dt)`` by both
+    objectives (``duration`` covers both windows). One instance per reference and ``dt``."""
+
+    def __init__(self, net, reference: PeriodicReference, dt: float, window: tuple[float, float] = paper.FIT_WINDOW):
+        self.reference, self.dt = reference, float(dt)
+        self.window = window_for("window", net, reference, dt, window)
+        self.orbit = window_for("cycle", net, reference, dt)
+        self.duration = max(self.window.duration, self.orbit.duration)
+        joints = np.arange(len(CPG_JOINTS))
+        self._window_search = ShiftSearch(self.window, joints)
+        self._orbit_search = ShiftSearch(self.orbit, joints)
+        self._level = rhythm_level(reference)
+        self._rhythm = CPG_JOINTS.index(RHYTHM_JOINT)
+
+    def scores(self, outputs: NDArray[np.float64]) -> FitScores:
+        y = np.asarray(outputs, dtype=float)
+        yw = y[:, self.window.rows]
+        yo = y[:, self.orbit.rows]
+        wb, wj = self._window_search.best(yw)
+        ob, oj = self._orbit_search.best(yo)
+        period, _ = measure_period(yo[:, :, self._rhythm], self.dt, self._level, float(self.orbit.times[0]))
+        pterm = period_term(period, self.reference.period)
+        shape = np.mean(oj, axis=1)
+        change = settled_change(yo, self.dt, period)
+        return FitScores(
+            window_error=np.mean(wj, axis=1), window_per_joint=wj, window_shift=self._window_search.shifts[wb],
+            orbit_error=shape + pterm, orbit_shape_error=shape, orbit_per_joint=oj,
+            orbit_shift=self._orbit_search.shifts[ob], period=period, period_term=pterm,
+            settled=(change <= SETTLED_TOLERANCE) & np.isfinite(period),
+        )
+
+
+def fit_record(net, genome: ArrayLike, reference: PeriodicReference, dt: float = DEFAULT_DT, substeps="auto",
+               window: tuple[float, float] = paper.FIT_WINDOW) -> dict:
+    """Both objectives of one genome (:class:`FitScorer`, each at its own best shift) as JSON-ready
+    figures: window error, orbit error, period, settled, ...; None figures where the CPG diverged."""
+    scorer = FitScorer(net, reference, dt, tuple(window))
+    y, _ = net.simulate(np.asarray(genome, dtype=float)[None, :], scorer.duration, dt=dt, return_status=True,
+                        check_bounds=False, substeps=substeps)
+    record = scorer.scores(y).record(0)
+    record["orbit_window"] = [float(scorer.orbit.times[0]), float(scorer.orbit.times[-1])]
+    record["reference_period"] = float(reference.period)
+    return record
+

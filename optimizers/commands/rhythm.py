@@ -1,0 +1,57 @@
+"""Fit the rhythm: staged runs by objective (default the cycle objective), and whether their fit holds.
+
+    nao-cpg rhythm --out runs/rhythm                                   # paper budget, GA + CMA-ES, seeds 0-4
+    nao-cpg rhythm --out runs/rhythm --seeds 0 --gaits straight --generations 60
+    nao-cpg rhythm --out runs/rhythm --speed 20                        # window vs cycle protocol time
+
+Writes OUT/rhythm_<objective>.json (per run: stage errors, both objectives, the integration, the
+CPG left running to 120 s: period, error over 100-120 s at the kept phase against the run's fit
+error, the integration error) after every run; interrupted runs resume from their checkpoints.
+``--speed N`` times the staged GA protocol at N generations per stage: window at one substep,
+window and cycle at the default integration, each with its CPG kernel time
+(OUT/protocol_speed.json). See docs/fit.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+NAME = "rhythm"
+ORDER = 85
+HELP = "staged runs with the cycle objective and whether their fit holds when left running (docs/fit.md)"
+
+
+def configure(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--objective", choices=("window", "cycle"), default="cycle")
+    ap.add_argument("--gaits", nargs="+", default=["straight", "circular"], choices=("straight", "circular"))
+    ap.add_argument("--optimizers", nargs="+", default=["ga", "cmaes"])
+    ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
+    ap.add_argument("--generations", type=int, default=None,
+                    help="GA generations per stage (default: the paper's 500); every optimizer gets the same evaluations")
+    ap.add_argument("--speed", type=int, default=None, metavar="GENERATIONS", help="time the protocols instead")
+
+
+def run(args: argparse.Namespace) -> int:
+    from optimizers import registry, rhythm
+
+    if args.speed is not None:
+        print(json.dumps(rhythm.protocol_speed(args.out, args.speed), indent=1))
+        return 0
+    unknown = [o for o in args.optimizers if o not in registry.names()]
+    if unknown:
+        raise ValueError(f"unknown optimizer(s) {unknown}; choose from {list(registry.names())}")
+    summary = rhythm.rhythm_experiment(args.out, args.gaits, args.optimizers, args.seeds, args.objective,
+                                       args.generations)
+    for row in summary["runs"]:
+        lr = row["left_running"]
+        stages = " ".join(f"{100 * s['error']:.1f}" for s in row["stages"])
+        period = "-" if lr.get("period") is None else f"{lr['period']:.4f}"
+        hold = "-" if lr.get("hold_ratio") is None else f"{lr['hold_ratio']:.2f}"
+        print(f"{row['gait']:>8} {row['optimizer']:>5} s{row['seed']}: stages {stages} %  period {period} s  "
+              f"late/fit {hold}  orbit {100 * (row['fit']['orbit_error'] or float('nan')):.1f} %  "
+              f"window {100 * (row['fit']['window_error'] or float('nan')):.1f} %")
+    print(json.dumps(summary["targets"], indent=1))
+    return 0

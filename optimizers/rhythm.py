@@ -1,0 +1,165 @@
+"""Does the fit hold? Runs of the staged protocol by objective, and what their CPGs do when left running.
+
+:func:`rhythm_experiment` runs each (gait, optimizer, seed) with the chosen objective
+(``RunConfig.objective``), then measures the fitted CPG from t = 0 to :data:`LATE_WINDOW`'s end:
+its period (left hip pitch, :func:`nao_cpg_env.fit.measure_period`) against the reference's, and
+the error over the late window at the run's kept phase against the run's own fit error (the
+"fit holds" ratio). :func:`protocol_speed` times the window and the cycle protocol in one process,
+with the time spent inside the CPG kernel. docs/fit.md quotes both.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nao_cpg_env import fit
+from nao_cpg_env.metrics import relative_error
+
+from nao_cpg_env.jsonio import write_json
+from .checkpoint import CHECKPOINT_NAME
+from .protocol import RunConfig, network_for, run_protocol
+
+#: The late window the issue's "fit holds" target reads, seconds of CPG time.
+LATE_WINDOW: tuple[float, float] = (100.0, 120.0)
+#: Targets: period within this fraction of the reference's; late error within this factor of the fit error.
+PERIOD_TOLERANCE: float = 0.005
+HOLD_FACTOR: float = 1.2
+OPTIMIZERS: tuple[str, ...] = ("ga", "cmaes")
+
+
+def settings_for(optimizer: str, generations: int | None = None):
+    """The registered optimizer's settings at the paper's budget (its defaults), or at the evaluations
+    per stage of a paper GA with ``generations`` generations."""
+    from . import registry
+    from .ga import GASettings
+
+    per_stage = None if generations is None else GASettings(generations=int(generations)).evaluations
+    return registry.settings_from(optimizer, per_stage)
+
+
+def left_running(result: dict[str, Any], late: tuple[float, float] = LATE_WINDOW) -> dict[str, Any]:
+    """The run's genome from t = 0 to ``late[1]``: period over ``late`` and the late error at the kept phase."""
+    net = network_for(result["gait"])
+    ref = fit.load_periodic_reference(result["reference"]["source"], period=result["settings"]["period"])
+    dt = float(result["settings"]["dt"])
+    genome = np.asarray(result["genome"], dtype=float)
+    window = fit.FitWindow.build(net, ref, late, dt)
+    y, diverged = net.simulate(genome[None], late[1], dt=dt, return_status=True, check_bounds=False,
+                               substeps=result["settings"].get("substeps", "auto"))
+    if diverged[0]:
+        return {"late_window": list(late), "diverged": True}
+    yl = y[0][window.rows]
+    shift = float(result["reference"]["shift"])
+    per_joint = relative_error(yl, window.target(shift))
+    rhythm = fit.CPG_JOINTS.index(fit.RHYTHM_JOINT)
+    period, _ = fit.measure_period(yl[None, :, rhythm], dt, fit.rhythm_level(ref), float(window.times[0]))
+    fit_error = float(result["relative_error_mean"])
+    late_error = float(np.mean(per_joint))
+    from nao_cpg_env.cpg import accuracy
+
+    check = accuracy.integration_errors(net, genome[None], substeps=(result["settings"].get("substeps", "auto"),))
+    p = float(period[0])
+    return {
+        "late_window": list(late), "diverged": False, "period": p if np.isfinite(p) else None,
+        "period_error": (p / ref.period - 1.0) if np.isfinite(p) else None,
+        "period_within_tolerance": bool(np.isfinite(p) and abs(p / ref.period - 1.0) <= PERIOD_TOLERANCE),
+        "late_error_kept_phase": late_error, "late_error_per_joint": dict(zip(fit.CPG_JOINTS, map(float, per_joint))),
+        "fit_error": fit_error, "hold_ratio": late_error / fit_error if fit_error > 0 else None,
+        "fit_holds": bool(late_error <= HOLD_FACTOR * fit_error),
+        # the run's integration against the converged one (nao_cpg_env.cpg.accuracy, 10-60 s)
+        "integration_error": float(next(iter(check["errors"].values()))[0]),
+    }
+
+
+def rhythm_experiment(out_dir: str | Path, gaits=("straight", "circular"), optimizers=OPTIMIZERS, seeds=range(5),
+                      objective: str = "cycle", generations: int | None = None, progress: bool = False) -> dict[str, Any]:
+    """Run every (gait, optimizer, seed) into ``out_dir/<objective>/<gait>_<optimizer>_s<seed>`` (resuming a
+    run whose checkpoint is there), then :func:`left_running`; writes ``out_dir/rhythm_<objective>.json``
+    after every run and returns it."""
+    out_dir = Path(out_dir)
+    summary: dict[str, Any] = {"objective": objective, "generations": generations,
+                               "late_window": list(LATE_WINDOW), "period_tolerance": PERIOD_TOLERANCE,
+                               "hold_factor": HOLD_FACTOR, "runs": []}
+    path = out_dir / f"rhythm_{objective}.json"
+    for gait in gaits:
+        for optimizer in optimizers:
+            for seed in seeds:
+                settings = settings_for(optimizer, generations)
+                cfg = RunConfig(gait=gait, seed=int(seed), objective=objective, settings=settings)
+                run_dir = out_dir / objective / f"{gait}_{optimizer}_s{seed}"
+                resume = (run_dir / CHECKPOINT_NAME).is_file()
+                t0 = time.perf_counter()
+                result = run_protocol(cfg, run_dir, resume=resume, progress=progress, figures=False,
+                                      command=f"nao-cpg rhythm --gaits {gait} --optimizers {optimizer} --seeds {seed} "
+                                              f"--objective {objective}")
+                row = {"gait": gait, "optimizer": optimizer, "seed": int(seed), "seconds": time.perf_counter() - t0,
+                       "stages": [{"stage": s["stage"], "error": s["relative_error"],
+                                   "period_term": s.get("period_term", 0.0), "period": s.get("period")}
+                                  for s in result["stages"]],
+                       "fit": result["fit"], "integration": result["integration"],
+                       "left_running": left_running(result)}
+                summary["runs"].append(row)
+                write_json(path, summary)
+    summary["targets"] = targets(summary["runs"])
+    write_json(path, summary)
+    return summary
+
+
+def targets(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """Per (gait, optimizer): seeds whose period is within tolerance and whose fit holds, and the mean per-stage errors."""
+    table: dict[str, Any] = {}
+    for row in runs:
+        key = f"{row['gait']}/{row['optimizer']}"
+        t = table.setdefault(key, {"seeds": 0, "period_ok": 0, "fit_holds": 0, "stage_errors": []})
+        t["seeds"] += 1
+        lr = row["left_running"]
+        t["period_ok"] += int(bool(lr.get("period_within_tolerance")))
+        t["fit_holds"] += int(bool(lr.get("fit_holds")))
+        t["stage_errors"].append([s["error"] for s in row["stages"]])
+    for t in table.values():
+        t["stage_error_mean"] = np.mean(t.pop("stage_errors"), axis=0).tolist()
+    return table
+
+
+def protocol_speed(out_dir: str | Path, generations: int, gait: str = "straight", seed: int = 0) -> dict[str, Any]:
+    """Wall time of the staged GA protocol with the window and with the cycle objective (default
+    integration), and of the window protocol at one substep (the former integration), in one
+    process, each with the seconds its CPG kernel calls took."""
+    from nao_cpg_env.cpg import kernel
+
+    from .ga import GASettings
+
+    real = kernel.integrate
+    spent = [0.0]
+
+    def timed(*args, **kwargs):
+        t = time.perf_counter()
+        try:
+            return real(*args, **kwargs)
+        finally:
+            spent[0] += time.perf_counter() - t
+
+    rows = {}
+    kernel.integrate = timed
+    try:
+        for label, objective, substeps in (("window_1_substep", "window", 1), ("window", "window", "auto"),
+                                           ("cycle", "cycle", "auto")):
+            cfg = RunConfig(gait=gait, seed=seed, objective=objective, substeps=substeps,
+                            settings=GASettings(generations=int(generations)))
+            spent[0] = 0.0
+            t0 = time.perf_counter()
+            result = run_protocol(cfg, Path(out_dir) / f"speed_{label}", progress=False, figures=False)
+            wall = time.perf_counter() - t0
+            rows[label] = {"wall_s": wall, "kernel_s": spent[0], "wall_over_kernel": wall / max(spent[0], 1e-9),
+                           "protocol_s": result["seconds"], "relative_error_mean": result["relative_error_mean"]}
+    finally:
+        kernel.integrate = real
+    rows["cycle_over_window"] = rows["cycle"]["wall_s"] / rows["window"]["wall_s"]
+    rows["cycle_over_window_1_substep"] = rows["cycle"]["wall_s"] / rows["window_1_substep"]["wall_s"]
+    rows["generations"] = int(generations)
+    write_json(Path(out_dir) / "protocol_speed.json", rows)
+    return rows

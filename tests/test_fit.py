@@ -1,0 +1,131 @@
+"""The one fit pipeline (nao_cpg_env.fit): env and optimizers agree; the cycle objective's definition."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nao_cpg_env import fit
+from nao_cpg_env.networks import paper_network
+from nao_cpg_env.joints import CPG_JOINTS
+from optimizers.fitness import CPGObjective
+from nao_cpg_env.genomes import read_genome
+from nao_cpg_env.paths import asset_path
+
+
+@pytest.fixture(scope="module")
+def straight():
+    net = paper_network("straight")
+    genome = read_genome(asset_path("genomes", "straight.json"), net)
+    return net, genome, fit.load_periodic_reference("straight")
+
+
+def _scorer_outputs(ref, scorer, signal):
+    """Outputs on the scorer's grid from a function of time -> (T, 8)."""
+    t = np.arange(1, int(round(scorer.duration / scorer.dt)) + 1) * scorer.dt
+    return signal(t)[None]
+
+
+def test_env_fit_error_equals_the_optimizers_error_for_both_objectives(straight):
+    from nao_cpg_env.population import evaluator_for
+
+    net, genome, ref = straight
+    genomes = np.stack([genome, np.clip(genome * 1.03, net.lower, net.upper)])
+    for objective in fit.OBJECTIVES:
+        ev = evaluator_for("straight", n_cycles=1, fit_objective=objective)
+        infos = ev.evaluate(genomes)
+        window = fit.window_for(objective, net, ref, 0.01)
+        obj = CPGObjective(net, window, np.arange(net.n_genes), genome, search_shift=True, objective=objective)
+        values = np.concatenate([obj(g[None]) for g in genomes])  # one at a time: no population effects
+        for info, value in zip(infos, values):
+            assert info["fit_error"] == value  # bit for bit: one pipeline
+            assert info["fit_objective"] == objective
+        assert infos[0]["fit_error_window" if objective == "window" else "fit_error_orbit"] == values[0]
+
+
+def test_the_reference_itself_scores_zero_and_its_period(straight):
+    net, _, ref = straight
+    scorer = fit.FitScorer(net, ref, 0.01)
+    y = _scorer_outputs(ref, scorer, lambda t: ref.at(t - 0.4))
+    s = scorer.scores(y)
+    assert s.window_error[0] < 1e-12 and s.orbit_shape_error[0] < 1e-12
+    assert s.period[0] == pytest.approx(ref.period, rel=1e-4)
+    assert s.period_term[0] < 0.02 and bool(s.settled[0])
+
+
+def test_orbit_objective_is_not_fooled_by_a_slip_a_fixed_point_or_a_multiple_period(straight):
+    net, _, ref = straight
+    scorer = fit.FitScorer(net, ref, 0.01)
+    start, end = scorer.orbit.times[0], scorer.orbit.times[-1]
+    # gains one whole cycle over the orbit window (matches at its start and at its end)
+    slip = 1.0 + ref.period / (end - start)
+    y_slip = _scorer_outputs(ref, scorer, lambda t: ref.at(start + (t - start) * slip))
+    # decays to a fixed point (the reference's mean posture)
+    y_fixed = _scorer_outputs(ref, scorer, lambda t: np.tile(ref.cycle.mean(axis=0), (t.size, 1)))
+    # repeats only every two reference periods: odd cycles at half amplitude about the mean
+    def doubled(t):
+        y = ref.at(t)
+        odd = (np.floor(t / ref.period) % 2 == 1)[:, None]
+        mean = ref.cycle.mean(axis=0)
+        return np.where(odd, mean + 0.5 * (y - mean), y)
+    y_double = _scorer_outputs(ref, scorer, doubled)
+    # twice the reference period (half the frequency)
+    y_slow = _scorer_outputs(ref, scorer, lambda t: ref.at(t / 2))
+    for name, y in [("slip", y_slip), ("fixed", y_fixed), ("slow", y_slow)]:
+        assert scorer.scores(y).orbit_error[0] > 0.25, name
+    s = scorer.scores(y_fixed)
+    assert np.isnan(s.period[0]) and s.period_term[0] == fit.PERIOD_TERM_CAP and not s.settled[0]
+    assert scorer.scores(y_slow).period_term[0] > 0.95 * fit.PERIOD_TERM_CAP
+    # the period-2 orbit is scored on all its cycles, the weak ones included, and is not "settled"
+    from nao_cpg_env.metrics import relative_error
+
+    s = scorer.scores(y_double)
+    direct = relative_error(y_double[0, scorer.orbit.rows], scorer.orbit.target(0.0)).mean()
+    assert s.orbit_shape_error[0] == pytest.approx(direct, rel=1e-9) and direct > 0.1
+    assert not s.settled[0]
+
+
+def test_period_term_is_the_phase_error_a_period_error_accumulates():
+    # 0.1 % off at P = 3 s: x = 2 pi * (120 / 3) * 0.001, the term x / (1 + x)
+    x = 2 * np.pi * 40 * 0.001
+    assert fit.period_term(np.array([3.003, 2.997]), 3.0) == pytest.approx([x / (1 + x)] * 2)
+    assert fit.period_term(np.array([3.0]), 3.0)[0] == 0.0
+    terms = fit.period_term(np.array([3.01, 3.1, 6.0, np.nan]), 3.0)
+    assert np.all(np.diff(terms) > 0) and terms[-1] == fit.PERIOD_TERM_CAP  # a slope everywhere, 1 for no rhythm
+
+
+def test_measure_period_of_a_sine_with_harmonics():
+    dt = 0.01
+    t = np.arange(1, 1201) * dt
+    for period in (2.5, 3.0, 3.37):
+        y = np.sin(2 * np.pi * t / period) + 0.3 * np.sin(6 * np.pi * t / period + 0.4)
+        p, cycles = fit.measure_period(y[None], dt, 0.25)
+        assert p[0] == pytest.approx(period, rel=2e-5) and cycles[0] >= 2
+
+
+def test_cycle_objective_on_a_non_periodic_reference_names_the_file(tmp_path):
+    from nao_cpg_env.reference import load_reference
+
+    ref = load_reference("straight")
+    t = ref.time
+    rng = np.random.default_rng(0)
+    walk = np.cumsum(rng.standard_normal((t.size, len(ref.joint_names))), axis=0) * 0.01
+    path = tmp_path / "drifting.csv"
+    header = "time," + ",".join(ref.joint_names)
+    np.savetxt(path, np.column_stack([t, walk]), delimiter=",", header=header, comments="")
+    with pytest.raises(ValueError, match="drifting.csv"):
+        fit.load_periodic_reference(str(path), period=3.0, require_periodic=True)
+    with pytest.raises(ValueError, match="drifting.csv"):
+        fit.load_periodic_reference(str(path))
+
+
+def test_cycle_objective_stage_one_adds_the_period_term(straight):
+    net, genome, ref = straight
+    window = fit.window_for("cycle", net, ref, 0.01)
+    genes = np.asarray(net.stage_genes(1))
+    cyc = CPGObjective(net, window, genes, genome, stage=1, search_shift=True, objective="cycle")
+    win = CPGObjective(net, window, genes, genome, stage=1, search_shift=True, objective="window")
+    values = genome[genes][None]
+    period = cyc.periods(values)[0]
+    assert np.isfinite(period)
+    assert cyc(values)[0] == pytest.approx(win(values)[0] + fit.period_term(np.array([period]), ref.period)[0], rel=1e-12)

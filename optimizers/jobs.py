@@ -122,6 +122,8 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
         "budget": int(job["evaluations"]), "seconds": seconds, "final_error": float(result["relative_error_mean"]),
         "stage_errors": stage_errors, "curves": stage_curves(tracers[-1].trace() if tracers else [], stage_joints),
         "out": str(job["out"]),
+        # both objectives of the final genome (docs/fit.md): window error, orbit error, period, settled
+        "fit": {k: result["fit"].get(k) for k in ("window_error", "orbit_error", "period", "settled")},
     }
     if "point" in job:
         record["point"] = job["point"]

@@ -104,6 +104,21 @@ def stage_errors(result: dict, net) -> list[float]:
     return [float(np.mean([per[net.joint_names[j]] for j in net.stage_joints(k)])) for k in range(1, 6)]
 
 
+def fit_records(runs: dict, net) -> dict:
+    """Per seed, both objectives of the final genome (``result.json``'s ``fit``, recomputed for runs
+    made before it was recorded): window error, orbit error, period, settled (docs/fit.md)."""
+    from nao_cpg_env.fit import fit_record, load_periodic_reference
+
+    out = {}
+    for seed, r in runs.items():
+        rec = r.get("fit")
+        if rec is None:
+            ref = load_periodic_reference(r["reference"]["source"], period=r["settings"]["period"])
+            rec = fit_record(net, np.array(r["genome"]), ref, r["settings"]["dt"], r["settings"].get("substeps", "auto"))
+        out[seed] = {k: rec.get(k) for k in ("window_error", "orbit_error", "orbit_shape_error", "period", "settled")}
+    return out
+
+
 def limit_cycles(runs: dict, net) -> dict:
     """Per seed, the fitted CPG left running (``result.json``'s ``limit_cycle``, recomputed for
     runs written before it was recorded): its period and its mean error late in the run."""
@@ -224,6 +239,7 @@ def reproduce(out_dir: Path, *, quick: bool = False, seeds: list[int] | None = N
             "seconds_mean": float(np.mean([r["seconds"] for r in runs.values()])),
             "stages_at_or_below_paper_all_seeds": [bool(np.all(errs[:, k] <= paper.STAGE_ERRORS[k])) for k in range(5)],
             "limit_cycle": limit_cycles(runs, nets[gait]),
+            "fit": fit_records(runs, nets[gait]),
         }
     for gait in ("straight", "circular"):
         floors_stage = {k: [float(np.mean([v[j] for j in nets[gait].stage_joints(s)])) for s in range(1, 6)] for k, v in floors[gait].items()}
@@ -311,6 +327,22 @@ def render(summary: dict, paper) -> str:
                      f"{first['late_window'][0]:.0f}-{first['late_window'][1]:.0f} s "
                      + (f"{late.mean():.1f} ± {late.std(ddof=1) if late.size > 1 else 0.0:.1f} %, at each one's own best "
                         f"shift {own.mean():.1f} ± {own.std(ddof=1) if own.size > 1 else 0.0:.1f} %." if late.size else "- (diverged)."))
+    lines += ["", "Both objectives of the final genomes (docs/fit.md; each at its own best shift; mean over seeds):", "",
+              "| variant | window error (10-15 s) | orbit error | orbit shape error | period (s) | settled |",
+              "|---|---|---|---|---|---|"]
+    for name, d in v.items():
+        recs = list(d.get("fit", {}).values())
+        if not recs:
+            continue
+
+        def mean(key):
+            vals = [r[key] for r in recs if r.get(key) is not None]
+            return f"{100 * np.mean(vals):.1f} %" if vals else "-"
+
+        periods = [r["period"] for r in recs if r.get("period") is not None]
+        span = f"{min(periods):.3f}-{max(periods):.3f}" if periods else "no rhythm"
+        lines.append(f"| {name} | {mean('window_error')} | {mean('orbit_error')} | {mean('orbit_shape_error')} | {span} | "
+                     f"{sum(bool(r.get('settled')) for r in recs)}/{len(recs)} |")
     lines.append("")
     lines += ["| best genome | seed | mean error | fell in 10 cycles | forward per cycle (paper 0.04 m) | yaw per step (paper 0.349 rad circular) |",
               "|---|---|---|---|---|---|"]

@@ -52,6 +52,9 @@ def summarise_runs(records: Sequence[dict[str, Any]], thresholds: Sequence[float
             reach_seeds.append(per_seed)
             reach.append(median_reach(per_seed))
         sec_med, sec_iqr = _quartiles(r["seconds"] for r in runs)
+        fits = [r.get("fit") or {} for r in runs]
+        orbit_med, orbit_iqr = _quartiles(f["orbit_error"] for f in fits if f.get("orbit_error") is not None)
+        periods = [f["period"] for f in fits if f.get("period") is not None]
         out[label] = {
             "optimizer": runs[0]["optimizer"], "plan": runs[0]["plan"], "settings": runs[0]["settings"],
             "seeds": [r["seed"] for r in runs], "budget": runs[0]["budget"],
@@ -61,6 +64,11 @@ def summarise_runs(records: Sequence[dict[str, Any]], thresholds: Sequence[float
             "stage_error_median": stage_med, "stage_error_iqr": stage_iqr,
             "evaluations_to_paper_error": reach, "evaluations_to_paper_error_per_seed": reach_seeds,
             "seconds": sec_med, "seconds_iqr": sec_iqr,
+            "orbit_error_median": orbit_med, "orbit_error_iqr": orbit_iqr,
+            "window_error_per_seed": [f.get("window_error") for f in fits],
+            "orbit_error_per_seed": [f.get("orbit_error") for f in fits],
+            "period_range": [min(periods), max(periods)] if periods else None,
+            "settled": sum(bool(f.get("settled")) for f in fits),
         }
     return out
 
@@ -73,7 +81,8 @@ def summary_table(summary: dict[str, Any], thresholds: Sequence[float] = paper.S
         return "-" if v is None else f"{100 * v:.1f}"
 
     head = ["optimizer", "final error % (median [IQR])"] + [f"stage {k + 1} %" for k in range(N_STAGES)] + \
-        [f"evals to paper s{k + 1} ({100 * thresholds[k]:.1f} %)" for k in range(N_STAGES)] + ["evaluations", "s / run"]
+        [f"evals to paper s{k + 1} ({100 * thresholds[k]:.1f} %)" for k in range(N_STAGES)] + \
+        ["orbit error % (median)", "period s", "settled", "evaluations", "s / run"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for label, s in summary.items():
         iqr = s["final_error_iqr"]
@@ -84,7 +93,10 @@ def summary_table(summary: dict[str, Any], thresholds: Sequence[float] = paper.S
             n = len(s["evaluations_to_paper_error_per_seed"][k])
             m = s["evaluations_to_paper_error"][k]
             reach.append(f"{'-' if m is None else m} ({n_ok}/{n})")
-        row = [label, final] + [pct(v) for v in s["stage_error_median"]] + reach + \
+        span = s.get("period_range")
+        orbit = [pct(s.get("orbit_error_median")), "-" if not span else f"{span[0]:.3f}-{span[1]:.3f}",
+                 f"{s.get('settled', 0)}/{len(s['seeds'])}"]
+        row = [label, final] + [pct(v) for v in s["stage_error_median"]] + reach + orbit + \
             [f"{s['evaluations_median']:.0f}" if s["evaluations_median"] is not None else "-",
              f"{s['seconds']:.1f}" if s["seconds"] is not None else "-"]
         lines.append("| " + " | ".join(row) + " |")

@@ -79,20 +79,24 @@ def test_stage_simulator_lanes_equal_rows_with_drive_and_recording(monkeypatch, 
     genes = list(net.stage_genes(k))
     G = mixed_genomes(net, base, n_pop, seed=10 * k + n_pop)[:, genes]
     f = net.stage_simulator(k, base, 2.0)
-    (args, kwargs), = kernel_calls(monkeypatch, lambda: f(G, return_status=True))
-    drive = kwargs["drive"]
-    assert drive.shape[2] == (0 if k == 1 else 2)
-    n = args[0].shape[1]
-    rec_idx = np.arange(n + drive.shape[2])[::-1].copy()  # every neuron, the driven ones included
-    for parallel in (False, True):
-        rows = kernel.integrate_rows(*args, **{**kwargs, "rec_idx": rec_idx, "parallel": parallel})
-        lanes = kernel.integrate_lanes(*args, **{**kwargs, "rec_idx": rec_idx, "parallel": parallel})
-        assert_same(lanes, rows)
-    rec = rows[4]
-    live = ~rows[3]
-    if drive.shape[2]:  # the driven neurons are recorded as they were fed in
-        np.testing.assert_array_equal(rec[live][:, :, :, : drive.shape[2]], np.broadcast_to(
-            drive[None, :, :, ::-1], (live.sum(),) + drive.shape))
+    calls = kernel_calls(monkeypatch, lambda: f(G, return_status=True))
+    # one stage call per substep count in use (and the hip pitches' own run, recorded, for a new count)
+    calls = [(a, kw) for a, kw in calls if kw.get("rec_idx") is None]
+    assert calls
+    for args, kwargs in calls:
+        drive = kwargs["drive"]
+        assert drive.shape[2] == (0 if k == 1 else 2)
+        n = args[0].shape[1]
+        rec_idx = np.arange(n + drive.shape[2])[::-1].copy()  # every neuron, the driven ones included
+        for parallel in (False, True):
+            rows = kernel.integrate_rows(*args, **{**kwargs, "rec_idx": rec_idx, "parallel": parallel})
+            lanes = kernel.integrate_lanes(*args, **{**kwargs, "rec_idx": rec_idx, "parallel": parallel})
+            assert_same(lanes, rows)
+        rec = rows[4]
+        live = ~rows[3]
+        if drive.shape[2]:  # the driven neurons are recorded as they were fed in, at every substep
+            np.testing.assert_array_equal(rec[live][:, :, :, : drive.shape[2]], np.broadcast_to(
+                drive[None, :, :, ::-1], (live.sum(),) + drive.shape))
 
 
 def test_many_chunks_and_ragged_lengths(monkeypatch):

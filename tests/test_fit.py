@@ -129,3 +129,20 @@ def test_cycle_objective_stage_one_adds_the_period_term(straight):
     period = cyc.periods(values)[0]
     assert np.isfinite(period)
     assert cyc(values)[0] == pytest.approx(win(values)[0] + fit.period_term(np.array([period]), ref.period)[0], rel=1e-12)
+
+
+def test_a_tiny_cycle_fit_records_both_objectives_and_its_integration(tmp_path):
+    import json
+
+    from optimizers.commands import main
+
+    out = tmp_path / "cycle"
+    assert main(["fit", "--seed", "1", "--population", "8", "--generations", "1", "--no-progress", "--no-figures",
+                 "--objective", "cycle", "--out", str(out)]) == 0
+    result = json.loads((out / "result.json").read_text())
+    assert result["objective"] == "cycle" and result["settings"]["objective"] == "cycle"
+    assert result["stages"][0]["objective"] == "cycle" and result["stages"][0]["period_term"] >= 0
+    assert set(result["fit"]) >= {"window_error", "orbit_error", "period", "settled"}
+    assert result["integration"]["method"] == "Heun" and result["integration"]["substeps"] >= 16
+    assert "orbit error" in (out / "table.md").read_text()
+    assert main(["fit", "--substeps", "zero", "--out", str(tmp_path / "bad")]) == 2  # a one-line error

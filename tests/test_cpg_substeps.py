@@ -175,14 +175,14 @@ def _solve_ivp_outputs(net, genome, duration):
 def test_default_integration_matches_solve_ivp_on_small_time_constants(case):
     """Outputs over 10-30 s at the same times, largest joint relative error: the paper's genome
     (lkp tau2 at the bound 0.05 s) within 1 %; genomes with every tau1 at 0.05 or 0.1 s (W >= 0,
-    the issue's family; some are near-chaotic) within 1 % in the median of three."""
+    the issue's family; some are near-chaotic) within 1 % in the median of five."""
     net = paper_network("straight")
     duration, window = 30.0, (10.0, 30.0)
     times = net.times(duration)
     if case == "paper_straight":
         genomes = paper_genome("straight")[None]
     else:
-        genomes = tau1_family(net, float(case.split("_")[1]), 3, seed=0)
+        genomes = tau1_family(net, float(case.split("_")[1]), 5, seed=0)
     default, coarse = [], []
     for genome in genomes:
         ref = _solve_ivp_outputs(net, genome, duration)

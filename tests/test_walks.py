@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from nao_cpg_env import robot
-from nao_cpg_env.envs.gaits import reference_cycle
+from nao_cpg_env.fit import load_periodic_reference
 from nao_cpg_env.joints import CPG_JOINTS, LEG_JOINTS
 from nao_cpg_env.targets import TargetRateLimiter, estimate_phase, limit_target_steps, rule_for_gait
 
@@ -34,7 +34,10 @@ def test_rate_limit_holds_through_a_phase_estimator_reset():
     dt = 0.01
     rule = rule_for_gait("circular")
     t = np.arange(0.0, 12.0, dt)
-    _, cycle = reference_cycle("circular", dt)
+    from nao_cpg_env.reference import load_reference
+
+    ref = load_periodic_reference("circular")  # the mean cycle, from the recording's phase zero on
+    cycle = ref.at(load_reference("circular").phase_zero_time + dt * np.arange(int(round(ref.period / dt))))
     y = cycle[((t + 1.1) / dt).astype(int) % cycle.shape[0]]
     phase = estimate_phase(y[:, CPG_JOINTS.index("LHipPitch")], dt, crossing_phase=rule.hip_crossing_phase)
     jumps = np.abs(np.diff(phase) - dt / 3.0)

@@ -17,7 +17,7 @@ YAW_PER_STEP: float = 0.349
 
 #: Relative error reported after each of the five GA stages, straight walking (Sec. III).
 STAGE_ERRORS: tuple[float, ...] = (0.075, 0.044, 0.067, 0.045, 0.052)
-#: What each stage optimises (Sec. III).
+#: What each stage optimizes (Sec. III).
 STAGE_NAMES: tuple[str, ...] = (
     "hip pitches", "left knee + ankle", "right knee + ankle", "left hip roll", "right hip roll",
 )

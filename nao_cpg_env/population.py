@@ -1,4 +1,4 @@
-"""Fast evaluation of a population of CPG genomes: the optimisers' hot path.
+"""Fast evaluation of a population of CPG genomes: the optimizers' hot path.
 
 ``evaluate_population(genomes, gait, workers, **env_kwargs)`` returns, per genome,
 the reward and ``info`` that ``NaoCPG-v0.step`` gives for it (the same code path,

@@ -1,1 +1,1 @@
-"""Optimisers for CPG genomes: the paper's staged GA (DEAP), CMA-ES (pycma) and RL helpers."""
+"""Optimizers for CPG genomes: the paper's staged GA (DEAP), CMA-ES (pycma) and RL helpers."""

@@ -53,7 +53,7 @@ def default_population(n_genes: int) -> int:
 
 @dataclass(frozen=True)
 class CMAESSettings:
-    """CMA-ES settings. ``evaluations`` is the budget of one optimisation (one stage)."""
+    """CMA-ES settings. ``evaluations`` is the budget of one optimization (one stage)."""
 
     evaluations: int = 10_000
     #: Population size lambda; None: pycma's default ``4 + floor(3 ln n)``.
@@ -217,7 +217,7 @@ def _single_threaded_blas():
     return threadpool_limits(limits=1, user_api="blas")
 
 
-class CMAESStageOptimiser(AskTellOptimizer):
+class CMAESStageOptimizer(AskTellOptimizer):
     """CMA-ES as an ask/tell optimizer: the objective's genes normalised onto their bounds, one
     ``ask()`` per batch, restarts as ``settings.restarts`` says; a generation that would overrun
     the budget is not started. The checkpoint (``on_step``) runs once at least ``checkpoint_every``
@@ -289,7 +289,7 @@ def run_cmaes(evaluate: Evaluate, lower: ArrayLike, upper: ArrayLike, settings: 
     budget is not started. ``on_generation`` is called after every generation (it may raise to stop).
     ``start``: gene values of the first mean (default: ``settings.x0``); restarts begin there too.
     """
-    optimizer = CMAESStageOptimiser(settings, SerialBackend(), progress=False, checkpoint_every=1)
+    optimizer = CMAESStageOptimizer(settings, SerialBackend(), progress=False, checkpoint_every=1)
     optimizer.bind(FunctionObjective(evaluate, lower, upper, names, start))
     return optimizer.run(rng, state, on_generation)
 
@@ -300,4 +300,4 @@ def budgeted_settings(evaluations_per_stage: int, **overrides) -> CMAESSettings:
 
 from . import registry  # noqa: E402
 
-registry.register("cmaes", CMAESSettings, CMAESStageOptimiser, label="CMA-ES", budgeted=budgeted_settings)
+registry.register("cmaes", CMAESSettings, CMAESStageOptimizer, label="CMA-ES", budgeted=budgeted_settings)

@@ -40,7 +40,7 @@ def band(runs: Sequence[dict[str, Any]], k: int, grid: NDArray[np.float64]) -> t
 def plot_convergence_bands(path: Path, records: Sequence[dict[str, Any]], title: str,
                      thresholds: Sequence[float] = paper.STAGE_ERRORS) -> None:
     """Five panels (one per stage) of the best error against evaluations, median line and
-    interquartile band per optimiser, the paper's error dashed; a sixth with the final errors."""
+    interquartile band per optimizer, the paper's error dashed; a sixth with the final errors."""
     import matplotlib
 
     matplotlib.use("Agg")

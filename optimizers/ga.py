@@ -288,7 +288,7 @@ class DedupEvaluate:
         return np.array([self.cache[k] for k in keys], dtype=float)
 
 
-class GAStageOptimiser(AskTellOptimizer):
+class GAStageOptimizer(AskTellOptimizer):
     """The GA as an ask/tell optimizer: binary genes on the objective's bounds, one generation per
     batch; with a seed genome, generation 0 is it plus copies with about 2 bits in 100 flipped.
     With ``dedup`` identical chromosomes of a batch or of earlier batches are simulated once."""
@@ -355,4 +355,4 @@ def budgeted_settings(evaluations_per_stage: int, **overrides) -> GASettings:
 
 from . import registry  # noqa: E402  (registered once the class exists)
 
-registry.register("ga", GASettings, GAStageOptimiser, label="GA", budgeted=budgeted_settings)
+registry.register("ga", GASettings, GAStageOptimizer, label="GA", budgeted=budgeted_settings)

@@ -20,7 +20,7 @@ import numpy as np
 from . import registry
 from .backends import make_pool
 from .staging import N_STAGES
-from .tracing import TracedStageOptimiser, TracingBackend, stage_curves
+from .tracing import TracedStageOptimizer, TracingBackend, stage_curves
 
 
 def optimizer_names() -> tuple[str, ...]:
@@ -93,23 +93,23 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
                     allow_out_of_range=bool(job.get("allow_out_of_range", False)))
     tracers: list[TracingBackend] = []
 
-    def optimiser(backend):
+    def optimizer(backend):
         tracer = TracingBackend(backend)
         tracers.append(tracer)
         optimizer = registry.create(base, settings, tracer, progress=False)
         optimizer.dedup = False
-        return TracedStageOptimiser(optimizer, tracer)
+        return TracedStageOptimizer(optimizer, tracer)
 
     continuing = resume and (out / CHECKPOINT_NAME).is_file()
     figures = bool(job.get("figures", False))
     t0 = time.perf_counter()
     result = run_protocol(cfg, out, resume=continuing, overwrite=bool(job.get("overwrite", False)) or resume,
-                          backend="serial", progress=False, figures=figures, optimiser=optimiser)
+                          backend="serial", progress=False, figures=figures, optimizer=optimizer)
     if continuing and not (tracers and tracers[-1].segments):
         # the checkpoint was the finished run's (no stage left to carry the trace): run it again
         tracers.clear()
         result = run_protocol(cfg, out, overwrite=True, backend="serial", progress=False, figures=figures,
-                              optimiser=optimiser)
+                              optimizer=optimizer)
     seconds = time.perf_counter() - t0
     net = network_for(job["gait"])
     stage_joints = [tuple(int(j) for j in net.stage_joints(k)) for k in range(1, N_STAGES + 1)]

@@ -1,4 +1,4 @@
-"""One optimisation run of the paper's protocol, end to end: reference -> stages -> outputs.
+"""One optimization run of the paper's protocol, end to end: reference -> stages -> outputs.
 
 :func:`run_protocol` is what ``nao-cpg fit`` and ``nao-cpg reproduce`` call. The optimizer is
 the registered one whose settings ``RunConfig.settings`` holds (:mod:`optimizers.registry`), so
@@ -95,7 +95,7 @@ def network_for(gait: str):
 def base_genome(cfg: RunConfig, net) -> tuple[NDArray[np.float64], NDArray[np.intp], str | None]:
     """(starting genome, indices of frozen genes, where the frozen genes came from).
 
-    Straight: the paper's genome (its values only matter for genes not yet optimised, which
+    Straight: the paper's genome (its values only matter for genes not yet optimized, which
     a stage never simulates). Circular: the paper's circular genome with every inhibition gene
     taken from the straight genome and frozen."""
     from nao_cpg_env.networks import paper_genome, paper_network
@@ -132,11 +132,11 @@ def load_reference_for(cfg: RunConfig, reference: PeriodicReference | None = Non
 def run_protocol(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, backend: str = "serial",
                  workers: int | None = None, address: str | None = None, progress: bool = True,
                  reference: PeriodicReference | None = None, figures: bool = True,
-                 command: str | None = None, optimiser: Callable[[Any], Any] | None = None,
+                 command: str | None = None, optimizer: Callable[[Any], Any] | None = None,
                  overwrite: bool = False) -> dict[str, Any]:
     """Run ``cfg`` and write ``result.json``, ``table.md/.csv``, ``fit.png``, ``convergence.png``
     (and the checkpoint) into ``out_dir``; returns the result dictionary. The stage optimizer is
-    the registered one of ``cfg.settings`` (:func:`optimizers.registry.name_of`); ``optimiser(backend)``
+    the registered one of ``cfg.settings`` (:func:`optimizers.registry.name_of`); ``optimizer(backend)``
     may build another (e.g. one evaluating through a tracing backend).
 
     The run holds ``out_dir``'s lock (:class:`optimizers.outdir.RunLock`) throughout, and
@@ -150,12 +150,12 @@ def run_protocol(cfg: RunConfig, out_dir: str | Path, *, resume: bool = False, b
             "result.json", CHECKPOINT_NAME, WALK_CHECKPOINT_NAME, "checkpoint.pkl", "walk_checkpoint.pkl"))
         return _run_protocol(cfg, out_dir, resume=resume, backend=backend, workers=workers, address=address,
                              progress=progress, reference=reference, figures=figures, command=command,
-                             optimiser=optimiser)
+                             optimizer=optimizer)
 
 
 def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, workers: int | None,
                   address: str | None, progress: bool, reference: PeriodicReference | None, figures: bool,
-                  command: str | None, optimiser: Callable[[Any], Any] | None) -> dict[str, Any]:
+                  command: str | None, optimizer: Callable[[Any], Any] | None) -> dict[str, Any]:
     net = network_for(cfg.gait)
     ref = load_reference_for(cfg, reference)
     window = window_for(cfg.objective, net, ref, cfg.dt, cfg.window)
@@ -166,17 +166,17 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
                 "base_genome_sha": array_digest(genome0)}
     t0 = time.perf_counter()
     with make_backend(backend, workers, address) as pool:
-        if optimiser is not None:
-            stage_optimiser = optimiser(pool)
+        if optimizer is not None:
+            stage_optimizer = optimizer(pool)
         else:
-            stage_optimiser = registry.create(registry.name_of(cfg.settings), cfg.settings, pool, progress=progress)
-        run = StagedRun(net, window, genome0, plans, stage_optimiser, cfg.seed, out_dir / CHECKPOINT_NAME,
+            stage_optimizer = registry.create(registry.name_of(cfg.settings), cfg.settings, pool, progress=progress)
+        run = StagedRun(net, window, genome0, plans, stage_optimizer, cfg.seed, out_dir / CHECKPOINT_NAME,
                         phase_search=cfg.phase == "free", config=identity, fit_objective=cfg.objective,
                         substeps=cfg.substeps)
         genome, stage_results = run.run(resume=resume)
     walk_stage = None
     if cfg.fitness != "fit":
-        genome, walk_stage = optimise_walk(cfg, net, genome, frozen, backend, workers, address, progress,
+        genome, walk_stage = optimize_walk(cfg, net, genome, frozen, backend, workers, address, progress,
                                            checkpoint_path=out_dir / WALK_CHECKPOINT_NAME, resume=resume)
     seconds = time.perf_counter() - t0
     shift = stage_results[0].shift if stage_results else 0.0
@@ -186,7 +186,7 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
     per_joint_full = relative_error(y, target)
     rmse_range = range_normalised_rmse(y, target)
     result = {
-        "gait": cfg.gait, "plan": cfg.plan, "seed": cfg.seed, "optimizer": getattr(stage_optimiser, "label", type(stage_optimiser).__name__),
+        "gait": cfg.gait, "plan": cfg.plan, "seed": cfg.seed, "optimizer": getattr(stage_optimizer, "label", type(stage_optimizer).__name__),
         "stages": [r.to_dict() for r in stage_results],
         "relative_error_full_network": {n: float(e) for n, e in zip(net.joint_names, per_joint_full)},
         "relative_error_mean": float(overall(per_joint_full)),
@@ -349,7 +349,7 @@ def walk_settings(cfg: RunConfig, optimizer: str = WALK_OPTIMIZER):
     return registry.settings_from(optimizer, WALK_EVALUATIONS, {**overrides, **inherited})
 
 
-def optimise_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, address, progress: bool,
+def optimize_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, address, progress: bool,
                   checkpoint_path: Path | None = None, resume: bool = False, optimizer: str = WALK_OPTIMIZER):
     """The optional physics stage after the five fit stages: a small search by the registered
     ``optimizer`` (default the GA, :func:`walk_settings`) over every free gene, started around the
@@ -381,9 +381,9 @@ def optimise_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, ad
                                               "seconds": spent + time.perf_counter() - t0})
         stop.check()
 
-    optimiser = registry.create(optimizer, settings, make_backend("serial"), progress=progress)
+    optimizer = registry.create(optimizer, settings, make_backend("serial"), progress=progress)
     with StopOnSignal() as stop:
-        values, evaluations, history = optimiser(objective, rng, state, on_step)
+        values, evaluations, history = optimizer(objective, rng, state, on_step)
     new = genome.copy()
     new[genes] = values
     return new, {"fitness": cfg.fitness, "optimizer": optimizer, "settings": settings.to_dict(),

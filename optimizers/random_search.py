@@ -1,7 +1,7 @@
-"""Uniform random search within the genome bounds: the baseline that shows what an optimiser adds.
+"""Uniform random search within the genome bounds: the baseline that shows what an optimizer adds.
 
 Genomes are drawn uniformly in ``[lower, upper]`` from the run's one generator, in batches
-evaluated through a backend like any optimiser's population; the best one found is kept.
+evaluated through a backend like any optimizer's population; the best one found is kept.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ Evaluate = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 
 @dataclass(frozen=True)
 class RandomSearchSettings:
-    """``evaluations``: the budget of one optimisation (one stage); ``batch``: genomes per step."""
+    """``evaluations``: the budget of one optimization (one stage); ``batch``: genomes per step."""
 
     evaluations: int = 10_000
     batch: int = 100
@@ -61,7 +61,7 @@ class RandomSearchState:
                    [float(v) for v in d["history"]], [int(v) for v in d["history_evaluations"]])
 
 
-class RandomSearchStageOptimiser(AskTellOptimizer):
+class RandomSearchStageOptimizer(AskTellOptimizer):
     """Random search as an ask/tell optimizer: batches of ``settings.batch`` genomes (the last one
     shortened to spend exactly the budget), uniform in the box, or with a seed genome Gaussian
     around it with sd ``settings.spread`` of each gene's range, clipped to the box."""
@@ -102,13 +102,13 @@ def run_random_search(evaluate: Evaluate, lower, upper, settings: RandomSearchSe
                       state: RandomSearchState | None = None,
                       on_batch: Callable[[RandomSearchState], None] | None = None,
                       start: ArrayLike | None = None) -> RandomSearchState:
-    """Evaluate exactly ``settings.evaluations`` genomes (see :class:`RandomSearchStageOptimiser`)
+    """Evaluate exactly ``settings.evaluations`` genomes (see :class:`RandomSearchStageOptimizer`)
     of ``evaluate`` within ``[lower, upper]``; continues from ``state`` if given; ``on_batch`` is
     called after every batch."""
-    optimizer = RandomSearchStageOptimiser(settings, SerialBackend(), checkpoint_every=1)
+    optimizer = RandomSearchStageOptimizer(settings, SerialBackend(), checkpoint_every=1)
     optimizer.bind(FunctionObjective(evaluate, lower, upper, None, start))
     return optimizer.run(rng, state, on_batch)
 
 from . import registry  # noqa: E402
 
-registry.register("random", RandomSearchSettings, RandomSearchStageOptimiser, label="random search")
+registry.register("random", RandomSearchSettings, RandomSearchStageOptimizer, label="random search")

@@ -1,4 +1,4 @@
-"""Reproduce the paper's optimisation: staged GA on straight then circular walking, over seeds.
+"""Reproduce the paper's optimization: staged GA on straight then circular walking, over seeds.
 
     nao-cpg reproduce --quick --out results/reproduce_quick     # a few minutes, reduced budget
     nao-cpg reproduce --seeds 0 1 2 3 4 --out results/reproduce  # the paper's budget

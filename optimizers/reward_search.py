@@ -1,7 +1,7 @@
 """Genome search on the ``NaoCPG-v0`` reward at equal evaluation budgets.
 
 The fit comparison (:mod:`optimizers.comparison`) scores genomes by trajectory fit alone;
-here every optimiser maximises the environment's own reward (MuJoCo walk + fit error,
+here every optimizer maximises the environment's own reward (MuJoCo walk + fit error,
 :class:`optimizers.protocol.WalkObjective`), so RL over the genome can sit beside them:
 
 =============  =====================================================================
@@ -72,7 +72,7 @@ class RecordingObjective:
     """``-reward`` of genomes whose free genes are the values (a :class:`WalkObjective`), recording
     after every batch the cumulative evaluations and the best cost so far, and the best values."""
 
-    stage = None  # an all-genes objective for the optimisers' progress labels
+    stage = None  # an all-genes objective for the optimizers' progress labels
 
     def __init__(self, walk, seed_values: NDArray[np.float64] | None):
         self.walk = walk
@@ -95,7 +95,7 @@ class RecordingObjective:
         return cost
 
 
-def stage_optimiser(name: str, budget: int, start: str, backend):
+def stage_optimizer(name: str, budget: int, start: str, backend):
     """The registered optimizer ``name`` with the reward study's settings (:data:`REWARD_SETTINGS`)
     for a ``budget`` of evaluations through ``backend`` (serial for the walks: the objective
     threads its own physics); returns (optimizer, its settings as a dict)."""
@@ -147,17 +147,17 @@ def run_search(name: str, *, start: str, budget: int, seed: int, gait: str, out_
         # the NaoCPG-v0 reward itself: no gait-quality term
         walk = WalkObjective(net, gait, genes, anchor, fit_weight=1.0, workers=workers, quality_weight=0.0)
         objective = RecordingObjective(walk, anchor.copy() if start == "fit" else None)
-        if start == "fit":  # the start genome is known: every optimiser's best begins at its reward
+        if start == "fit":  # the start genome is known: every optimizer's best begins at its reward
             objective(anchor[None, :])
-        optimiser, settings = stage_optimiser(name, budget - objective.evaluations, start, SerialBackend())
+        optimizer, settings = stage_optimizer(name, budget - objective.evaluations, start, SerialBackend())
         rng = np.random.Generator(np.random.PCG64([seed, 11]))
-        optimiser(objective, rng, None, lambda state: None)
+        optimizer(objective, rng, None, lambda state: None)
         genome = objective.best_values if objective.best_values is not None else anchor
         history, evaluations, extra = objective.history, objective.evaluations, {"settings": settings}
     seconds = time.perf_counter() - t0
     info = evaluate_population(np.asarray(genome, dtype=float)[None, :], gait=gait, workers=workers)[0]
     record = genome_record(
-        net, np.asarray(genome, dtype=float), optimiser=name, label=method_label(name), gait=gait, seed=int(seed), start=start,
+        net, np.asarray(genome, dtype=float), optimizer=name, label=method_label(name), gait=gait, seed=int(seed), start=start,
         start_genome=str(start_path) if start_path else "shipped", budget=int(budget), evaluations=int(evaluations),
         reward=float(info["reward"]), figures={k: info.get(k) for k in WALK_FIGURES if k in info},
         history=[{"evaluations": int(e), "best_reward": float(r)} for e, r in history],
@@ -194,18 +194,18 @@ def _run_ppo(out: Path, *, budget: int, seed: int, gait: str, start: str, anchor
 
 
 def summarise_rewards(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
-    """Per start and optimiser: the best reward (mean, sd, min, max over seeds), how many best genomes
+    """Per start and optimizer: the best reward (mean, sd, min, max over seeds), how many best genomes
     walk the scored cycles without falling (or failing), their forward distance and fit error (%), evaluations, seconds."""
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in records:
-        groups.setdefault((r["start"], r["optimiser"]), []).append(r)
+        groups.setdefault((r["start"], r["optimizer"]), []).append(r)
     rows = []
     for (start, name), runs in groups.items():
         rewards = np.array([r["reward"] for r in runs], dtype=float)
         forward = np.array([r["figures"].get("forward_distance", np.nan) for r in runs], dtype=float)
         fit = 100.0 * np.array([r["figures"].get("fit_error", np.nan) for r in runs], dtype=float)
         rows.append({
-            "start": start, "optimiser": name, "label": method_label(name), "seeds": [r["seed"] for r in runs],
+            "start": start, "optimizer": name, "label": method_label(name), "seeds": [r["seed"] for r in runs],
             "reward_mean": float(rewards.mean()), "reward_sd": float(rewards.std()), "reward_min": float(rewards.min()),
             "reward_max": float(rewards.max()),
             "walking": int(sum(not (r["figures"].get("fell", True) or r["figures"].get("failed", False)) for r in runs)),
@@ -217,8 +217,8 @@ def summarise_rewards(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
 
 
 def summary_table(summary: dict[str, Any], n_cycles: int) -> str:
-    """The summary as markdown, one row per start and optimiser."""
-    head = ["start", "optimiser", "best reward (mean ± sd)", "[min, max]", f"no fall in {n_cycles} cycles", "forward (m)",
+    """The summary as markdown, one row per start and optimizer."""
+    head = ["start", "optimizer", "best reward (mean ± sd)", "[min, max]", f"no fall in {n_cycles} cycles", "forward (m)",
             "fit error (%)", "evaluations", "s per run"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in summary["rows"]:
@@ -232,7 +232,7 @@ def summary_table(summary: dict[str, Any], n_cycles: int) -> str:
 
 
 def plot_reward_convergence(path: Path, records: Sequence[dict[str, Any]], title: str) -> None:
-    """Best reward so far against evaluations: median over seeds, min-max band, per start and optimiser."""
+    """Best reward so far against evaluations: median over seeds, min-max band, per start and optimizer."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -241,8 +241,8 @@ def plot_reward_convergence(path: Path, records: Sequence[dict[str, Any]], title
     starts = sorted({r["start"] for r in records}, key=STARTS.index)
     fig, axes = plt.subplots(1, len(starts), figsize=(6 * len(starts), 4), squeeze=False)
     for ax, start in zip(axes[0], starts):
-        for name in dict.fromkeys([*reward_optimizers(), *(r["optimiser"] for r in records)]):
-            runs = [r for r in records if r["start"] == start and r["optimiser"] == name and r["history"]]
+        for name in dict.fromkeys([*reward_optimizers(), *(r["optimizer"] for r in records)]):
+            runs = [r for r in records if r["start"] == start and r["optimizer"] == name and r["history"]]
             if not runs:
                 continue
             top = max(r["history"][-1]["evaluations"] for r in runs)

@@ -91,7 +91,7 @@ def variant_settings(text: str):
         raise ValueError(f"variant {text!r}: {exc}") from None
 
 
-def stage_optimiser(text: str, pool):
+def stage_optimizer(text: str, pool):
     """(the optimizer of variant ``text``, its settings as a dict)."""
     from optimizers import registry
 
@@ -135,10 +135,10 @@ def stage_spread(result: Path, stages: list[int], seeds: list[int], variants: li
             entry = report["stages"][str(stage)] = {
                 "paper": target, "original_error": float(run["stages"][stage - 1]["relative_error"]), "variants": {}}
             for text in variants:
-                optimiser, settings = stage_optimiser(text, pool)
+                optimizer, settings = stage_optimizer(text, pool)
                 errors, histories, t0 = [], [], time.perf_counter()
                 for seed in seeds:
-                    staged = StagedRun(net, window, genome, [plan], optimiser, seed, None,
+                    staged = StagedRun(net, window, genome, [plan], optimizer, seed, None,
                                        phase_search=stage == 1, shift=shift)
                     try:
                         _, res = staged.run()

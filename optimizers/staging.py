@@ -1,9 +1,9 @@
-"""The paper's five-stage protocol, independent of the optimiser (GA here, CMA-ES later).
+"""The paper's five-stage protocol, independent of the optimizer (GA here, CMA-ES later).
 
-Stage k optimises ``net.stage_genes(k)`` (minus any frozen genes) with everything found
+Stage k optimizes ``net.stage_genes(k)`` (minus any frozen genes) with everything found
 earlier fixed, simulating only stage k's oscillators. ``plan="joint"`` is the unstaged
 alternative: every free gene at once against all eight joints. The runner checkpoints
-after every optimiser step (with the run's one random generator) and resumes from it.
+after every optimizer step (with the run's one random generator) and resumes from it.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ N_STAGES = 5
 
 @dataclass(frozen=True)
 class StagePlan:
-    """One optimisation stage: ``stage`` (1..5, or None for the joint run), free ``genes``, scored ``joints``."""
+    """One optimization stage: ``stage`` (1..5, or None for the joint run), free ``genes``, scored ``joints``."""
 
     stage: int | None
     genes: NDArray[np.intp]
@@ -88,7 +88,7 @@ class StagedRun:
     window: FitWindow
     base_genome: NDArray[np.float64]
     plans: list[StagePlan]
-    optimiser: StageOptimizer
+    optimizer: StageOptimizer
     seed: int
     checkpoint_path: Path | None = None
     phase_search: bool = False
@@ -106,7 +106,7 @@ class StagedRun:
                             shift=shift, search_shift=search, objective=self.fit_objective, substeps=self.substeps)
 
     def run(self, resume: bool = False) -> tuple[NDArray[np.float64], list[StageResult]]:
-        """Optimise every stage; returns (final genome, stage results). With ``resume`` it
+        """Optimize every stage; returns (final genome, stage results). With ``resume`` it
         continues from the checkpoint (which must come from the same configuration)."""
         rng = np.random.Generator(np.random.PCG64(self.seed))
         genome = np.asarray(self.base_genome, dtype=float).copy()
@@ -145,7 +145,7 @@ class StagedRun:
                         })
                     stop.check()
 
-                values, evaluations, history = self.optimiser(objective, rng, state, on_step)
+                values, evaluations, history = self.optimizer(objective, rng, state, on_step)
                 if search:
                     shifts, _ = objective.best_shifts(values[None, :])
                     shift = float(shifts[0])

@@ -33,7 +33,7 @@ def median_reach(values: Sequence[int | None]) -> int | None:
 
 
 def summarise_runs(records: Sequence[dict[str, Any]], thresholds: Sequence[float] = paper.STAGE_ERRORS) -> dict[str, Any]:
-    """Per optimiser (in first-seen order): final error median / IQR, per-stage error median / IQR,
+    """Per optimizer (in first-seen order): final error median / IQR, per-stage error median / IQR,
     evaluations to the paper's error per stage (median over seeds, None unless at least half
     reached it, plus each seed's), seconds and evaluations."""
     groups: dict[str, list[dict[str, Any]]] = {}
@@ -74,7 +74,7 @@ def summarise_runs(records: Sequence[dict[str, Any]], thresholds: Sequence[float
 
 
 def summary_table(summary: dict[str, Any], thresholds: Sequence[float] = paper.STAGE_ERRORS) -> str:
-    """Markdown: per optimiser the final error (median [IQR]), each stage's error median, the
+    """Markdown: per optimizer the final error (median [IQR]), each stage's error median, the
     evaluations to the paper's error per stage (median; "-" when fewer than half reached it,
     with how many seeds did), evaluations used and seconds per run."""
     def pct(v):

@@ -69,7 +69,7 @@ class TracingBackend:
         return [{k: v for k, v in s.items() if not k.startswith("_")} for s in self.segments]
 
 
-class TracedStageOptimiser:
+class TracedStageOptimizer:
     """A stage optimizer whose checkpointed state also holds its :class:`TracingBackend`'s
     segments, so that a resumed run's convergence trace equals an uninterrupted run's."""
 

@@ -1,6 +1,6 @@
 """Walk CPG genomes in MuJoCo, alone or with a residual policy, with and without random pushes.
 
-The one walking test every optimiser's result goes through: the genome drives
+The one walking test every optimizer's result goes through: the genome drives
 ``NaoCPGResidual-v0`` (the online CPG) for ``n_cycles`` gait cycles after the
 stand / transition phases; a *policy* (any callable ``obs -> action``) adds its
 residuals, no policy means the pure CPG (zero residual). Episode ``i`` is reset
@@ -224,7 +224,7 @@ class WalkEntry:
 
 
 def genome_entry(path: str | Path, gait: str = "straight") -> WalkEntry:
-    """A table entry from a genome file (``result.json`` of an optimiser or ``assets/genomes/*.json``)."""
+    """A table entry from a genome file (``result.json`` of an optimizer or ``assets/genomes/*.json``)."""
     from nao_cpg_env.genomes import read_genome
 
     return WalkEntry(genome=read_genome(path, gait), source=str(path))
@@ -240,8 +240,8 @@ def residual_entry(model_path: str | Path) -> WalkEntry:
 
 
 def best_runs_of_compare(payload: Mapping[str, Any]) -> dict[str, Path]:
-    """Per optimiser of a ``scripts/compare.py`` ``summary.json`` payload, the ``result.json`` of its run
-    with the lowest ``final_error`` (the optimiser's best genome)."""
+    """Per optimizer of a ``scripts/compare.py`` ``summary.json`` payload, the ``result.json`` of its run
+    with the lowest ``final_error`` (the optimizer's best genome)."""
     runs = payload.get("runs")
     if not isinstance(runs, list):
         raise ValueError("the compare payload has no 'runs' list (is it scripts/compare.py's summary.json?)")

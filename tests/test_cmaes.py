@@ -11,7 +11,7 @@ import pytest
 
 from optimizers.cmaes import (
     CMAESSettings,
-    CMAESStageOptimiser,
+    CMAESStageOptimizer,
     default_population,
     run_cmaes,
     to_genes,
@@ -189,21 +189,21 @@ def test_process_backend_gives_the_serial_result():
     results = []
     for name in ("serial", "process"):
         with make_backend(name, workers=2) as pool:
-            opt = CMAESStageOptimiser(CMAESSettings(evaluations=400), pool, progress=False)
+            opt = CMAESStageOptimizer(CMAESSettings(evaluations=400), pool, progress=False)
             results.append(opt(BoxSphere(np.zeros(4)), np.random.default_rng(9), None, lambda s: None))
     assert np.array_equal(results[0][0], results[1][0]) and results[0][2] == results[1][2]
 
 
 # ---------------------------------------------------------------- the staged protocol, end to end
 
-def _run(out, evaluations=60, plan="staged", optimiser=None, resume=False):
+def _run(out, evaluations=60, plan="staged", optimizer=None, resume=False):
     from optimizers.jobs import stage_budget
     from optimizers.protocol import RunConfig, run_protocol
 
     settings = CMAESSettings(evaluations=stage_budget(evaluations, plan), population=6)
     cfg = RunConfig(gait="straight", seed=0, plan=plan, settings=settings)
-    make = optimiser or (lambda pool: CMAESStageOptimiser(settings, pool, progress=False, checkpoint_every=1))
-    return run_protocol(cfg, out, progress=False, figures=False, optimiser=make, resume=resume)
+    make = optimizer or (lambda pool: CMAESStageOptimizer(settings, pool, progress=False, checkpoint_every=1))
+    return run_protocol(cfg, out, progress=False, figures=False, optimizer=make, resume=resume)
 
 
 def test_staged_run_writes_the_ga_result_schema(tmp_path):
@@ -223,7 +223,7 @@ def test_staged_run_writes_the_ga_result_schema(tmp_path):
 def test_killed_staged_run_resumes_to_the_same_genome(tmp_path):
     full = _run(tmp_path / "full", evaluations=150)
 
-    class Killer(CMAESStageOptimiser):
+    class Killer(CMAESStageOptimizer):
         calls = 0
 
         def __call__(self, objective, rng, state, on_step):
@@ -238,7 +238,7 @@ def test_killed_staged_run_resumes_to_the_same_genome(tmp_path):
     settings = CMAESSettings(evaluations=30, population=6)
     with pytest.raises(_Stop):
         _run(tmp_path / "killed", evaluations=150,
-             optimiser=lambda pool: Killer(settings, pool, progress=False, checkpoint_every=1))
+             optimizer=lambda pool: Killer(settings, pool, progress=False, checkpoint_every=1))
     resumed = _run(tmp_path / "killed", evaluations=150, resume=True)
     assert resumed["genome"] == full["genome"]
     assert [s["history"] for s in resumed["stages"]] == [s["history"] for s in full["stages"]]

@@ -1,4 +1,4 @@
-"""The optimiser comparison and sweeps: budgets, traces, aggregation, and the scripts end to end."""
+"""The optimizer comparison and sweeps: budgets, traces, aggregation, and the scripts end to end."""
 
 from __future__ import annotations
 
@@ -140,7 +140,7 @@ def test_sweep_points_expand_grid_and_list():
 
 
 def test_compare_script_end_to_end(tmp_path):
-    """Tiny budgets: the files, the schema, and equal budgets for every optimiser."""
+    """Tiny budgets: the files, the schema, and equal budgets for every optimizer."""
     compare = _script("compare")
     out = tmp_path / "cmp"
     rc = compare.main(["--evaluations", "100", "--seeds", "0", "1", "--optimizers", "cmaes", "random", "cmaes-joint",
@@ -198,8 +198,8 @@ def test_shipped_sweep_configs_are_valid(name):
     assert len(sweeps.sweep_jobs(config, Path("unused"))) >= 2
 
 
-def test_compare_walk_table_has_a_row_per_optimiser_and_condition(tmp_path):
-    """--walk-table walks each optimiser's best genome with and without pushes."""
+def test_compare_walk_table_has_a_row_per_optimizer_and_condition(tmp_path):
+    """--walk-table walks each optimizer's best genome with and without pushes."""
     compare = _script("compare")
     out = tmp_path / "cmp"
     rc = compare.main(["--evaluations", "50", "--seeds", "0", "--optimizers", "random", "--backend", "serial",

@@ -18,7 +18,7 @@ from optimizers.backends import make_backend
 from optimizers.checkpoint import Interrupted, load_checkpoint
 from optimizers.encoding import BinaryCodec
 from optimizers.fitness import CPGObjective, FitWindow, PeriodicReference, detect_period, load_periodic_reference
-from optimizers.ga import DedupEvaluate, GASettings, GAStageOptimiser, best_individual, run_ga
+from optimizers.ga import DedupEvaluate, GASettings, GAStageOptimizer, best_individual, run_ga
 from optimizers.operators import (
     bit_flip_mutation, bit_flip_probability, linear_ranking, reinsert_over_worst,
     single_point_crossover, stochastic_universal_sampling,
@@ -260,16 +260,16 @@ def test_phase_search_recovers_a_known_delay(net, synthetic):
 
 
 # --------------------------------------------------------- staging + resume
-def _staged(net, ref, genome, tmp, seed=3, settings=None, optimiser=None):
+def _staged(net, ref, genome, tmp, seed=3, settings=None, optimizer=None):
     settings = settings or GASettings(population=20, generations=6)
     window = FitWindow.build(net, ref)
     config = {"settings": settings.to_dict(), "seed": seed}
-    return StagedRun(net, window, genome, stage_plans(net), optimiser or GAStageOptimiser(settings, make_backend("serial"), progress=False),
+    return StagedRun(net, window, genome, stage_plans(net), optimizer or GAStageOptimizer(settings, make_backend("serial"), progress=False),
                      seed, Path(tmp) / "checkpoint.npz", phase_search=True, config=config)
 
 
 class _StopAfter:
-    """Wraps an optimiser; after ``n`` steps in total it delivers SIGINT to this process."""
+    """Wraps an optimizer; after ``n`` steps in total it delivers SIGINT to this process."""
 
     def __init__(self, inner, n):
         self.inner, self.n, self.count = inner, n, 0
@@ -290,9 +290,9 @@ def test_interrupted_run_resumes_bit_identically(net, synthetic, tmp_path):
     assert [r.stage for r in r_full] == [1, 2, 3, 4, 5]
     assert sorted(sum((r.genes for r in r_full), [])) == sorted(net.gene_names)
     settings = GASettings(population=20, generations=6)
-    stopper = _StopAfter(GAStageOptimiser(settings, make_backend("serial"), progress=False), n=7 + 3)  # stage 2, gen 2
+    stopper = _StopAfter(GAStageOptimizer(settings, make_backend("serial"), progress=False), n=7 + 3)  # stage 2, gen 2
     with pytest.raises(Interrupted):
-        _staged(net, ref, genome, tmp_path / "b", optimiser=stopper).run()
+        _staged(net, ref, genome, tmp_path / "b", optimizer=stopper).run()
     ck = load_checkpoint(tmp_path / "b" / "checkpoint.npz")
     assert len(ck["results"]) == 1 and ck["current"]["state"].generation == 2
     g_res, r_res = _staged(net, ref, genome, tmp_path / "b").run(resume=True)
@@ -491,13 +491,13 @@ def test_walk_objective_fit_term_is_the_capped_fit_error(net):
 def test_physics_stage_resumed_from_its_checkpoint_equals_an_uninterrupted_run(net, tmp_path, monkeypatch):
     pytest.importorskip("mujoco")
     from optimizers import protocol
-    from optimizers.protocol import RunConfig, base_genome, optimise_walk
+    from optimizers.protocol import RunConfig, base_genome, optimize_walk
 
     monkeypatch.setattr(protocol, "WALK_POPULATION", 4)
     monkeypatch.setattr(protocol, "WALK_GENERATIONS", 3)
     cfg = RunConfig(fitness="walk", seed=3)
     genome, frozen, _ = base_genome(cfg, net)
-    whole, whole_info = optimise_walk(cfg, net, genome, frozen, "serial", 1, None, False)
+    whole, whole_info = optimize_walk(cfg, net, genome, frozen, "serial", 1, None, False)
 
     real_save, saves = protocol.save_checkpoint, []
 
@@ -510,16 +510,16 @@ def test_physics_stage_resumed_from_its_checkpoint_equals_an_uninterrupted_run(n
     ck = tmp_path / protocol.WALK_CHECKPOINT_NAME
     monkeypatch.setattr(protocol, "save_checkpoint", save_then_stop)
     with pytest.raises(Interrupted):
-        optimise_walk(cfg, net, genome, frozen, "serial", 1, None, False, checkpoint_path=ck)
+        optimize_walk(cfg, net, genome, frozen, "serial", 1, None, False, checkpoint_path=ck)
     monkeypatch.setattr(protocol, "save_checkpoint", real_save)
     assert load_checkpoint(ck)["state"].generation == 1
-    resumed, info = optimise_walk(cfg, net, genome, frozen, "serial", 1, None, False, checkpoint_path=ck, resume=True)
+    resumed, info = optimize_walk(cfg, net, genome, frozen, "serial", 1, None, False, checkpoint_path=ck, resume=True)
     np.testing.assert_array_equal(resumed, whole)
     assert info["history"] == whole_info["history"] and info["evaluations"] == whole_info["evaluations"]
     other = genome.copy()
     other[0] += 1e-6
     with pytest.raises(ValueError, match="another fit genome"):
-        optimise_walk(cfg, net, other, frozen, "serial", 1, None, False, checkpoint_path=ck, resume=True)
+        optimize_walk(cfg, net, other, frozen, "serial", 1, None, False, checkpoint_path=ck, resume=True)
 
 
 def test_gray_code_neighbouring_levels_differ_in_one_bit_and_round_trip():
@@ -547,8 +547,8 @@ def test_stage_spread_variants_name_ga_settings_and_reject_unknown_ones():
     with pytest.raises(ValueError, match="'elitism' is not a GA setting"):
         module.parse_variant("elitism=2")
     # the CMA-ES variants get the default GA's budget of evaluations per stage
-    optimiser, settings = module.stage_optimiser("cmaes-ipop", None)
-    assert optimiser.label == "CMA-ES" and settings["restarts"] == "ipop"
+    optimizer, settings = module.stage_optimizer("cmaes-ipop", None)
+    assert optimizer.label == "CMA-ES" and settings["restarts"] == "ipop"
     assert settings["evaluations"] == GASettings().population + GASettings().offspring * GASettings().generations
 
 

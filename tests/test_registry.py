@@ -123,7 +123,7 @@ def test_a_killed_toy_run_resumes_to_the_uninterrupted_result(hill_climb, tmp_pa
 
     with pytest.raises(Stop):
         run_protocol(cfg, tmp_path / "killed", progress=False, figures=False,
-                     optimiser=lambda pool: Killed(settings, pool))
+                     optimizer=lambda pool: Killed(settings, pool))
     resumed = run_protocol(cfg, tmp_path / "killed", progress=False, figures=False, resume=True)
     assert resumed["genome"] == full["genome"]
     assert [s["history"] for s in resumed["stages"]] == [s["history"] for s in full["stages"]]

@@ -30,14 +30,14 @@ def test_search_from_the_fit_optimum_never_ends_below_it_and_spends_the_budget(t
     with pytest.raises(ValueError, match="start must be one of"):
         rs.run_search("random", start="middle", budget=4, seed=0, gait="straight", out_dir=tmp_path)
     with pytest.raises(ValueError, match="optimizer must be one of"):
-        rs.stage_optimiser("hill-climb", 10, "fit", None)
+        rs.stage_optimizer("hill-climb", 10, "fit", None)
 
 
 def test_summary_counts_only_walks_that_neither_fall_nor_fail():
     from optimizers.reward_search import summarise_rewards
 
     def rec(seed, reward, fell, failed=False):
-        return {"start": "fit", "optimiser": "ga", "seed": seed, "reward": reward, "evaluations": 10, "seconds": 1.0,
+        return {"start": "fit", "optimizer": "ga", "seed": seed, "reward": reward, "evaluations": 10, "seconds": 1.0,
                 "figures": {"fell": fell, "failed": failed, "forward_distance": 0.1, "fit_error": 0.07}}
 
     row = summarise_rewards([rec(0, 1.0, False), rec(1, 2.0, True), rec(2, 0.5, False, failed=True)])["rows"][0]

@@ -148,7 +148,7 @@ class CPGNetwork:
         return {k: self.gene_kinds.count(k) for k in ("internal", "external", "inhibition")}
 
     def stage_genes(self, k: int) -> tuple[int, ...]:
-        """Indices of the genes GA stage ``k`` (paper: 1..5) optimises; the stages partition all genes."""
+        """Indices of the genes GA stage ``k`` (paper: 1..5) optimizes; the stages partition all genes."""
         self._check_stage(k)
         return tuple(i for i, g in enumerate(self.genes) if g.stage == k)
 

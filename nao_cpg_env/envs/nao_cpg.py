@@ -57,7 +57,7 @@ class NaoCPGEnv(gymnasium.Env, utils.EzPickle):
     the circular one); one step runs the CPG with it, turns its outputs into joint targets,
     walks the robot for ``n_cycles`` gait cycles and scores the walk and the CPG's fit to
     the reference gait. The episode then ends: this is a one-step (bandit) environment for
-    black-box optimisers and for RL over genomes. :func:`nao_cpg_env.evaluate_population`
+    black-box optimizers and for RL over genomes. :func:`nao_cpg_env.evaluate_population`
     gives the same result for many genomes at once, fast.
 
     ## Action Space

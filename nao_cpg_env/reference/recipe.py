@@ -7,7 +7,7 @@ steady cycle, add the servo feed-forward from inverse dynamics and express its
 four non-CPG joints by the target rule (commanded reference), play it
 open-loop in MuJoCo and phase-average the joint sensors over the last cycles
 (measured reference). Writes ``<gait>.csv`` (the commanded one, the default the
-optimisers fit: played as servo targets it walks), ``<gait>_measured.csv`` and
+optimizers fit: played as servo targets it walks), ``<gait>_measured.csv`` and
 ``<gait>_params.json``; prints and writes a summary JSON (``results/make_reference.json``).
 """
 

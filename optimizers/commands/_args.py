@@ -96,7 +96,7 @@ def add_output_arguments(ap: argparse.ArgumentParser, resume_help: str) -> None:
 
 def run_config(args: argparse.Namespace, settings):
     """The :class:`optimizers.protocol.RunConfig` of the shared run arguments, with ``settings``
-    (the optimiser's); raises ``ValueError`` naming a bad value."""
+    (the optimizer's); raises ``ValueError`` naming a bad value."""
     from nao_cpg_env import paper
     from optimizers.protocol import RunConfig
 
@@ -114,7 +114,7 @@ def run_config(args: argparse.Namespace, settings):
 
 
 def run_protocol_cli(cfg, args: argparse.Namespace, command: str,
-                     optimiser: Callable[[Any], Any] | None = None) -> dict | int:
+                     optimizer: Callable[[Any], Any] | None = None) -> dict | int:
     """``run_protocol`` with the command's arguments; on SIGINT / SIGTERM (after the checkpoint)
     prints the command that resumes and returns 128 + the signal instead of the result."""
     from optimizers.checkpoint import Interrupted
@@ -123,7 +123,7 @@ def run_protocol_cli(cfg, args: argparse.Namespace, command: str,
     try:
         return run_protocol(cfg, args.out, resume=args.resume, backend=args.backend, workers=args.workers,
                             address=args.address, progress=not args.no_progress, figures=not args.no_figures,
-                            command=command, optimiser=optimiser, overwrite=args.overwrite)
+                            command=command, optimizer=optimizer, overwrite=args.overwrite)
     except Interrupted as exc:
         import signal
 

@@ -1,4 +1,4 @@
-"""Compare the optimisers on equal evaluation budgets, same fitness and same seeds.
+"""Compare the optimizers on equal evaluation budgets, same fitness and same seeds.
 
     nao-cpg compare --gait straight --evaluations 20000 --seeds 0 1 2 3 4 \\
         --optimizers ga cmaes random ga-joint cmaes-joint --out results/compare
@@ -7,7 +7,7 @@
 one for the ``-joint`` variants). GA: the paper's settings with as many generations as the
 budget allows; CMA-ES: pycma's defaults with IPOP restarts; random: uniform genomes in the
 bounds. Runs go one per worker (``--backend process|ray|serial``, ``--workers``), each
-evaluating serially. Writes DIR/summary.json (per optimiser: final_error_median,
+evaluating serially. Writes DIR/summary.json (per optimizer: final_error_median,
 final_error_iqr, per-stage errors, evaluations_to_paper_error, seconds), DIR/table.md,
 DIR/convergence.png (best error vs evaluations, median and IQR band, one panel per stage) and
 every run's result.json under DIR/runs/<optimizer>/seed_<S>/.
@@ -46,12 +46,12 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--workers", type=positive_int, default=None, help="parallel runs (default: the CPU count)")
     ap.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
     ap.add_argument("--set", dest="overrides", type=key_value, action="append", default=[], metavar="OPT.KEY=VALUE",
-                    help="change one setting of an optimiser, e.g. ga.population=50 or cmaes.restarts=bipop (repeatable)")
+                    help="change one setting of an optimizer, e.g. ga.population=50 or cmaes.restarts=bipop (repeatable)")
     ap.add_argument("--out", type=Path, default=Path("results") / "compare")
     _args.add_output_arguments(ap, "keep the finished runs in DIR and continue the interrupted ones from their checkpoints")
     ap.add_argument("--replot", action="store_true", help="only redraw DIR/convergence.png and table.md from DIR/summary.json")
     ap.add_argument("--walk-table", action="store_true",
-                    help="also walk each optimiser's best genome in MuJoCo (10 cycles, with and without pushes) "
+                    help="also walk each optimizer's best genome in MuJoCo (10 cycles, with and without pushes) "
                          "into DIR/walking_table.md, next to --genome-rl and --residual entries")
     ap.add_argument("--genome-rl", nargs="*", type=Path, default=[], help="result.json files of nao-cpg train-genome-rl")
     ap.add_argument("--residual", nargs="*", type=Path, default=[], help="model.zip files of nao-cpg train-residual")
@@ -152,7 +152,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def write_walking_table(args, payload: dict) -> str:
-    """DIR/walking_table.{json,md}: the best genome of each optimiser (and the RL entries) walked
+    """DIR/walking_table.{json,md}: the best genome of each optimizer (and the RL entries) walked
     by :mod:`optimizers.walking_table`, the same figures and seeds as ``nao-cpg walking-table``."""
     from nao_cpg_env.atomic import atomic_write
     from optimizers import walking_table as wt

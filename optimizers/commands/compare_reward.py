@@ -4,10 +4,10 @@
         --out results/compare_reward [--walk-table --residual results/residual_shipped/runs/ppo_s*/model.zip]
 
 Every run maximises the environment's reward (4-cycle MuJoCo walk + fit error) for the same
-number of walks; see ``optimizers.reward_search`` for how each optimiser starts. Runs whose
-``DIR/runs/<start>_<optimiser>_s<seed>/result.json`` exists are kept with ``--resume`` (a run is
+number of walks; see ``optimizers.reward_search`` for how each optimizer starts. Runs whose
+``DIR/runs/<start>_<optimizer>_s<seed>/result.json`` exists are kept with ``--resume`` (a run is
 the unit of checkpointing: about a minute each). Writes ``DIR/summary.json``, ``DIR/table.md``,
-``DIR/convergence.png``; with ``--walk-table`` the best genome of each optimiser (and any
+``DIR/convergence.png``; with ``--walk-table`` the best genome of each optimizer (and any
 ``--residual`` policies, on their own CPG) is walked 10 cycles with and without pushes, same
 seeds, into ``DIR/walking_table.{md,json}``. Prints the tables.
 """
@@ -37,14 +37,14 @@ def configure(p: argparse.ArgumentParser) -> None:
     from optimizers.reward_search import STARTS, reward_optimizers
 
     p.add_argument("--gait", choices=("straight", "circular"), default="straight")
-    p.add_argument("--evaluations", type=positive_int, default=1024, help="walks per run (every optimiser the same)")
+    p.add_argument("--evaluations", type=positive_int, default=1024, help="walks per run (every optimizer the same)")
     p.add_argument("--seeds", type=seed, nargs="+", default=[0, 1, 2])
     p.add_argument("--optimizers", nargs="+", choices=reward_optimizers(), default=list(reward_optimizers()))
     p.add_argument("--starts", nargs="+", choices=STARTS, default=["fit"])
     p.add_argument("--start-genome", type=Path, default=None, help="genome JSON a 'fit' start searches around (default: the shipped one)")
     p.add_argument("--workers", type=positive_int, default=2, help="physics threads of GA / CMA-ES / random search")
     p.add_argument("--resume", action="store_true", help="keep finished runs")
-    p.add_argument("--walk-table", action="store_true", help="walk each optimiser's best genome 10 cycles, with and without pushes")
+    p.add_argument("--walk-table", action="store_true", help="walk each optimizer's best genome 10 cycles, with and without pushes")
     p.add_argument("--residual", nargs="*", type=Path, default=[], help="residual policies (model.zip) for the walking table")
     p.add_argument("--walk-episodes", type=positive_int, default=5)
     p.add_argument("--out", type=Path, default=Path("results") / "compare_reward")
@@ -85,7 +85,7 @@ def execute(args: argparse.Namespace) -> dict:
                 print(f"{start:8s} {rs.method_label(name):20s} seed {seed}: reward {r['reward']:.2f} after {r['evaluations']} walks "
                       f"({r['seconds']:.0f} s), fell {r['figures'].get('fell')}, forward {r['figures'].get('forward_distance', float('nan')):.3f} m",
                       flush=True)
-    records = [r for r in rs.load_records(args.out) if r["start"] in args.starts and r["optimiser"] in args.optimizers
+    records = [r for r in rs.load_records(args.out) if r["start"] in args.starts and r["optimizer"] in args.optimizers
                and r["seed"] in args.seeds and r["budget"] == args.evaluations and r["gait"] == args.gait]
     summary = rs.summarise_rewards(records)
     summary.update({"gait": args.gait, "budget": args.evaluations, "seeds": args.seeds, "n_cycles": N_CYCLES,
@@ -102,7 +102,7 @@ def execute(args: argparse.Namespace) -> dict:
 
         entries = {}
         for row in summary["rows"]:
-            best = args.out / "runs" / f"{row['start']}_{row['optimiser']}_s{row['best_run_seed']}" / "result.json"
+            best = args.out / "runs" / f"{row['start']}_{row['optimizer']}_s{row['best_run_seed']}" / "result.json"
             entries[f"{row['label']} ({row['start']}, seed {row['best_run_seed']})"] = wt.genome_entry(best, args.gait)
         if "fit" in args.starts:
             from nao_cpg_env.genomes import resolve_genome
@@ -117,7 +117,7 @@ def execute(args: argparse.Namespace) -> dict:
         (args.out / "walking_table.md").write_text(md)
         summary["walking_table"] = str(args.out / "walking_table.md")
         print(md)
-    write_json(args.out / "summary.json", {**summary, "runs": [{k: r[k] for k in ("start", "optimiser", "seed", "reward", "evaluations", "seconds", "figures")} for r in records]})
+    write_json(args.out / "summary.json", {**summary, "runs": [{k: r[k] for k in ("start", "optimizer", "seed", "reward", "evaluations", "seconds", "figures")} for r in records]})
     print(f"wrote {args.out / 'summary.json'}")
     return summary
 

@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     command = _args.recorded_command(args)
     result = _args.run_protocol_cli(
         cfg, args, command,
-        optimiser=lambda pool: registry.create(args.optimizer, settings, pool, progress=not args.no_progress))
+        optimizer=lambda pool: registry.create(args.optimizer, settings, pool, progress=not args.no_progress))
     if isinstance(result, int):
         return result
     _args.print_stage_table(result, f"{args.gait} gait, {args.plan} {registry.label(args.optimizer)}, seed {args.seed}")

@@ -3,7 +3,7 @@
     nao-cpg playback --gait straight --cycles 10 --json results/playback_straight.json [--video straight.mp4]
 
 Plays one steady cycle of the reference (``--kind commanded`` = ``<gait>.csv``, the
-default the optimisers fit, or ``measured`` = ``<gait>_measured.csv``, or
+default the optimizers fit, or ``measured`` = ``<gait>_measured.csv``, or
 ``--csv FILE``) through the position servos from the ``stand`` keyframe, with a
 smooth transition into the gait. Prints and writes ``fell``, ``cycles``,
 ``forward_per_cycle`` (m), ``distance_per_cycle`` (m), ``lateral_drift`` (m), ``yaw_per_step`` (rad, magnitude),

@@ -1,4 +1,4 @@
-"""Sweep optimiser settings x seeds, in parallel, into one CSV and a plot.
+"""Sweep optimizer settings x seeds, in parallel, into one CSV and a plot.
 
     nao-cpg sweep --config configs/sweep_cmaes.yaml
     nao-cpg sweep --config configs/sweep_ga.yaml --workers 2 --out results/sweep_ga
@@ -7,7 +7,7 @@ The YAML config names the ``optimizer`` (ga, cmaes, random, or a ``-joint`` vari
 total ``evaluations`` per run, the ``seeds``, and the settings points: a ``grid`` (every
 combination of the listed values) and/or a ``list`` of explicit points. A point may also set
 ``optimizer`` or ``evaluations`` (so the budget can be swept); every other key is a field of
-that optimiser's settings (GASettings, CMAESSettings, RandomSearchSettings). Optional keys:
+that optimizer's settings (GASettings, CMAESSettings, RandomSearchSettings). Optional keys:
 ``gait``, ``reference``, ``fitness``, ``phase``, ``backend`` (serial / process / ray),
 ``workers``, ``address``, ``out``; the command line overrides the last four. Writes
 DIR/sweep.csv (one row per run), DIR/sweep.json and DIR/sweep.png.

@@ -3,7 +3,7 @@
     nao-cpg train-genome-rl --algo ppo --timesteps 2000 --seed 0 --n-envs 2 --out runs/genome_rl/ppo_s0
 
 Every env step walks one genome in MuJoCo, so ``--timesteps`` is the number of genome
-evaluations: the budget to set equal to the GA's and CMA-ES's in the optimiser
+evaluations: the budget to set equal to the GA's and CMA-ES's in the optimizer
 comparison. The observation is the constant gait context, so the policy is in effect a
 Gaussian search distribution over genomes that the algorithm moves towards high reward.
 Hyperparameters: ``configs/<algo>.yaml`` block ``NaoCPG-v0``, ``--hyperparams`` overrides.
@@ -104,7 +104,7 @@ def execute(args: argparse.Namespace) -> dict:
             "mean_tilt", "fell", "time_to_fall", "failed")
     out = genome_record(
         net, genome,
-        optimiser=f"rl-{args.algo}", gait=args.gait, seed=args.seed, chosen=final,
+        optimizer=f"rl-{args.algo}", gait=args.gait, seed=args.seed, chosen=final,
         reward=float(mean_result["reward"] if final == "mean" else best.best_reward),
         figures={k: figures.get(k) for k in keep if k in figures},
         best_sampled_reward=float(best.best_reward), mean_genome_reward=float(mean_result["reward"]),
@@ -116,7 +116,7 @@ def execute(args: argparse.Namespace) -> dict:
         anchor=args.anchor,
     )
     write_json(Path(args.out) / "result.json", out)
-    summary = {k: out[k] for k in ("optimiser", "seed", "chosen", "reward", "best_sampled_reward", "mean_genome_reward",
+    summary = {k: out[k] for k in ("optimizer", "seed", "chosen", "reward", "best_sampled_reward", "mean_genome_reward",
                                    "evaluations", "seconds", "evaluations_per_second")}
     summary["figures"] = out["figures"]
     summary["result"] = str(Path(args.out) / "result.json")

@@ -1,11 +1,11 @@
-"""The walking table: each optimiser's best genome, and the CPG + residual policy, walked in MuJoCo
+"""The walking table: each optimizer's best genome, and the CPG + residual policy, walked in MuJoCo
 for 10 cycles without and with pushes, same seeds, same figures.
 
     nao-cpg walking-table --compare results/compare/summary.json \
         --genome-rl runs/genome_rl/ppo_s*/result.json --residual runs/residual/ppo_s0/model.zip \
         --episodes 5 --out results/walking_table
 
-Entries: the best run (lowest final error) of each optimiser in ``--compare`` (a
+Entries: the best run (lowest final error) of each optimizer in ``--compare`` (a
 ``nao-cpg compare`` ``summary.json``), ``--genome NAME=FILE`` genome files (e.g.
 ``shipped=assets/genomes/straight.json``), the best of the ``--genome-rl`` results
 (highest reward) and each ``--residual`` model. Writes ``DIR/walking_table.json`` and

@@ -44,7 +44,7 @@ from numpy.typing import ArrayLike, NDArray
 from .paths import asset_path
 from .joints import CPG_JOINTS, LEG_JOINTS
 from .nao_facts import joint_velocity_limit
-from .paper import GAIT_PERIOD
+from .paper import GAIT_PERIOD, GAITS
 from .kinematics import sole_level_roll_closed_form
 
 _CPG_INDEX = {name: i for i, name in enumerate(CPG_JOINTS)}
@@ -200,7 +200,7 @@ def rule_from_json(path: str | Path) -> LegTargetRule:
 
 def rule_for_gait(gait: str) -> LegTargetRule:
     """The rule the shipped reference ``gait`` ('straight' or 'circular') was generated under."""
-    if gait not in ("straight", "circular"):
+    if gait not in GAITS:
         raise ValueError(f"gait must be 'straight' or 'circular', got {gait!r}")
     return rule_from_json(asset_path("reference", f"{gait}_params.json"))
 

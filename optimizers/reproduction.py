@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from nao_cpg_env.paper import GAITS
 
 QUICK = {"population": 100, "generations": 100, "seeds": [0, 1, 2]}
 
@@ -220,9 +221,9 @@ def reproduce(out_dir: Path, *, quick: bool = False, seeds: list[int] | None = N
             variants.setdefault(name, {})[seed] = run_one(cfg, out_dir / name / f"seed_{seed}", figures=False)
             print(f"seed {seed}: {name} {100 * variants[name][seed]['relative_error_mean']:.2f} %", flush=True)
 
-    nets = {g: paper_network(g) for g in ("straight", "circular")}
+    nets = {g: paper_network(g) for g in GAITS}
     floors = {}
-    for gait in ("straight", "circular"):
+    for gait in GAITS:
         ref = load_periodic_reference(gait)
         floors[gait] = harmonic_floor(ref, FitWindow.build(nets[gait], ref))
 
@@ -241,13 +242,13 @@ def reproduce(out_dir: Path, *, quick: bool = False, seeds: list[int] | None = N
             "limit_cycle": limit_cycles(runs, nets[gait]),
             "fit": fit_records(runs, nets[gait]),
         }
-    for gait in ("straight", "circular"):
+    for gait in GAITS:
         floors_stage = {k: [float(np.mean([v[j] for j in nets[gait].stage_joints(s)])) for s in range(1, 6)] for k, v in floors[gait].items()}
         summary[f"harmonic_floor_{gait}"] = floors_stage
 
     # best genomes: walks, figures, shipping
     summary["best"] = {}
-    for gait in ("straight", "circular"):
+    for gait in GAITS:
         runs = variants[gait]
         best_seed = min(runs, key=lambda s: runs[s]["relative_error_mean"])
         best_dir = out_dir / gait / f"seed_{best_seed}"
@@ -312,7 +313,7 @@ def render(summary: dict, paper) -> str:
                      + f"{cell('circular', k)} | {100 * fc[1][k]:.1f} / {100 * fc[3][k]:.1f} |")
     overall = " | ".join(f"{name}: {100 * d['overall_mean_sd'][0]:.1f} ± {100 * d['overall_mean_sd'][1]:.1f} %" for name, d in v.items())
     lines += ["", f"Mean over the 8 joints: {overall}.", ""]
-    for name in ("straight", "circular"):
+    for name in GAITS:
         lc = v.get(name, {}).get("limit_cycle")
         if not lc:
             continue

@@ -22,6 +22,7 @@ from nao_cpg_env.metrics import relative_error
 from nao_cpg_env.jsonio import write_json
 from .checkpoint import CHECKPOINT_NAME
 from .protocol import RunConfig, network_for, run_protocol
+from nao_cpg_env.paper import GAITS
 
 #: The late window the issue's "fit holds" target reads, seconds of CPG time.
 LATE_WINDOW: tuple[float, float] = (100.0, 120.0)
@@ -75,7 +76,7 @@ def left_running(result: dict[str, Any], late: tuple[float, float] = LATE_WINDOW
     }
 
 
-def rhythm_experiment(out_dir: str | Path, gaits=("straight", "circular"), optimizers=OPTIMIZERS, seeds=range(5),
+def rhythm_experiment(out_dir: str | Path, gaits=GAITS, optimizers=OPTIMIZERS, seeds=range(5),
                       objective: str = "cycle", generations: int | None = None, progress: bool = False) -> dict[str, Any]:
     """Run every (gait, optimizer, seed) into ``out_dir/<objective>/<gait>_<optimizer>_s<seed>`` (resuming a
     run whose checkpoint is there), then :func:`left_running`; writes ``out_dir/rhythm_<objective>.json``

@@ -26,6 +26,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from nao_cpg_env.paper import GAITS
 
 
 def measure(gait: str, control_period: float) -> dict:
@@ -109,7 +110,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", default="results/bench_deploy.json")
     args = ap.parse_args(argv)
     period = CONTROL_PERIOD_V6 if args.robot == "v6" else CONTROL_PERIOD_V5
-    rows = [measure(g, period) for g in ("straight", "circular")]
+    rows = [measure(g, period) for g in GAITS]
     print(f"{'gait':9s} {'reset s':>8s} {'tick ms (median / p99 / max)':>30s} {'median/period':>14s} {'sim first s':>12s}")
     for r in rows:
         print(f"{r['gait']:9s} {r['reset_s']:8.2f} {r['tick_median_ms']:10.3f} / {r['tick_p99_ms']:6.3f} / "

@@ -34,6 +34,7 @@ import nao_cpg_env  # noqa: F401  (registers the environments)
 from nao_cpg_env import evaluate_population, robot
 from nao_cpg_env.networks import paper_genome, paper_network
 from nao_cpg_env.population import evaluator_for
+from nao_cpg_env.paper import GAITS
 
 NO_FALLS = dict(min_torso_height=-np.inf, max_torso_tilt=np.inf)
 
@@ -141,7 +142,7 @@ def bench_residual(gait: str, n_steps: int) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--gait", default="straight", choices=("straight", "circular"))
+    parser.add_argument("--gait", default="straight", choices=GAITS)
     parser.add_argument("--population", type=int, default=200)
     parser.add_argument("--n-cycles", type=int, default=4)
     parser.add_argument("--threads", type=int, nargs="+", default=[1, 2])

@@ -31,6 +31,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from nao_cpg_env.paper import GAITS
 
 ROOT = Path(__file__).resolve().parents[2]  # the folder holding this nao_cpg_env/
 
@@ -111,7 +112,7 @@ def outcomes(n_genomes: int, env_steps: int) -> dict:
         from nao_cpg_env.cpg import paper_genome, paper_network
 
     out = {}
-    for gait in ("straight", "circular"):
+    for gait in GAITS:
         net = paper_network(gait)
         base = np.clip(paper_genome(gait), net.lower, net.upper)
         rng = np.random.default_rng(0)

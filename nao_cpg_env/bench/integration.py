@@ -21,13 +21,14 @@ import numpy as np
 from nao_cpg_env.cpg import MAX_STEP, MAX_STEP_PER_TAU, MAX_SUBSTEPS, accuracy
 from nao_cpg_env.networks import paper_network
 from nao_cpg_env.paths import asset_path
+from nao_cpg_env.paper import GAITS
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=200, help="sampled genomes (default 200)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--network", default="straight", choices=("straight", "circular"))
+    ap.add_argument("--network", default="straight", choices=GAITS)
     ap.add_argument("--substeps", default="auto,1,2,4,8,16", help="settings compared (comma list; 'auto' = default)")
     ap.add_argument("--family-n", type=int, default=40, help="genomes per tau1 family (0: skip)")
     ap.add_argument("--genome", action="append", default=[], help="genome file(s) to check (default: the shipped ones)")

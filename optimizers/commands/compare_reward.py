@@ -20,6 +20,7 @@ from pathlib import Path
 
 from optimizers.commands import UserError, _args
 from optimizers.commands._types import positive_int, seed
+from nao_cpg_env.paper import GAITS
 
 
 NAME = "compare-reward"
@@ -36,7 +37,7 @@ def resume_hint(args: argparse.Namespace) -> str:
 def configure(p: argparse.ArgumentParser) -> None:
     from optimizers.reward_search import STARTS, reward_optimizers
 
-    p.add_argument("--gait", choices=("straight", "circular"), default="straight")
+    p.add_argument("--gait", choices=GAITS, default="straight")
     p.add_argument("--evaluations", type=positive_int, default=1024, help="walks per run (every optimizer the same)")
     p.add_argument("--seeds", type=seed, nargs="+", default=[0, 1, 2])
     p.add_argument("--optimizers", nargs="+", choices=reward_optimizers(), default=list(reward_optimizers()))

@@ -17,6 +17,7 @@ import numpy as np
 
 from optimizers.commands import _args
 from optimizers.commands._types import finite_float, positive_float
+from nao_cpg_env.paper import GAITS
 
 NAME = "demo-cpg"
 ORDER = 95
@@ -60,7 +61,7 @@ def phase_lag(a: np.ndarray, b: np.ndarray, dt: float, period: float | None) -> 
 def configure(ap: argparse.ArgumentParser) -> None:
     from nao_cpg_env.paper import FIT_WINDOW
 
-    ap.add_argument("--gait", choices=("straight", "circular"), default="straight")
+    ap.add_argument("--gait", choices=GAITS, default="straight")
     ap.add_argument("--duration", type=positive_float, default=20.0)
     from nao_cpg_env.cpg import DEFAULT_DT
 

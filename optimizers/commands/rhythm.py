@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from nao_cpg_env.paper import GAITS
 
 NAME = "rhythm"
 ORDER = 85
@@ -26,7 +27,7 @@ HELP = "staged runs with the cycle objective and whether their fit holds when le
 def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--objective", choices=("window", "cycle"), default="cycle")
-    ap.add_argument("--gaits", nargs="+", default=["straight", "circular"], choices=("straight", "circular"))
+    ap.add_argument("--gaits", nargs="+", default=list(GAITS), choices=GAITS)
     ap.add_argument("--optimizers", nargs="+", default=["ga", "cmaes"])
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     ap.add_argument("--generations", type=int, default=None,

@@ -13,6 +13,7 @@ import argparse
 from pathlib import Path
 
 from optimizers.commands._types import positive_int, seed
+from nao_cpg_env.paper import GAITS
 
 NAME = "robustness"
 ORDER = 57
@@ -24,7 +25,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--controller", type=Path, required=True, metavar="FILE",
                         help="genome JSON (assets/genomes/*.json or an optimizer's result.json)")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
-    parser.add_argument("--gait", choices=("straight", "circular"), default=None,
+    parser.add_argument("--gait", choices=GAITS, default=None,
                         help="the controller's gait (default: the one its file names; a mismatch is an error)")
     parser.add_argument("--seeds", type=positive_int, default=None, help="seeds per condition (default: the versioned set's)")
     parser.add_argument("--base-seed", type=seed, default=None, help="first seed (default: the versioned set's)")

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from optimizers.commands import _args
 from optimizers.commands._types import positive_int, seed
+from nao_cpg_env.paper import GAITS
 
 
 NAME = "train-genome-rl"
@@ -37,7 +38,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument("--n-envs", type=positive_int, default=None, help="parallel envs (SubprocVecEnv when > 1)")
     p.add_argument("--out", type=Path, required=True, help="run folder")
-    p.add_argument("--gait", choices=("straight", "circular"), default="straight")
+    p.add_argument("--gait", choices=GAITS, default="straight")
     p.add_argument("--config", type=Path, default=None, help="hyperparameter YAML (default: configs/<algo>.yaml)")
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="overrides of the YAML")
     p.add_argument("--history-every", type=positive_int, default=50, help="evaluations between history rows")

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from optimizers.commands import _args
 from optimizers.commands._types import finite_float, non_negative_int, positive_int, probability, seed
+from nao_cpg_env.paper import GAITS
 
 
 
@@ -44,7 +45,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--push-fraction", type=probability, default=0.5,
                    help="with --push: fraction of the parallel envs that push (the others walk undisturbed)")
     p.add_argument("--genome", type=Path, default=None, help="genome JSON (gene_names, genome); default: the shipped one")
-    p.add_argument("--gait", choices=("straight", "circular"), default="straight")
+    p.add_argument("--gait", choices=GAITS, default="straight")
     p.add_argument("--config", type=Path, default=None, help="hyperparameter YAML (default: configs/<algo>.yaml)")
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="overrides of the YAML")
     p.add_argument("--eval-freq", type=non_negative_int, default=None, help="env steps between evaluations (0: none)")

@@ -21,6 +21,7 @@ from pathlib import Path
 
 from optimizers.commands import _args
 from optimizers.commands._types import finite_float, positive_int, seed
+from nao_cpg_env.paper import GAITS
 
 
 
@@ -36,7 +37,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--genome", nargs="*", default=[], metavar="NAME=FILE", help="extra genome files")
     p.add_argument("--genome-rl", nargs="*", type=Path, default=[], help="result.json files of nao-cpg train-genome-rl")
     p.add_argument("--residual", nargs="*", type=Path, default=[], help="model.zip files of nao-cpg train-residual")
-    p.add_argument("--gait", choices=("straight", "circular"), default="straight")
+    p.add_argument("--gait", choices=GAITS, default="straight")
     p.add_argument("--episodes", type=positive_int, default=5)
     p.add_argument("--n-cycles", type=positive_int, default=TABLE_CYCLES)
     p.add_argument("--push-magnitude", type=finite_float(0.0), default=TABLE_PUSH_MAGNITUDE)

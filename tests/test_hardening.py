@@ -25,6 +25,7 @@ import pytest
 from nao_cpg_env.joints import LEG_JOINTS
 from nao_cpg_env.nao_facts import joint_fact
 from nao_cpg_env.reference import load_reference
+from optimizers.bench.faults import slow_reference
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -157,18 +158,6 @@ _MEMORY_RUN = textwrap.dedent("""
 """)
 
 
-def _slow_reference(path: Path, period: float, minutes: float) -> Path:
-    """The straight gait slowed to ``period`` s, ``minutes`` long at 100 Hz."""
-    ref = load_reference("straight")
-    t = np.arange(0.0, 60.0 * minutes, 0.01)
-    phase = np.mod(t * ref.period / period, ref.period)
-    cols = [np.interp(phase, ref.time, ref.angles[:, j], period=ref.period) for j in range(len(ref.joint_names))]
-    with open(path, "w") as fh:
-        fh.write("time," + ",".join(ref.joint_names) + "\n")
-        np.savetxt(fh, np.column_stack([t] + cols), fmt="%.4f", delimiter=",")
-    return path
-
-
 def test_a_long_slow_reference_stays_within_the_documented_memory_bound(tmp_path):
     """A 30-minute reference at the slowest plausible period: the run's peak memory above the
     same run on the shipped reference stays under 8 x the CSV's size + 16 MB (docs/hardening.md);
@@ -176,7 +165,7 @@ def test_a_long_slow_reference_stays_within_the_documented_memory_bound(tmp_path
     window per time step of the period."""
     from nao_cpg_env.reference.loader import PERIOD_RANGE
 
-    slow = _slow_reference(tmp_path / "slow.csv", period=PERIOD_RANGE[1], minutes=30)
+    slow = slow_reference(tmp_path / "slow.csv", period=PERIOD_RANGE[1], minutes=30)
     peaks = {}
     for name, ref in (("shipped", "straight"), ("slow", str(slow))):
         proc = subprocess.run([sys.executable, "-c", _MEMORY_RUN, ref, str(tmp_path / name)], env=_env(),

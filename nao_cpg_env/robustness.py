@@ -20,7 +20,11 @@ What a seed varies (the physics is deterministic, so a seed must change somethin
 Success per condition is the share of non-diverged runs that walk, with the Wilson 95 %
 interval (:func:`wilson_interval`). All conditions of a model share one batched
 rollout (:func:`nao_cpg_env.envs.rollout.simulate`, per-simulation model fields); the
-uneven floor and the 1 ms timestep are models of their own. See ``docs/robustness.md``.
+uneven floor and the 1 ms timestep are models of their own. :func:`run_population` walks a
+whole population that way (one simulation per member, condition and seed; the members share
+the seeds), :func:`run_robustness` one controller; a run's ctrl comes from a
+:class:`ControlSource` (:class:`GenomeControls`: the genomes' open-loop CPG targets). See
+``docs/robustness.md``.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ import json
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Protocol, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -278,10 +282,14 @@ def _apply_condition(batch, row: int, cond: Condition, model) -> float:
     return mass
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Run:
+    """One walk of the benchmark: population member ``member`` under ``condition`` with ``seed``."""
+
     condition: Condition
     seed: int
+    member: int = 0
+
 
 
 def _push_schedule(cond: Condition, seed: int, dt: float, walk_start: int, n_steps: int, period: float,
@@ -317,9 +325,57 @@ def _figures_of(ev, traj, j: int, mass: float) -> dict[str, Any]:
     return out
 
 
-def _run_group(gait: str, genome: NDArray[np.float64], runs: list[_Run], n_cycles: int, workers: int,
+class ControlSource(Protocol):
+    """Where a run's ctrl comes from, per population member (the seam a closed-loop controller plugs into).
+
+    :meth:`prepare` is called once per model group with that group's evaluator (its timestep and
+    schedule) and the members walked there; it returns ``{member: why}`` for members that cannot
+    walk at all (their runs are recorded as diverged). :meth:`chunk` gives the ctrl of one
+    sub-batch's runs, in their order: a :data:`~nao_cpg_env.envs.rollout.ControlFn` (open loop, the
+    run's control delay applied) or a :class:`~nao_cpg_env.envs.rollout.Stepper` (closed loop).
+    """
+
+    def prepare(self, ev, members: Sequence[int]) -> dict[int, str]: ...
+
+    def chunk(self, ev, runs: Sequence[_Run]): ...
+
+
+class GenomeControls:
+    """The open-loop source: each member genome's CPG targets as the evaluator feeds them
+    (:meth:`~nao_cpg_env.envs.evaluation.GenomeWalkEvaluator.control_sequences`), computed once per
+    model group; a run's control delay shifts its member's sequence (the stand ctrl before)."""
+
+    def __init__(self, genomes: ArrayLike):
+        self.genomes = np.atleast_2d(np.asarray(genomes, dtype=float))
+        self._ctrl: dict[int, NDArray[np.float64]] = {}
+
+    def prepare(self, ev, members: Sequence[int]) -> dict[int, str]:
+        members = list(members)
+        ctrl = ev.control_sequences(self.genomes[members])
+        self._ctrl, bad = {}, {}
+        for i, m in enumerate(members):
+            if np.all(np.isfinite(ctrl[i])):
+                self._ctrl[m] = ctrl[i]
+            else:
+                bad[m] = "the genome's CPG diverges (non-finite targets): it cannot walk under any condition"
+        return bad
+
+    def chunk(self, ev, runs: Sequence[_Run]):
+        delays = np.array([int(round(r.condition.delay / ev.dt)) for r in runs])
+        top = int(delays.max())
+        stand = np.tile(ev.stand_ctrl, (top, 1))
+        padded = np.stack([np.vstack([stand, self._ctrl[r.member]]) for r in runs])
+
+        def controls(ids, start, stop):
+            return np.stack([padded[i, top - delays[i] + start : top - delays[i] + stop] for i in ids])
+
+        return controls
+
+
+def _run_group(gait: str, source: ControlSource, runs: list[_Run], n_cycles: int, workers: int,
                progress: Callable[[str], None] | None) -> list[dict[str, Any]]:
-    """Walk the runs of one model group ('plane', 'uneven', 'timestep') in sub-batches."""
+    """Walk the runs of one model group ('plane', 'uneven', 'timestep') in sub-batches; one record
+    per run (with its ``member``), in the order of ``runs``."""
     from mujoco.batch import Batch
 
     from nao_cpg_env import robot
@@ -331,17 +387,20 @@ def _run_group(gait: str, genome: NDArray[np.float64], runs: list[_Run], n_cycle
     base_spec = _spec(timestep=timestep)
     base_model = base_spec.compile()
     ev = GenomeWalkEvaluator(gait, n_cycles=n_cycles, model=base_model)
-    ctrl = ev.control_sequences(genome[None])[0]
-    if not np.all(np.isfinite(ctrl)):
-        raise ValueError("the genome's CPG diverges: it cannot walk under any condition")
-    stand_ctrl = ev.stand_ctrl
+    cannot_walk = source.prepare(ev, sorted({r.member for r in runs}))
     yaw_rate = 2.0 * ev.spec.yaw_per_step / ev.spec.period
-    results: list[dict[str, Any]] = []
-    for lo in range(0, len(runs), SUB_BATCH):
-        chunk = runs[lo : lo + SUB_BATCH]
+    records: dict[int, dict[str, Any]] = {}
+    for i, r in enumerate(runs):
+        if r.member in cannot_walk:
+            records[i] = {"condition": r.condition.name, "seed": r.seed, "member": r.member, "outcome": "diverged",
+                          "time_to_fall": None, "failure": cannot_walk[r.member], "cannot_walk": True}
+    todo = [i for i in range(len(runs)) if i not in records]
+    for lo in range(0, len(todo), SUB_BATCH):
+        rows = todo[lo : lo + SUB_BATCH]
+        chunk = [runs[i] for i in rows]
         n = len(chunk)
         if progress:
-            progress(f"{group}: runs {lo + 1}-{lo + n} of {len(runs)} ({', '.join(sorted({r.condition.name for r in chunk}))})")
+            progress(f"{group}: runs {lo + 1}-{lo + n} of {len(todo)} ({', '.join(sorted({r.condition.name for r in chunk}))})")
         if group == "uneven":
             models = [_spec(uneven_seed=r.seed).compile() for r in chunk]
             batch = Batch(base_model, nsim=n, nthread=min(workers, n))
@@ -357,12 +416,6 @@ def _run_group(gait: str, genome: NDArray[np.float64], runs: list[_Run], n_cycle
         legs = slice(robot.LEG_QPOS_START, base_model.nq)
         for i, r in enumerate(chunk):
             qpos0[i, legs] += np.random.default_rng([r.seed, 0]).uniform(-INITIAL_NOISE, INITIAL_NOISE, base_model.nq - robot.LEG_QPOS_START)
-        delays = np.array([int(round(r.condition.delay / ev.dt)) for r in chunk])
-        padded = np.vstack([np.tile(stand_ctrl, (int(delays.max()), 1)), ctrl]) if delays.max() > 0 else ctrl
-        top = int(delays.max())
-
-        def controls(ids, start, stop, _d=delays, _p=padded, _top=top):
-            return np.stack([_p[_top - _d[i] + start : _top - _d[i] + stop] for i in ids])
 
         push_forces = None
         if any(r.condition.push_force > 0 for r in chunk):
@@ -370,18 +423,18 @@ def _run_group(gait: str, genome: NDArray[np.float64], runs: list[_Run], n_cycle
                                                    ev.spec.period, yaw_rate) if r.condition.push_force > 0
                                     else np.zeros((ev.n_steps, 3)) for r in chunk])
 
-        traj = rollout.simulate(base_model, ev.keyframe, controls, n, ev.n_steps, workers=workers, batch=batch,
-                                window_start=ev.walk_start_step, initial_qpos=qpos0,
+        traj = rollout.simulate(base_model, ev.keyframe, source.chunk(ev, chunk), n, ev.n_steps, workers=workers,
+                                batch=batch, window_start=ev.walk_start_step, initial_qpos=qpos0,
                                 pushes=None if push_forces is None else (lambda ids, a, b: push_forces[ids, a:b]))
-        for i, r in enumerate(chunk):
+        for i, (row, r) in enumerate(zip(rows, chunk)):
             outcome = "diverged" if traj.failed[i] else "fell" if traj.fall_step[i] >= 0 else "walked"
-            rec = {"condition": r.condition.name, "seed": r.seed, "outcome": outcome,
+            rec = {"condition": r.condition.name, "seed": r.seed, "member": r.member, "outcome": outcome,
                    "time_to_fall": float((traj.fall_step[i] + 1) * ev.dt) if outcome == "fell" else None,
                    "failure": traj.failure[i]}
             if outcome != "diverged":
                 rec["figures"] = _figures_of(ev, traj, i, masses[i])
-            results.append(rec)
-    return results
+            records[row] = rec
+    return [records[i] for i in range(len(runs))]
 
 
 #: Figures summarised per condition (median over its non-diverged runs).
@@ -411,31 +464,28 @@ def summarise_condition(cond: Condition, runs: list[dict[str, Any]]) -> dict[str
             "success_low": low, "success_high": high, "figures": figures}
 
 
-def run_robustness(genome: ArrayLike, gait: str, *, conditions: Sequence[str] | None = None, seeds: int = DEFAULT_SEEDS,
-                   base_seed: int = BASE_SEED, n_cycles: int = N_CYCLES, workers: int = 2,
-                   progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Walk ``genome`` of ``gait`` under every condition with ``seeds`` seeds; returns the JSON payload
-    (``settings``, ``conditions`` summaries in order, ``overall``, and every ``run``)."""
-    if int(seeds) != seeds or seeds < MIN_SEEDS:
-        raise ValueError(f"--seeds must be an integer >= {MIN_SEEDS}: with fewer, a 95 % interval cannot tell "
-                         f"a controller that always walks from a coin flip (got {seeds!r})")
+def _check_counts(seeds: int, n_cycles: int, workers: int, min_seeds: int) -> None:
+    if int(seeds) != seeds or seeds < min_seeds:
+        raise ValueError(f"--seeds must be an integer >= {min_seeds}: with fewer, a 95 % interval cannot tell "
+                         f"a controller that always walks from a coin flip (got {seeds!r})" if min_seeds >= MIN_SEEDS
+                         else f"seeds must be an integer >= {min_seeds}, got {seeds!r}")
     if int(n_cycles) != n_cycles or n_cycles < 1:
         raise ValueError(f"n_cycles must be a positive integer, got {n_cycles!r}")
     if int(workers) != workers or workers < 1:
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
-    conds = select_conditions(conditions)
-    g = np.asarray(genome, dtype=float)
-    runs = [_Run(c, int(base_seed) + i) for c in conds for i in range(int(seeds))]
-    results: list[dict[str, Any]] = []
-    for group in ("plane", "uneven", "timestep"):
-        members = [r for r in runs if r.condition.group == group]
-        if members:
-            results += _run_group(gait, g, members, int(n_cycles), int(workers), progress)
+
+
+def _payload(gait: str, conds: Sequence[Condition], results: list[dict[str, Any]], seeds: int, base_seed: int,
+             n_cycles: int) -> dict[str, Any]:
+    """One controller's JSON payload from its run records."""
     by_name = {c.name: [r for r in results if r["condition"] == c.name] for c in conds}
     summaries = [summarise_condition(c, by_name[c.name]) for c in conds]
+    for s in summaries:  # the median figures against the walker targets (nan: no run scored)
+        s["gait_quality_cost"] = gait_quality_cost(s["figures"], gait) if s["walked"] + s["fell"] else float("nan")
     walked = sum(s["walked"] for s in summaries)
     n = walked + sum(s["fell"] for s in summaries)
     low, high = wilson_interval(walked, n)
+    costs = [s["gait_quality_cost"] for s in summaries if s["walked"] + s["fell"]]
     payload = {
         "version": ROBUSTNESS_VERSION,
         "settings": {"gait": gait, "n_cycles": int(n_cycles), "seeds": int(seeds), "base_seed": int(base_seed),
@@ -445,11 +495,74 @@ def run_robustness(genome: ArrayLike, gait: str, *, conditions: Sequence[str] | 
         "conditions": summaries,
         "overall": {"runs": len(results), "walked": walked, "fell": n - walked,
                     "diverged": sum(s["diverged"] for s in summaries),
-                    "success": walked / n if n else float("nan"), "success_low": low, "success_high": high},
+                    "success": walked / n if n else float("nan"), "success_low": low, "success_high": high,
+                    # mean over the conditions with a scored run of their median figures' cost; inf: none walked
+                    "gait_quality_cost": float(np.mean(costs)) if costs else math.inf},
         "runs": results,
     }
     if any(c.name == "nominal" for c in conds):
         payload["walker_targets"] = check_walker_targets(payload)
+    return payload
+
+
+def run_population(genomes: ArrayLike | ControlSource, gait: str, *, conditions: Sequence[str | Condition] | None = None,
+                   seeds: int = DEFAULT_SEEDS, base_seed: int = BASE_SEED, n_cycles: int = N_CYCLES, workers: int = 2,
+                   members: int | None = None, min_seeds: int = MIN_SEEDS,
+                   progress: Callable[[str], None] | None = None) -> list[dict[str, Any]]:
+    """Walk every member of a population under every condition with ``seeds`` seeds, all in one
+    batched run (one simulation per member, condition and seed; the members share the seeds);
+    returns one payload per member, as :func:`run_robustness` returns for one.
+
+    ``genomes`` ``(P, n_genes)`` of ``gait``, or any :class:`ControlSource` (then ``members``
+    says how many). A member whose CPG diverges has every run recorded as diverged (and a
+    ``gait_quality_cost`` of inf); the other members are not affected. ``min_seeds``: the
+    fewest seeds accepted (below :data:`MIN_SEEDS` only for a search's small subsets, whose
+    per-condition intervals mean little).
+    """
+    _check_counts(seeds, n_cycles, workers, min_seeds)
+    if hasattr(genomes, "prepare") and hasattr(genomes, "chunk"):
+        source, n_members = genomes, members
+        if n_members is None or int(n_members) != n_members or n_members < 1:
+            raise ValueError(f"a control source needs members (how many), got {members!r}")
+    else:
+        g = np.atleast_2d(np.asarray(genomes, dtype=float))
+        if g.ndim != 2 or g.shape[0] < 1:
+            raise ValueError(f"genomes must be (P, n_genes) with P >= 1, got shape {np.shape(genomes)}")
+        source, n_members = GenomeControls(g), g.shape[0]
+    conds = select_conditions(conditions)
+    runs = [_Run(c, int(base_seed) + i, m) for c in conds for i in range(int(seeds)) for m in range(int(n_members))]
+    results: list[dict[str, Any]] = []
+    for group in ("plane", "uneven", "timestep"):
+        group_runs = [r for r in runs if r.condition.group == group]
+        if group_runs:
+            results += _run_group(gait, source, group_runs, int(n_cycles), int(workers), progress)
+    out = []
+    for m in range(int(n_members)):
+        mine = [r for r in results if r["member"] == m]
+        cannot_walk = any(r.get("cannot_walk") for r in mine)
+        mine = [{k: v for k, v in r.items() if k not in ("member", "cannot_walk")} for r in mine]
+        payload = _payload(gait, conds, mine, int(seeds), int(base_seed), int(n_cycles))
+        payload["member"] = m
+        payload["cannot_walk"] = cannot_walk
+        out.append(payload)
+    return out
+
+
+def run_robustness(genome: ArrayLike, gait: str, *, conditions: Sequence[str | Condition] | None = None, seeds: int = DEFAULT_SEEDS,
+                   base_seed: int = BASE_SEED, n_cycles: int = N_CYCLES, workers: int = 2,
+                   progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Walk ``genome`` of ``gait`` under every condition with ``seeds`` seeds; returns the JSON payload
+    (``settings``, ``conditions`` summaries in order, ``overall``, and every ``run``): the one-member
+    :func:`run_population`. ``ValueError`` for a genome whose CPG diverges."""
+    _check_counts(seeds, n_cycles, workers, MIN_SEEDS)
+    g = np.asarray(genome, dtype=float)
+    if g.ndim != 1:
+        raise ValueError(f"genome must be one vector of genes, got shape {g.shape}")
+    payload = run_population(g[None], gait, conditions=conditions, seeds=seeds, base_seed=base_seed, n_cycles=n_cycles,
+                             workers=workers, progress=progress)[0]
+    if payload.pop("cannot_walk"):
+        raise ValueError("the genome's CPG diverges: it cannot walk under any condition")
+    payload.pop("member")
     return payload
 
 

@@ -417,3 +417,37 @@ def test_cycle_chord_of_a_known_arc():
     pos = np.column_stack([-radius * np.sin(psi), -radius + radius * np.cos(psi), np.full(t.size, 0.3)])
     assert walking.cycle_chord_per_cycle(pos, dt) == pytest.approx(2 * radius * np.sin(abs(per_cycle) / 2), rel=1e-9)
     assert walking.cycle_chord_per_cycle(pos[:100], dt) == 0.0
+
+
+def _blow_up(genome):
+    """``genome`` with strong mutual excitation and a fast knee, inside the bounds: its CPG diverges."""
+    from nao_cpg_env.networks import paper_network
+
+    net = paper_network("straight")
+    g = np.where(np.array(net.gene_kinds) == "inhibition", -12.0, genome)
+    g[net.gene_index("lkp.tau1")] = 0.05
+    return np.clip(g, net.lower, net.upper)
+
+
+def test_a_population_walks_each_member_on_the_same_seeds_and_a_diverging_member_alone_fails(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    gait, genome = rb.load_controller(asset_path("genomes", "straight.json"))
+    conds = ["nominal", "kp_-20%", "push_15N_sagittal", "delay_10ms"]
+    pop = np.stack([genome, _blow_up(genome), genome])
+    a, bad, b = rb.run_population(pop, gait, conditions=conds, seeds=2, min_seeds=1, n_cycles=1)
+    assert [p["member"] for p in (a, bad, b)] == [0, 1, 2]
+    assert a["conditions"] == b["conditions"] and a["runs"] == b["runs"] and a["overall"] == b["overall"]
+    assert a["overall"]["runs"] == 8 and a["overall"]["diverged"] == 0 and np.isfinite(a["overall"]["gait_quality_cost"])
+    assert bad["cannot_walk"] and bad["overall"]["diverged"] == 8 and bad["overall"]["walked"] == 0
+    assert bad["overall"]["gait_quality_cost"] == np.inf and all("CPG diverges" in r["failure"] for r in bad["runs"])
+    # the one-genome front gives the member's payload (and refuses a genome that cannot walk)
+    alone = rb.run_robustness(genome, gait, conditions=conds[:2], seeds=rb.MIN_SEEDS, n_cycles=1)
+    first = rb.run_population(np.stack([_blow_up(genome), genome]), gait, conditions=conds[:2], seeds=rb.MIN_SEEDS,
+                              n_cycles=1)[1]
+    assert alone["conditions"] == first["conditions"] and alone["runs"] == first["runs"]
+    assert alone["overall"]["gait_quality_cost"] == pytest.approx(
+        np.mean([rb.gait_quality_cost(c["figures"], gait) for c in alone["conditions"]]))
+    with pytest.raises(ValueError, match="CPG diverges"):
+        rb.run_robustness(_blow_up(genome), gait, conditions=["nominal"], seeds=rb.MIN_SEEDS, n_cycles=1)
+    with pytest.raises(ValueError, match="seeds must be an integer >= 1"):
+        rb.run_population(pop, gait, seeds=0, min_seeds=1)

@@ -24,13 +24,14 @@ from __future__ import annotations
 import copy
 from collections import deque
 from dataclasses import dataclass
-from typing import Protocol, runtime_checkable
+from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env.networks import paper_network
 from nao_cpg_env.envs.evaluation import CPG_DT, CPG_WARMUP, TRANSITION_TIME, half_cosine_ramp
+from nao_cpg_env.envs.walking import LOAD_THRESHOLD
 from nao_cpg_env.joints import CPG_JOINTS, LEG_JOINTS
 from nao_cpg_env.paper import GAIT_PERIOD
 from nao_cpg_env.robot import FSR_NAMES
@@ -278,9 +279,14 @@ class OpenLoopCPG:
         (open loop: this class)."""
         return None
 
+    def feedback_reset(self, sensors: Sensors | None) -> None:
+        """Change the CPG state at the start of this tick from the sensors (a phase reset); open loop: nothing."""
+
     def step(self, sensors: Sensors | None = None) -> NDArray[np.float64]:
-        """Leg targets ``(P, 12)`` of the next tick (the CPG steps it integrates get :meth:`feedback_input`)."""
+        """Leg targets ``(P, 12)`` of the next tick (:meth:`feedback_reset` first, then the CPG steps it
+        integrates get :meth:`feedback_input`)."""
         n = self.tick
+        self.feedback_reset(sensors)
         extra = self.feedback_input(sensors)
         if self.steps_per_tick is not None:
             k = self.warmup_steps + n * self.steps_per_tick
@@ -343,61 +349,302 @@ class StartBlend:
         return target if a == 1.0 else (1.0 - a) * self.start_pose + a * target
 
 
-#: Gains of :class:`AttitudeFeedbackCPG`, in gene order, and their bounds (per rad, per rad/s).
+# ---------------------------------------------------------------- sensory feedback
+@dataclass(frozen=True)
+class FeedbackKind:
+    """One kind of sensory feedback: its gains (genes) in order, their bounds, and what it does."""
+
+    name: str
+    gain_names: tuple[str, ...]
+    gain_bounds: tuple[tuple[float, float], ...]
+    description: str
+
+
+#: Gains of the attitude feedback, in gene order, and their bounds (per rad, per rad/s).
 ATTITUDE_GAIN_NAMES: tuple[str, ...] = ("k_roll", "k_roll_rate", "k_pitch", "k_pitch_rate")
 ATTITUDE_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-5.0, 5.0), (-1.0, 1.0), (-5.0, 5.0), (-1.0, 1.0))
 #: Oscillators the attitude terms enter: torso roll -> the hip-roll ones, torso pitch -> the ankle-pitch ones.
 ROLL_OSCILLATORS: tuple[str, ...] = ("lhr", "rhr")
 PITCH_OSCILLATORS: tuple[str, ...] = ("lap", "rap")
+#: Phase reset gains: how far the hip-pitch state moves to the nominal cycle's state at a heel strike (0: not at
+#: all, 1: onto it); the gait phase that state has at a left heel strike (the right one's: + 0.5); and the
+#: window: a strike resets only while the controller's gait phase is within this much of the target (the
+#: phase-dependent form; 0.5: always), so that a foot's extra touches in mid-swing do not reset the cycle.
+PHASE_RESET_GAIN_NAMES: tuple[str, ...] = ("reset_strength", "reset_phase", "reset_window")
+PHASE_RESET_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((0.0, 1.0), (0.0, 1.0), (0.0, 0.5))
+#: Load feedback gain: the input added to a leg's hip-pitch extensor per unit of that leg's share of the load.
+LOAD_GAIN_NAMES: tuple[str, ...] = ("k_load",)
+LOAD_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-2.0, 2.0),)
+#: The hip-pitch oscillators (left, right): the phase reset and the load feedback act on them.
+HIP_PITCH_OSCILLATORS: tuple[str, ...] = ("lhp", "rhp")
+#: A heel strike: a foot's FSR total rising through the walking metrics' loaded-foot force (N); the detector
+#: re-arms once the force has fallen below this share of it (hysteresis against sensor noise).
+HEEL_STRIKE_FORCE: float = LOAD_THRESHOLD
+HEEL_STRIKE_REARM: float = 0.5
+#: Samples of the nominal cycle: the CPG is recorded for this many gait periods after its warm-up.
+NOMINAL_RECORD_PERIODS: float = 3.0
+
+FEEDBACK_KINDS: dict[str, FeedbackKind] = {
+    "attitude": FeedbackKind("attitude", ATTITUDE_GAIN_NAMES, ATTITUDE_GAIN_BOUNDS,
+                             "torso roll/pitch and their rates into the hip-roll and ankle-pitch oscillators (Taga 1991)"),
+    "phase_reset": FeedbackKind("phase_reset", PHASE_RESET_GAIN_NAMES, PHASE_RESET_GAIN_BOUNDS,
+                                "heel strike resets the hip-pitch oscillators toward the nominal cycle's state "
+                                "(Aoi & Tsuchiya 2005; Righetti & Ijspeert 2006)"),
+    "load": FeedbackKind("load", LOAD_GAIN_NAMES, LOAD_GAIN_BOUNDS,
+                         "a leg's share of the FSR load into its hip-pitch extensor: stance lasts longer under load"),
+}
+#: Every feedback kind, in the order their gains are laid out when combined.
+FEEDBACK_KIND_NAMES: tuple[str, ...] = tuple(FEEDBACK_KINDS)
 
 
-class AttitudeFeedbackCPG(OpenLoopCPG):
-    """The CPG with vestibular (attitude) feedback in the neurons' inputs, the sensory-input form of
-    Taga (1991) and Matsuoka (1985) (sources: ``docs/feedback.md``).
+def check_kinds(kinds: Sequence[str] | str) -> tuple[str, ...]:
+    """Feedback kinds in canonical order (:data:`FEEDBACK_KIND_NAMES`); ``ValueError`` naming an unknown or doubled one."""
+    kinds = (kinds,) if isinstance(kinds, str) else tuple(kinds)
+    if not kinds:
+        raise ValueError(f"no feedback kind given; choose from {', '.join(FEEDBACK_KIND_NAMES)}")
+    for k in kinds:
+        if k not in FEEDBACK_KINDS:
+            raise ValueError(f"unknown feedback kind {k!r}; known: {', '.join(FEEDBACK_KIND_NAMES)}")
+    if len(set(kinds)) != len(kinds):
+        raise ValueError(f"a feedback kind is named twice in {list(kinds)}")
+    return tuple(k for k in FEEDBACK_KIND_NAMES if k in kinds)
 
-    Each tick the term ``u = k_roll * AngleX + k_roll_rate * GyroscopeX`` enters the hip-roll oscillators and
-    ``v = k_pitch * AngleY + k_pitch_rate * GyroscopeY`` the ankle-pitch ones, as ``-u`` on the
-    extensor neuron and ``+u`` on the flexor (an antagonist pair: the oscillator's output is pushed
-    by ``-u``). ``gains``: ``(4,)`` or ``(P, 4)`` in :data:`ATTITUDE_GAIN_NAMES` order, inside
-    :data:`ATTITUDE_GAIN_BOUNDS`. Zero gains give :class:`OpenLoopCPG` bit for bit.
 
-    Sensor dropout: a row whose torso angles or gyrometer reading is not finite (or ``sensors``
-    is ``None``) gets no feedback term that tick, i.e. runs open loop until the sensor returns.
+def gain_layout(kinds: Sequence[str] | str) -> tuple[tuple[str, ...], tuple[tuple[float, float], ...]]:
+    """``(gain names, bounds)`` of ``kinds`` combined: each kind's gains, kinds in canonical order."""
+    names: tuple[str, ...] = ()
+    bounds: tuple[tuple[float, float], ...] = ()
+    for k in check_kinds(kinds):
+        names += FEEDBACK_KINDS[k].gain_names
+        bounds += FEEDBACK_KINDS[k].gain_bounds
+    return names, bounds
+
+
+@dataclass(frozen=True)
+class NominalCycle:
+    """One settled cycle of each row's open-loop CPG, as states of some neurons by gait phase.
+
+    ``phases (P, N)``: ascending gait phases in [0, 1) (the target rule's phase: ``hip_crossing_phase``
+    at the upward crossing of the left hip pitch through its mean); ``states (P, N, 2 n)``: ``x`` then
+    ``v`` of ``neurons`` at those phases (NaN rows: no settled cycle, e.g. a diverged CPG).
     """
 
-    n_gains = len(ATTITUDE_GAIN_NAMES)
+    neurons: NDArray[np.intp]
+    phases: NDArray[np.float64]
+    states: NDArray[np.float64]
+
+    def state_at(self, phase: ArrayLike) -> NDArray[np.float64]:
+        """States ``(P, 2 n)`` at ``phase (P,)``: linear interpolation between samples, wrapping at 1."""
+        phase = np.broadcast_to(np.asarray(phase, dtype=float) % 1.0, (self.phases.shape[0],))
+        out = np.full((self.phases.shape[0], self.states.shape[2]), np.nan)
+        for p in range(self.phases.shape[0]):
+            ph = self.phases[p]
+            if not np.all(np.isfinite(ph)):
+                continue
+            xp = np.concatenate([ph[-1:] - 1.0, ph, ph[:1] + 1.0])
+            s = self.states[p]
+            fp = np.concatenate([s[-1:], s, s[:1]])
+            i = int(np.clip(np.searchsorted(xp, phase[p], side="right") - 1, 0, xp.size - 2))
+            w = (phase[p] - xp[i]) / (xp[i + 1] - xp[i])
+            out[p] = fp[i] if w == 0.0 else (1.0 - w) * fp[i] + w * fp[i + 1]
+        return out
+
+
+def record_nominal_cycle(net, params, state, dt: float, n_steps: int, crossing_phase: float,
+                         neurons: NDArray[np.intp], hip_output: int = _LEFT_HIP) -> NominalCycle:
+    """Step the open-loop CPG ``n_steps`` from ``state`` and keep its last full cycle (between the last two
+    upward crossings of output ``hip_output`` through its mean over the record) as a :class:`NominalCycle`."""
+    n_pop = params.r.shape[0]
+    xs = np.empty((n_pop, n_steps, 2 * neurons.size))
+    hip = np.empty((n_pop, n_steps))
+    dead = np.zeros(n_pop, dtype=bool)
+    for i in range(n_steps):
+        state, y, div = net.step(state, params, dt, return_status=True)
+        dead |= div
+        if div.any():
+            fresh = net.initial_state(n_pop)
+            state = type(state)(np.where(dead[:, None], fresh.x, state.x), np.where(dead[:, None], fresh.v, state.v))
+        xs[:, i] = np.concatenate([state.x[:, neurons], state.v[:, neurons]], axis=1)
+        hip[:, i] = y[:, hip_output]
+    m = n_steps
+    phases = np.full((n_pop, m), np.nan)
+    states = np.full((n_pop, m, 2 * neurons.size), np.nan)
+    for p in range(n_pop):
+        s = hip[p] - hip[p].mean()
+        up = np.flatnonzero((s[:-1] < 0) & (s[1:] >= 0))
+        if dead[p] or up.size < 2:
+            continue
+        a, b = up[-2], up[-1]
+        t_cross = lambda k: k + s[k] / (s[k] - s[k + 1])  # fractional sample index of the crossing after sample k
+        t0, t1 = t_cross(a), t_cross(b)
+        idx = np.arange(a + 1, b + 1)  # samples in (t0, t1]
+        ph = (crossing_phase + (idx - t0) / (t1 - t0)) % 1.0
+        sel = np.argsort(ph, kind="stable")
+        k = idx.size
+        phases[p, :k], states[p, :k] = ph[sel], xs[p, idx[sel]]
+        if k < m:  # pad with the last sample (a repeated phase adds nothing to the interpolation)
+            phases[p, k:], states[p, k:] = phases[p, k - 1], states[p, k - 1]
+    return NominalCycle(neurons, phases, states)
+
+
+class FeedbackCPG(OpenLoopCPG):
+    """The CPG with sensory feedback of one or several :data:`FEEDBACK_KINDS` (sources: ``docs/feedback.md``).
+
+    ``gains``: ``(n_gains,)`` or ``(P, n_gains)``, the kinds' gains one after the other in
+    :data:`FEEDBACK_KIND_NAMES` order (:func:`gain_layout`), each inside its bounds. Per kind:
+
+    - ``attitude``: ``u = k_roll * AngleX + k_roll_rate * GyroscopeX`` enters the hip-roll oscillators and
+      ``v = k_pitch * AngleY + k_pitch_rate * GyroscopeY`` the ankle-pitch ones, ``-u`` on the extensor and
+      ``+u`` on the flexor of each (an antagonist pair: the oscillator's output is pushed by ``-u``);
+    - ``phase_reset``: when a foot's FSR total rises through :data:`HEEL_STRIKE_FORCE` (a heel strike), the
+      hip-pitch oscillators' state ``s`` (``x`` and ``v`` of their four neurons) becomes
+      ``s + reset_strength * (s_nominal(phi) - s)``, ``s_nominal`` the genome's own settled open-loop cycle
+      (:class:`NominalCycle`) and ``phi = reset_phase`` for the left foot, ``reset_phase + 0.5`` for the right,
+      if the gait phase the controller is at is within ``reset_window`` of ``phi`` (else nothing);
+    - ``load``: ``k_load * F_leg / (F_left + F_right)`` (the leg's share of the FSR load; 0 while the total is
+      under :data:`HEEL_STRIKE_FORCE`) enters that leg's hip-pitch extensor.
+
+    Zero gains give :class:`OpenLoopCPG` bit for bit. Sensor dropout: a kind whose readings are not finite
+    for a row (NaN from a dropped IMU or FSR frame), or a tick without sensors, does nothing for that row
+    that tick (it runs open loop until the sensor returns; a heel strike needs the foot seen unloaded again
+    after an FSR dropout). ``dropouts[kind]`` counts the row-ticks.
+    """
+
     reads_sensors = True
 
-    def __init__(self, genomes: ArrayLike, gains: ArrayLike, gait: str = "straight", **kwargs):
+    def __init__(self, genomes: ArrayLike, gains: ArrayLike, gait: str = "straight",
+                 kinds: Sequence[str] | str = FEEDBACK_KIND_NAMES, **kwargs):
         super().__init__(genomes, gait, **kwargs)
-        self.gains = check_gains(gains, self.n_population, ATTITUDE_GAIN_NAMES, ATTITUDE_GAIN_BOUNDS)
+        self.kinds = check_kinds(kinds)
+        self.gain_names, self.gain_bounds = gain_layout(self.kinds)
+        self.n_gains = len(self.gain_names)
+        self.gains = check_gains(gains, self.n_population, self.gain_names, self.gain_bounds)
+        self.gain = {name: self.gains[:, j] for j, name in enumerate(self.gain_names)}
         names = self.net.neuron_names
 
-        def signs(oscillators):  # -1 on each oscillator's extensor, +1 on its flexor, 0 elsewhere
+        def signs(oscillators, flexor=1.0):  # -1 on each oscillator's extensor, +flexor on its flexor
             out = np.zeros(len(names))
             for o in oscillators:
-                out[names.index(f"{o}_e")], out[names.index(f"{o}_f")] = -1.0, 1.0
+                out[names.index(f"{o}_e")], out[names.index(f"{o}_f")] = -1.0, flexor
             return out
 
         self._roll_signs, self._pitch_signs = signs(ROLL_OSCILLATORS), signs(PITCH_OSCILLATORS)
-        self.dropouts = 0  # row-ticks run open loop for want of a finite reading
+        self._load_extensor = [names.index(f"{o}_e") for o in HIP_PITCH_OSCILLATORS]
+        self.hip_neurons = np.array([names.index(f"{o}_{t}") for o in HIP_PITCH_OSCILLATORS for t in "ef"], dtype=np.intp)
+        self.dropouts = {k: 0 for k in self.kinds}
+        self.nominal: NominalCycle | None = None
+        if "phase_reset" in self.kinds:
+            n = int(round(NOMINAL_RECORD_PERIODS * GAIT_PERIOD / self.cpg_dt))
+            self.nominal = record_nominal_cycle(self.net, self.params, self._warm[0], self.cpg_dt, n,
+                                                self.rule.hip_crossing_phase, self.hip_neurons)
+        self.heel_strikes = np.zeros((self.n_population, 2), dtype=int)  # per row: left, right
+        self.resets = np.zeros(self.n_population, dtype=int)  # heel strikes that reset (inside the window)
+        self._armed = np.zeros((self.n_population, 2), dtype=bool)
 
-    def feedback_input(self, sensors: Sensors | None) -> NDArray[np.float64] | None:
+    def reset(self) -> None:
+        super().reset()
+        if hasattr(self, "_armed"):
+            self._armed[:] = False
+            self.heel_strikes[:] = 0
+            self.resets[:] = 0
+            self.dropouts = {k: 0 for k in self.kinds}
+
+    @staticmethod
+    def foot_forces(sensors: Sensors) -> NDArray[np.float64]:
+        """FSR total per foot ``(P, 2)``, left then right (NaN where any of its four FSRs is)."""
+        return sensors.fsr.reshape(-1, 2, len(FSR_NAMES) // 2).sum(axis=2)
+
+    def _drop(self, kind: str, bad: NDArray[np.bool_]) -> None:
+        self.dropouts[kind] += int(np.count_nonzero(bad))
+
+    def feedback_reset(self, sensors: Sensors | None) -> None:
+        if "phase_reset" not in self.kinds:
+            return
         if sensors is None:
-            self.dropouts += self.n_population
-            return np.zeros((self.n_population, self._roll_signs.size))
+            self._drop("phase_reset", np.ones(self.n_population, dtype=bool))
+            self._armed[:] = False
+            return
+        self._check_rows(sensors)
+        force = self.foot_forces(sensors)
+        seen = np.isfinite(force)
+        self._drop("phase_reset", ~seen.all(axis=1))
+        strike = self._armed & seen & (force >= HEEL_STRIKE_FORCE)
+        self._armed = seen & np.where(self._armed, ~strike, force < HEEL_STRIKE_REARM * HEEL_STRIKE_FORCE)
+        self.heel_strikes += strike
+        s = self.gain["reset_strength"]
+        rows = np.flatnonzero(strike.any(axis=1) & (s > 0) & ~self._diverged)
+        if rows.size == 0:
+            return
+        left = strike[rows, 0]  # both at once: the left one
+        phase = np.zeros(self.n_population)
+        phase[rows] = (self.gain["reset_phase"][rows] + np.where(left, 0.0, 0.5)) % 1.0
+        now = self._phase._phase[rows]  # the gait phase the target rule is at
+        off = np.abs((now - phase[rows] + 0.5) % 1.0 - 0.5)
+        target = self.nominal.state_at(phase)[rows]
+        ok = np.all(np.isfinite(target), axis=1) & (off <= self.gain["reset_window"][rows])
+        self.resets += np.bincount(rows[ok], minlength=self.n_population)
+        rows, target = rows[ok], target[ok]
+        h, n = self.hip_neurons, self.hip_neurons.size
+        x, v = self._state.x.copy(), self._state.v.copy()
+        k = s[rows, None]
+        x[np.ix_(rows, h)] += k * (target[:, :n] - x[np.ix_(rows, h)])
+        v[np.ix_(rows, h)] += k * (target[:, n:] - v[np.ix_(rows, h)])
+        self._state = type(self._state)(x, v)
+
+    def _check_rows(self, sensors: Sensors) -> None:
         if sensors.n_population != self.n_population:
             raise ValueError(f"sensors for {sensors.n_population} rows, the controller has {self.n_population}")
-        k = self.gains
-        a, r = sensors.torso_angles, sensors.gyro
-        u = k[:, 0] * a[:, 0] + k[:, 1] * r[:, 0]
-        v = k[:, 2] * a[:, 1] + k[:, 3] * r[:, 1]
-        extra = u[:, None] * self._roll_signs + v[:, None] * self._pitch_signs
-        bad = ~(np.isfinite(u) & np.isfinite(v))  # a dropped reading (NaN), or an infinite one
-        if bad.any():
-            extra[bad] = 0.0
-            self.dropouts += int(np.count_nonzero(bad))
+
+    def feedback_input(self, sensors: Sensors | None) -> NDArray[np.float64] | None:
+        extra = np.zeros((self.n_population, len(self.net.neuron_names)))
+        if sensors is None:
+            for kind in self.kinds:
+                if kind != "phase_reset":
+                    self._drop(kind, np.ones(self.n_population, dtype=bool))
+            return extra
+        self._check_rows(sensors)
+        if "attitude" in self.kinds:
+            g, a, r = self.gain, sensors.torso_angles, sensors.gyro
+            u = g["k_roll"] * a[:, 0] + g["k_roll_rate"] * r[:, 0]
+            v = g["k_pitch"] * a[:, 1] + g["k_pitch_rate"] * r[:, 1]
+            term = u[:, None] * self._roll_signs + v[:, None] * self._pitch_signs
+            bad = ~(np.isfinite(u) & np.isfinite(v))  # a dropped reading (NaN), or an infinite one
+            term[bad] = 0.0
+            self._drop("attitude", bad)
+            extra += term
+        if "load" in self.kinds:
+            force = self.foot_forces(sensors)
+            total = force.sum(axis=1)
+            bad = ~np.isfinite(total)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                share = np.where((total >= HEEL_STRIKE_FORCE)[:, None], force / total[:, None], 0.0)
+            share[bad] = 0.0
+            self._drop("load", bad)
+            extra[:, self._load_extensor] += self.gain["k_load"][:, None] * share
         return extra
+
+
+class AttitudeFeedbackCPG(FeedbackCPG):
+    """:class:`FeedbackCPG` with the attitude (vestibular) feedback only (Taga 1991, Matsuoka 1985):
+    ``gains`` in :data:`ATTITUDE_GAIN_NAMES` order."""
+
+    def __init__(self, genomes: ArrayLike, gains: ArrayLike, gait: str = "straight", **kwargs):
+        super().__init__(genomes, gains, gait, kinds=("attitude",), **kwargs)
+
+
+class PhaseResetCPG(FeedbackCPG):
+    """:class:`FeedbackCPG` with the phase reset at heel strike only (Aoi & Tsuchiya 2005): ``gains`` in
+    :data:`PHASE_RESET_GAIN_NAMES` order."""
+
+    def __init__(self, genomes: ArrayLike, gains: ArrayLike, gait: str = "straight", **kwargs):
+        super().__init__(genomes, gains, gait, kinds=("phase_reset",), **kwargs)
+
+
+class LoadFeedbackCPG(FeedbackCPG):
+    """:class:`FeedbackCPG` with the load feedback only: ``gains`` in :data:`LOAD_GAIN_NAMES` order."""
+
+    def __init__(self, genomes: ArrayLike, gains: ArrayLike, gait: str = "straight", **kwargs):
+        super().__init__(genomes, gains, gait, kinds=("load",), **kwargs)
 
 
 def check_gains(gains: ArrayLike, n_population: int, names: tuple[str, ...],

@@ -160,7 +160,7 @@ def test_nan_sensors_fall_back_to_open_loop_for_that_row_only():
         a, b = fb.step(_sensors(2, angles, np.zeros((2, 3)))), ol.step(None)
     assert np.array_equal(a[0], b[0])
     assert not np.array_equal(a[1], b[1])
-    assert fb.dropouts == 50
+    assert fb.dropouts["attitude"] == 50
 
 
 def test_bad_gains_are_named():

@@ -1,0 +1,172 @@
+"""Phase resetting at heel strike, load feedback and their composition with the attitude feedback
+(nao_cpg_env.controllers.FeedbackCPG): against the open loop, an independently integrated CPG, analytic
+input terms and the network's one-way hip-pitch coupling."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nao_cpg_env.controllers import (
+    FEEDBACK_KIND_NAMES, HEEL_STRIKE_FORCE, AttitudeFeedbackCPG, FeedbackCPG, LoadFeedbackCPG, OpenLoopCPG,
+    PhaseResetCPG, Sensors, gain_layout,
+)
+from nao_cpg_env.envs.closed_loop import SensorModel, evaluate_controllers
+from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
+from nao_cpg_env.genomes import default_genome
+from nao_cpg_env.joints import CPG_JOINTS, LEG_JOINTS
+
+HIP_PITCH = [LEG_JOINTS.index(j) for j in ("LHipPitch", "RHipPitch")]
+OTHERS = [i for i, j in enumerate(LEG_JOINTS) if "HipPitch" not in j and "HipYawPitch" not in j]
+
+
+def _sensors(n, fsr=None, angles=None, gyro=None):
+    z = lambda w: np.zeros((n, w))
+    return Sensors(z(12), z(8) if fsr is None else np.asarray(fsr, float), z(3) if gyro is None else np.asarray(gyro, float),
+                   z(2) if angles is None else np.asarray(angles, float))
+
+
+def _feet(left, right):
+    """FSR readings with ``left`` / ``right`` N on each foot, spread over its four sensors."""
+    return np.concatenate([np.full(4, left / 4), np.full(4, right / 4)])[None]
+
+
+def test_all_feedback_with_zero_gains_is_the_open_loop_walk_bit_for_bit():
+    ev = GenomeWalkEvaluator("straight", n_cycles=1)
+    g = default_genome("straight")[None]
+    kw = dict(control_period=ev.cpg_dt, cpg_dt=ev.cpg_dt, cpg_warmup=ev.cpg_warmup)
+    names, _ = gain_layout(FEEDBACK_KIND_NAMES)
+    ref, ref_states = ev.evaluate_with_states(g)
+    made = []
+
+    def zero(rows):
+        made.append(FeedbackCPG(rows, np.zeros(len(names)), **kw))
+        return made[-1]
+
+    got, states = evaluate_controllers(ev, g, zero, sensors=SensorModel(fsr_noise=0.5, angle_noise=0.01))
+    assert got == ref and np.array_equal(ref_states, states)
+    assert made[0].heel_strikes.sum() > 0  # the detector ran (and found the steps) but did nothing
+
+
+def _open_loop_hip_states(net, genome, n_steps, dt):
+    """Hip-pitch neuron states (x then v) and outputs of the open-loop CPG, integrated here step by step."""
+    params, state = net.decode(genome), net.initial_state(1)
+    hip = [net.neuron_names.index(f"{o}_{t}") for o in ("lhp", "rhp") for t in "ef"]
+    xs, ys = [], []
+    for _ in range(n_steps):
+        state, y = net.step(state, params, dt)
+        xs.append(np.concatenate([state.x[0, hip], state.v[0, hip]]))
+        ys.append(y[0])
+    return np.array(xs), np.array(ys)
+
+
+@pytest.mark.parametrize("strength", [1.0, 0.4])
+def test_a_heel_strike_moves_the_hip_state_onto_the_nominal_cycle_state_of_the_target_phase(strength):
+    g = default_genome("straight")
+    c = PhaseResetCPG(g, [strength, 0.0, 0.5])
+    cycle = c.nominal
+    j = 57  # a sample of the recorded cycle: its phase is the target
+    phase = float(cycle.phases[0, j])
+    c = PhaseResetCPG(g, [strength, phase, 0.5])
+    # the target is a state the open-loop CPG passes through (integrated independently from its start)
+    n = c.warmup_steps + int(round(3 * 3.0 / c.cpg_dt))
+    open_states, open_y = _open_loop_hip_states(c.net, g, n, c.cpg_dt)
+    k_star = int(np.argmin(np.abs(open_states - cycle.states[0, j]).sum(axis=1)))
+    assert np.array_equal(open_states[k_star], cycle.states[0, j])
+    for _ in range(3):
+        c.step(_sensors(1, _feet(0.0, 0.0)))  # feet unloaded: the detector arms
+    before = np.concatenate([c._state.x[0, c.hip_neurons], c._state.v[0, c.hip_neurons]])
+    c.feedback_reset(_sensors(1, _feet(2 * HEEL_STRIKE_FORCE, 0.0)))  # the left heel strikes
+    after = np.concatenate([c._state.x[0, c.hip_neurons], c._state.v[0, c.hip_neurons]])
+    assert c.heel_strikes[0].tolist() == [1, 0] and c.resets[0] == 1
+    np.testing.assert_allclose(after, before + strength * (open_states[k_star] - before), rtol=0, atol=1e-14)
+    if strength == 1.0:
+        # onto the orbit: the hip-pitch oscillators (driven by nothing else) go on as the open loop did from there
+        hip_osc = [CPG_JOINTS.index("LHipPitch"), CPG_JOINTS.index("RHipPitch")]
+        for i in range(1, 40):
+            state, y = c.net.step(c._state, c.params, c.cpg_dt)
+            c._state = state
+            np.testing.assert_allclose(y[0, hip_osc], open_y[k_star + i, hip_osc], rtol=0, atol=1e-12)
+
+
+def test_heel_strikes_are_rising_edges_with_hysteresis_and_the_window_gates_the_reset():
+    g = np.tile(default_genome("straight"), (2, 1))
+    c = PhaseResetCPG(g, [[1.0, 0.3, 0.5], [1.0, 0.3, 0.0]])  # row 1: a zero window, never resets
+    F = HEEL_STRIKE_FORCE
+    for left in (0.0, 1.2 * F, 2 * F, 0.8 * F, 1.5 * F, 0.2 * F, 1.1 * F):  # strikes at 1.2 F and 1.1 F only
+        c.step(_sensors(2, np.repeat(_feet(left, 0.0), 2, axis=0)))
+    assert c.heel_strikes[:, 0].tolist() == [2, 2] and c.heel_strikes[:, 1].tolist() == [0, 0]
+    assert c.resets.tolist() == [2, 0]
+
+
+def test_a_constant_load_gives_the_analytic_input_on_the_hip_pitch_extensors():
+    g = default_genome("straight")
+    k = 1.3
+    c = LoadFeedbackCPG(np.tile(g, (2, 1)), [k])
+    fsr = np.vstack([_feet(40.0, 20.0), _feet(3.0, 4.0)])  # row 1: under the loaded-foot force, no term
+    extra = c.feedback_input(_sensors(2, fsr))
+    names = c.net.neuron_names
+    expect = np.zeros((2, len(names)))
+    expect[0, names.index("lhp_e")], expect[0, names.index("rhp_e")] = k * 40 / 60, k * 20 / 60
+    np.testing.assert_allclose(extra, expect, rtol=1e-15, atol=0)
+
+
+def test_combined_feedback_is_the_sum_of_its_kinds_and_gains_are_laid_out_by_kind():
+    g = default_genome("straight")
+    names, bounds = gain_layout(FEEDBACK_KIND_NAMES)
+    assert names == ("k_roll", "k_roll_rate", "k_pitch", "k_pitch_rate", "reset_strength", "reset_phase",
+                     "reset_window", "k_load")
+    att, load = [1.0, 0.2, -2.0, 0.3], [0.7]
+    both = FeedbackCPG(g, att + load, kinds=("load", "attitude"))  # any order given: canonical layout
+    s = _sensors(1, _feet(30.0, 10.0), angles=[[0.05, -0.1]], gyro=[[0.3, -0.2, 1.0]])
+    total = both.feedback_input(s)
+    parts = AttitudeFeedbackCPG(g, att).feedback_input(s) + LoadFeedbackCPG(g, load).feedback_input(s)
+    np.testing.assert_allclose(total, parts, rtol=1e-15, atol=0)
+
+
+def test_attitude_feedback_leaves_the_hip_pitch_oscillators_alone_load_feedback_moves_them():
+    # one-way coupling: the hip pitches listen to no other oscillator, so a term on the others cannot reach them
+    g = default_genome("straight")
+    ol = OpenLoopCPG(g)
+    att = AttitudeFeedbackCPG(g, [4.0, 0.8, 4.0, 0.8])
+    load = LoadFeedbackCPG(g, [2.0])
+    s = _sensors(1, _feet(30.0, 15.0), angles=[[0.1, 0.1]], gyro=[[0.5, 0.5, 0.0]])
+    a, b, c = (np.array([x.step(s) for _ in range(150)]) for x in (ol, att, load))
+    assert np.array_equal(a[:, 0, HIP_PITCH], b[:, 0, HIP_PITCH])
+    assert not np.allclose(a[:, 0, OTHERS], b[:, 0, OTHERS])
+    assert not np.allclose(a[:, 0, HIP_PITCH], c[:, 0, HIP_PITCH])
+
+
+def test_fsr_dropout_runs_the_contact_feedback_open_loop_until_the_sensor_returns():
+    g = np.tile(default_genome("straight"), (2, 1))
+    gains = [0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 0.5, 2.0]
+    fb, ol = FeedbackCPG(g, gains), OpenLoopCPG(g)
+    F = HEEL_STRIKE_FORCE
+    seq = [(0.0, 0.0), (2 * F, F)] * 20
+    for left, right in seq:
+        fsr = np.vstack([np.full((1, 8), np.nan), _feet(left, right)])  # row 0: no FSR frames
+        a, b = fb.step(_sensors(2, fsr)), ol.step(None)
+    assert np.array_equal(a[0], b[0]) and not np.array_equal(a[1], b[1])
+    assert fb.heel_strikes[0].sum() == 0 and fb.dropouts["load"] == 40 and fb.dropouts["phase_reset"] == 40
+    # the sensor returns loaded: no strike until the foot has been seen unloaded
+    fb.step(_sensors(2, np.repeat(_feet(2 * F, 0.0), 2, axis=0)))
+    assert fb.heel_strikes[0, 0] == 0
+    fb.step(_sensors(2, np.repeat(_feet(0.0, 0.0), 2, axis=0)))
+    fb.step(_sensors(2, np.repeat(_feet(2 * F, 0.0), 2, axis=0)))
+    assert fb.heel_strikes[0, 0] == 1
+
+
+def test_bad_feedback_gains_and_kinds_are_named():
+    g = default_genome("straight")
+    with pytest.raises(ValueError, match="3 entries.*reset_strength, reset_phase, reset_window"):
+        PhaseResetCPG(g, [1.0, 0.5])
+    with pytest.raises(ValueError, match="reset_strength"):
+        PhaseResetCPG(g, [1.5, 0.5, 0.1])
+    with pytest.raises(ValueError, match="k_load"):
+        LoadFeedbackCPG(g, [np.nan])
+    with pytest.raises(ValueError, match="8 entries"):
+        FeedbackCPG(g, np.zeros(7))
+    with pytest.raises(ValueError, match="unknown feedback kind 'reflex'"):
+        FeedbackCPG(g, [0.0], kinds=("reflex",))
+    with pytest.raises(ValueError, match="twice"):
+        FeedbackCPG(g, [0.0, 0.0], kinds=("load", "load"))

@@ -662,5 +662,5 @@ def check_gains(gains: ArrayLike, n_population: int, names: tuple[str, ...],
     for j, (name, (lo, hi)) in enumerate(zip(names, bounds)):
         bad = ~np.isfinite(g[:, j]) | (g[:, j] < lo) | (g[:, j] > hi)
         if bad.any():
-            raise ValueError(f"feedback gain {name} = {g[bad, j][0]!r} (row {int(np.flatnonzero(bad)[0])}) is not in [{lo}, {hi}]")
+            raise ValueError(f"feedback gain {name} = {float(g[bad, j][0])!r} (row {int(np.flatnonzero(bad)[0])}) is not in [{lo}, {hi}]")
     return g.copy()

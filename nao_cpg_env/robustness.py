@@ -372,6 +372,57 @@ class GenomeControls:
         return controls
 
 
+class ControllerControls:
+    """The closed-loop source: member ``m`` is the controller ``spec.make(genomes[m], gains[m])`` (a
+    :class:`~nao_cpg_env.controller_file.ControllerSpec`'s kinds), stepped every control period inside
+    the sub-batch's physics (:class:`~nao_cpg_env.envs.closed_loop.ControllerStepper`) with ``sensors``
+    (a :class:`~nao_cpg_env.envs.closed_loop.SensorModel`, default ideal); a run's control delay delays
+    its ctrl as it delays an open-loop walk's. ``genomes (P, n_genes)`` / ``gains (P, n_gains)``: default
+    the spec's own, one member."""
+
+    def __init__(self, spec, genomes: ArrayLike | None = None, gains: ArrayLike | None = None, sensors=None):
+        self.spec, self.sensors = spec, sensors
+        self.genomes = np.atleast_2d(spec.genome if genomes is None else np.asarray(genomes, dtype=float))
+        g = spec.gains if gains is None else np.asarray(gains, dtype=float)
+        self.gains = np.broadcast_to(np.atleast_2d(g), (self.genomes.shape[0], spec.gains.size)) if spec.kinds else None
+        self.n_members = self.genomes.shape[0]
+
+    def prepare(self, ev, members: Sequence[int]) -> dict[int, str]:
+        # a genome whose open-loop CPG diverges cannot walk (the feedback's own divergence is a failed run)
+        members = list(members)
+        unique, where = np.unique(self.genomes[members], axis=0, return_inverse=True)
+        bad_unique = GenomeControls(unique).prepare(ev, range(unique.shape[0]))
+        return {m: bad_unique[int(k)] for m, k in zip(members, np.ravel(where)) if int(k) in bad_unique}
+
+    def chunk(self, ev, runs: Sequence[_Run]):
+        from nao_cpg_env.envs.closed_loop import evaluator_stepper
+
+        rows = [r.member for r in runs]
+        kw = dict(cpg_dt=ev.cpg_dt, cpg_warmup=ev.cpg_warmup)
+        controller = self.spec.make(self.genomes[rows], None if self.gains is None else self.gains[rows], **kw)
+        delays = np.array([int(round(r.condition.delay / ev.dt)) for r in runs])
+        return evaluator_stepper(ev, controller, self.sensors, ctrl_delay_steps=delays)
+
+
+def run_controller(spec, *, conditions: Sequence[str | Condition] | None = None, seeds: int = DEFAULT_SEEDS,
+                   base_seed: int = BASE_SEED, n_cycles: int = N_CYCLES, workers: int = 2, sensors=None,
+                   progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """:func:`run_robustness` of a controller file's :class:`~nao_cpg_env.controller_file.ControllerSpec`:
+    a feedback controller on the closed-loop path (:class:`ControllerControls`), a genome alone on the
+    fast open-loop one."""
+    if not spec.closed_loop:
+        return run_robustness(spec.genome, spec.gait, conditions=conditions, seeds=seeds, base_seed=base_seed,
+                              n_cycles=n_cycles, workers=workers, progress=progress)
+    _check_counts(seeds, n_cycles, workers, MIN_SEEDS)
+    payload = run_population(ControllerControls(spec, sensors=sensors), spec.gait, conditions=conditions, seeds=seeds,
+                             base_seed=base_seed, n_cycles=n_cycles, workers=workers, members=1, progress=progress)[0]
+    if payload.pop("cannot_walk"):
+        raise ValueError("the genome's CPG diverges: it cannot walk under any condition")
+    payload.pop("member")
+    payload["feedback"] = {"kinds": list(spec.kinds), "gains": dict(zip(spec.gain_names, map(float, spec.gains)))}
+    return payload
+
+
 def _run_group(gait: str, source: ControlSource, runs: list[_Run], n_cycles: int, workers: int,
                progress: Callable[[str], None] | None) -> list[dict[str, Any]]:
     """Walk the runs of one model group ('plane', 'uneven', 'timestep') in sub-batches; one record
@@ -659,6 +710,10 @@ def table_markdown(payload: dict[str, Any]) -> str:
     lines = [f"Robustness v{payload['version']}, {s['gait']} gait, {s['n_cycles']} cycles, {s['seeds']} seeds per "
              f"condition (from {s['base_seed']}); Wilson {100 * s['confidence']:g} % intervals; figures: medians.", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    if "feedback" in payload:  # a closed-loop controller: say which
+        fb = payload["feedback"]
+        lines.insert(1, "Feedback controller (closed loop): " + ", ".join(fb["kinds"]) + "; gains " + ", ".join(
+            f"{k} {v:.3g}" for k, v in fb["gains"].items()) + ".")
     for c in payload["conditions"]:
         f = c["figures"]
         lines.append("| " + " | ".join([

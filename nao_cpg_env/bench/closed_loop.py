@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 
 from nao_cpg_env.controllers import AttitudeFeedbackCPG, OpenLoopCPG
-from nao_cpg_env.envs.closed_loop import SensorModel, evaluate_controllers
+from nao_cpg_env.envs.closed_loop import NAO_LIKE_SENSORS, SensorModel, evaluate_controllers
 from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
 from nao_cpg_env.genomes import resolve_genome
 from nao_cpg_env.jsonio import write_json
@@ -40,9 +40,6 @@ from nao_cpg_env.jsonio import write_json
 NO_FALLS = dict(min_torso_height=-np.inf, max_torso_tilt=np.inf)
 #: Gains of the closed-loop controller timed in (c) and (d) (any non-zero values: only the cost is measured).
 BENCH_GAINS = (0.2, 0.02, 0.2, 0.02)
-#: NAO-like sensors for (d): joint encoders 0.1 deg, FSR 0.5 N, gyro 0.01 rad/s, angles 0.5 deg, one cycle late.
-NAO_LIKE_SENSORS = SensorModel(joint_noise=np.deg2rad(0.1), fsr_noise=0.5, gyro_noise=0.01,
-                               angle_noise=np.deg2rad(0.5), delay_ticks=1, seed=0)
 
 
 def population(genome: np.ndarray, lower: np.ndarray, upper: np.ndarray, n: int, scale: float, seed: int) -> np.ndarray:

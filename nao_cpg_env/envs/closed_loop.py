@@ -70,6 +70,12 @@ class SensorModel:
 
 
 IDEAL_SENSORS = SensorModel()
+#: A NAO-like setting: joint encoders 0.1 deg, FSR 0.5 N, gyro 0.01 rad/s, torso angles 0.5 deg, one cycle
+#: late (plausible values, not measured NAO noise figures; see docs/feedback.md).
+NAO_LIKE_SENSORS = SensorModel(joint_noise=float(np.deg2rad(0.1)), fsr_noise=0.5, gyro_noise=0.01,
+                               angle_noise=float(np.deg2rad(0.5)), delay_ticks=1, seed=0)
+#: The sensor settings a command can name.
+SENSOR_SETTINGS: dict[str, SensorModel] = {"ideal": IDEAL_SENSORS, "nao-like": NAO_LIKE_SENSORS}
 
 
 def torso_angles(quat: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -112,7 +118,7 @@ ControllerFactory = Callable[[NDArray[np.float64]], Controller]
 
 
 def evaluator_stepper(evaluator: GenomeWalkEvaluator, controller: Controller,
-                      sensors: "SensorModel | None" = None) -> "ControllerStepper":
+                      sensors: "SensorModel | None" = None, ctrl_delay_steps: ArrayLike | None = None) -> "ControllerStepper":
     """A :class:`ControllerStepper` of ``controller`` on ``evaluator``'s schedule (settle, blend, rate
     limit; with ``control_period == cpg_dt`` its interpolation weights are the evaluator's, so the
     open-loop CPG gives ``evaluate``'s ctrl exactly)."""
@@ -128,7 +134,7 @@ def evaluator_stepper(evaluator: GenomeWalkEvaluator, controller: Controller,
         schedule = (sch["cpg_index"] - key0, sch["cpg_weight"])
     return ControllerStepper(controller, evaluator.model, stand_ctrl=sch["stand_ctrl"], walk_start_step=sch["walk_start_step"],
                              blend=sch["blend"], sensors=IDEAL_SENSORS if sensors is None else sensors,
-                             schedule=schedule, max_step=sch["max_step"])
+                             schedule=schedule, max_step=sch["max_step"], ctrl_delay_steps=ctrl_delay_steps)
 
 
 def evaluate_controllers(evaluator: GenomeWalkEvaluator, genomes: ArrayLike, make_controller: ControllerFactory,
@@ -151,12 +157,16 @@ class ControllerStepper:
     period); the evaluator passes its own arrays so that the open-loop CPG is bit-identical.
     ``max_step (nu,)``: the rate limit of the ctrl per physics step
     (:func:`nao_cpg_env.targets.limit_target_steps`, from the stand ctrl on), or ``None``.
+    ``ctrl_delay_steps (n_sims,)``: a control delay per simulation, in physics steps: the ctrl applied
+    at step ``k`` is the one computed for ``k - d`` (the stand ctrl before the start), as the robustness
+    benchmark's delay conditions delay an open-loop walk; the sensors are not delayed (that is the
+    :class:`SensorModel`'s ``delay_ticks``).
     """
 
     def __init__(self, controller: Controller, model: mujoco.MjModel, *, stand_ctrl: NDArray[np.float64],
                  walk_start_step: int, blend: NDArray[np.float64], sensors: SensorModel = IDEAL_SENSORS,
                  schedule: tuple[NDArray[np.intp], NDArray[np.float64]] | None = None,
-                 max_step: NDArray[np.float64] | None = None):
+                 max_step: NDArray[np.float64] | None = None, ctrl_delay_steps: ArrayLike | None = None):
         dt = float(model.opt.timestep)
         ratio = controller.control_period / dt
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
@@ -174,6 +184,10 @@ class ControllerStepper:
         self.walk_start_step = int(walk_start_step)
         self.blend = np.asarray(blend, dtype=float).reshape(-1)
         self.max_step = None if max_step is None else np.asarray(max_step, dtype=float)
+        delay = np.zeros(self.n_sims, dtype=int) if ctrl_delay_steps is None else np.asarray(ctrl_delay_steps)
+        if delay.shape != (self.n_sims,) or np.any(delay < 0) or not np.all(delay == np.round(delay)):
+            raise ValueError(f"ctrl_delay_steps must be {self.n_sims} whole numbers of steps >= 0, got {ctrl_delay_steps!r}")
+        self.ctrl_delay_steps = delay.astype(int)
         n_steps = self.blend.size
         k = np.arange(n_steps)
         if schedule is None:
@@ -202,6 +216,8 @@ class ControllerStepper:
         self._next_start = 0
         self.errors: dict[int, str] = {}  # simulation -> MuJoCo's error message
         self._last_ctrl = np.tile(self.stand_ctrl, (self.n_sims, 1))  # the rate limiter's state
+        top = int(self.ctrl_delay_steps.max())
+        self._delayed = np.tile(self.stand_ctrl, (self.n_sims, top, 1))  # each simulation's last `top` ctrl
         self.history: list[Sensors] = []
         self.ticks_run = 0
 
@@ -270,6 +286,13 @@ class ControllerStepper:
         if self.max_step is not None:
             out = limit_target_steps(out, self._last_ctrl[ids], self.max_step)
             self._last_ctrl[ids] = out[:, -1]
+        top = self._delayed.shape[1]
+        if top:
+            m = stop - start
+            joined = np.concatenate([self._delayed[ids], out], axis=1)  # steps start - top .. stop - 1
+            d = self.ctrl_delay_steps[ids]
+            out = np.stack([joined[i, top - d[i] : top - d[i] + m] for i in range(ids.size)])
+            self._delayed[ids] = joined[:, -top:]
         return out
 
     # ------------------------------------------------------------ stepping

@@ -23,7 +23,9 @@ HELP = "robustness benchmark of a controller: success with 95 %% intervals and g
 def configure(parser: argparse.ArgumentParser) -> None:
     # defaults are the versioned set's (nao_cpg_env.robustness), resolved in run(): --help stays light
     parser.add_argument("--controller", type=Path, required=True, metavar="FILE",
-                        help="genome JSON (assets/genomes/*.json or an optimizer's result.json)")
+                        help="genome JSON (assets/genomes/*.json or an optimizer's result.json: the open-loop CPG) "
+                             "or a controller file (a genome with feedback gains, e.g. nao-cpg tune-feedback's "
+                             "controller.json: stepped closed loop inside the physics)")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     parser.add_argument("--gait", choices=GAITS, default=None,
                         help="the controller's gait (default: the one its file names; a mismatch is an error)")
@@ -33,6 +35,9 @@ def configure(parser: argparse.ArgumentParser) -> None:
                         help="comma-separated condition names (default: the whole versioned set)")
     parser.add_argument("--cycles", type=positive_int, default=None, help="gait cycles per run (default: the versioned set's, 30)")
     parser.add_argument("--workers", type=positive_int, default=2, help="physics threads (default 2)")
+    parser.add_argument("--sensors", choices=("ideal", "nao-like"), default="ideal",
+                        help="what a feedback controller's sensors see (nao-like: noise and a one-cycle delay; "
+                             "docs/feedback.md); default ideal")
     parser.add_argument("--force", action="store_true", help="overwrite an existing DIR/robustness.json")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
 
@@ -48,14 +53,19 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"{out} exists; give another --out or --force to overwrite it")
     names = None if args.conditions is None else [n.strip() for n in args.conditions.split(",") if n.strip()]
     rb.select_conditions(names)  # bad names fail before any work
-    gait, genome = rb.load_controller(args.controller, args.gait)
+    from nao_cpg_env.controller_file import read_controller
+    from nao_cpg_env.envs.closed_loop import SENSOR_SETTINGS
+
+    spec = read_controller(args.controller, args.gait)
     start = time.perf_counter()
-    payload = rb.run_robustness(genome, gait, conditions=names,
+    payload = rb.run_controller(spec, conditions=names, sensors=SENSOR_SETTINGS[args.sensors],
                                 seeds=rb.DEFAULT_SEEDS if args.seeds is None else args.seeds,
                                 base_seed=rb.BASE_SEED if args.base_seed is None else args.base_seed,
                                 n_cycles=rb.N_CYCLES if args.cycles is None else args.cycles, workers=args.workers,
                                 progress=None if args.quiet else (lambda m: print(m, flush=True)))
     payload["controller"] = str(args.controller)
+    if spec.closed_loop:
+        payload["sensors"] = args.sensors
     payload["wall_time_s"] = time.perf_counter() - start
     args.out.mkdir(parents=True, exist_ok=True)
     from nao_cpg_env.jsonio import write_json

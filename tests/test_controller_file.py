@@ -1,0 +1,101 @@
+"""Controller files (a genome plus feedback kinds and gains) and the robustness benchmark running them
+closed loop: a zero-gain controller walks the open-loop genome's runs exactly, under delays and pushes."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from nao_cpg_env import robustness as rb
+from nao_cpg_env.controller_file import ControllerSpec, read_controller, write_controller
+from nao_cpg_env.controllers import FEEDBACK_KIND_NAMES, FeedbackCPG, OpenLoopCPG, gain_layout
+from nao_cpg_env.genomes import default_genome
+from nao_cpg_env.paths import asset_path
+
+N_ALL = len(gain_layout(FEEDBACK_KIND_NAMES)[0])
+
+
+@pytest.fixture()
+def genome_file(tmp_path):
+    return shutil.copy(asset_path("genomes", "straight.json"), tmp_path / "straight.json")
+
+
+def test_a_controller_file_round_trips_with_its_genome_by_file_and_hash(tmp_path, genome_file):
+    gains = np.linspace(0.1, 0.4, N_ALL)
+    spec = ControllerSpec("straight", default_genome("straight"), FEEDBACK_KIND_NAMES, gains)
+    path = write_controller(tmp_path / "c.json", spec, genome_file=genome_file)
+    data = json.loads(path.read_text())
+    assert data["genome_file"] == "straight.json" and "genome" not in data
+    back = read_controller(path)
+    assert back.kinds == FEEDBACK_KIND_NAMES and np.array_equal(back.gains, gains)
+    assert np.array_equal(back.genome, spec.genome)
+    made = back.make()
+    assert isinstance(made, FeedbackCPG) and np.array_equal(made.gains[0], gains)
+    inline = read_controller(write_controller(tmp_path / "inline.json", spec))
+    assert np.array_equal(inline.genome, spec.genome) and inline.genome_file is None
+    # a plain genome file is the open-loop controller
+    plain = read_controller(genome_file)
+    assert not plain.closed_loop and isinstance(plain.make(), OpenLoopCPG)
+
+
+def test_bad_controller_files_are_named(tmp_path, genome_file):
+    spec = ControllerSpec("straight", default_genome("straight"), ("load",), [0.5])
+    path = write_controller(tmp_path / "c.json", spec, genome_file=genome_file)
+    with pytest.raises(ValueError, match="'straight' controller, not a 'circular' one"):
+        read_controller(path, "circular")
+    data = json.loads(path.read_text())
+    data["feedback"]["kinds"] = ["load", "phase_reset"]  # gains for one kind, kinds for two: a wrong gain count
+    (tmp_path / "count.json").write_text(json.dumps(data))
+    with pytest.raises(ValueError, match="1 gains .* take 4 .*missing \\['reset_strength'"):
+        read_controller(tmp_path / "count.json")
+    data = json.loads(path.read_text())
+    data["feedback"]["gains"]["k_load"] = 9.0
+    (tmp_path / "bound.json").write_text(json.dumps(data))
+    with pytest.raises(ValueError, match="k_load = 9.0"):
+        read_controller(tmp_path / "bound.json")
+    data = json.loads(path.read_text())
+    data["version"] = 99
+    (tmp_path / "version.json").write_text(json.dumps(data))
+    with pytest.raises(ValueError, match="version 99"):
+        read_controller(tmp_path / "version.json")
+    genome = json.loads(genome_file.read_text())
+    genome["genome"][0] *= 1.01
+    genome_file.write_text(json.dumps(genome))
+    with pytest.raises(ValueError, match="has changed since the gains were made"):
+        read_controller(path)
+    with pytest.raises(ValueError, match="a circular genome|'circular' genome"):
+        read_controller(write_controller(tmp_path / "other.json", spec, genome_file=asset_path("genomes", "circular.json")))
+
+
+def test_zero_gain_feedback_in_the_benchmark_walks_the_genome_runs_exactly_with_delays_and_pushes():
+    g = default_genome("straight")
+    conds = ["nominal", "delay_20ms", "push_25N_sagittal"]
+    kw = dict(conditions=conds, seeds=1, min_seeds=1, n_cycles=1)
+    ref = rb.run_population(g[None], "straight", **kw)[0]
+    spec = ControllerSpec("straight", g, FEEDBACK_KIND_NAMES, np.zeros(N_ALL))
+    got = rb.run_population(rb.ControllerControls(spec), "straight", members=1, **kw)[0]
+    assert got["runs"] == ref["runs"]
+    # and feedback changes them (the controller is really in the loop)
+    on = ControllerSpec("straight", g, ("load",), [1.5])
+    moved = rb.run_population(rb.ControllerControls(on), "straight", members=1, **kw)[0]
+    assert moved["runs"][0]["figures"] != ref["runs"][0]["figures"]
+
+
+def test_robustness_command_runs_a_controller_file_and_refuses_the_other_gait(tmp_path, genome_file, capsys):
+    from optimizers.commands import main
+
+    spec = ControllerSpec("straight", default_genome("straight"), ("attitude",), [0.5, 0.05, 0.5, 0.05])
+    path = write_controller(tmp_path / "c.json", spec, genome_file=genome_file)
+    out = tmp_path / "rb"
+    args = ["robustness", "--controller", str(path), "--out", str(out), "--conditions", "nominal", "--seeds", "4",
+            "--cycles", "1", "--quiet", "--sensors", "nao-like"]
+    assert main(args) == 0
+    payload = json.loads((out / "robustness.json").read_text())
+    assert payload["feedback"]["kinds"] == ["attitude"] and payload["sensors"] == "nao-like"
+    assert payload["conditions"][0]["runs"] == 4
+    assert main(args + ["--force", "--gait", "circular"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a 'circular' one" in err[0]

@@ -179,18 +179,21 @@ def read_controller(path: str | Path, gait: str | None = None) -> ControllerSpec
 def controller_record(spec: ControllerSpec, genome_file: str | Path | None = None, relative_to: str | Path | None = None
                       ) -> dict[str, Any]:
     """The JSON object of ``spec``: the genome by ``genome_file`` (written relative to ``relative_to``, the
-    controller file's folder, when it is below it; with its SHA-256) or inline."""
+    controller file's folder, when it is below it, else to the package's assets/ when it is there; with
+    its SHA-256) or inline."""
     from nao_cpg_env.networks import paper_network
 
     out: dict[str, Any] = {"format": CONTROLLER_FORMAT, "version": CONTROLLER_FILE_VERSION, "gait": spec.gait}
     if genome_file is not None:
         gf = Path(genome_file)
-        ref = str(gf)
-        if relative_to is not None:
-            try:
-                ref = str(gf.resolve().relative_to(Path(relative_to).resolve()))
+        ref = str(gf.resolve())
+        assets = asset_path("genomes").parent.resolve()
+        for root in ([Path(relative_to).resolve()] if relative_to is not None else []) + [assets]:
+            try:  # next to the controller file, else under the package's assets/
+                ref = gf.resolve().relative_to(root).as_posix()
+                break
             except ValueError:
-                ref = str(gf.resolve())
+                continue
         out["genome_file"], out["genome_sha256"] = ref, file_sha256(gf)
     else:
         net = paper_network(spec.gait)

@@ -360,9 +360,10 @@ class FeedbackKind:
     description: str
 
 
-#: Gains of the attitude feedback, in gene order, and their bounds (per rad, per rad/s).
+#: Gains of the attitude feedback, in gene order, and their bounds (per rad, per rad/s): a few times the
+#: largest gain the shipped walkers survive a push with (docs/feedback.md, "Gain bounds").
 ATTITUDE_GAIN_NAMES: tuple[str, ...] = ("k_roll", "k_roll_rate", "k_pitch", "k_pitch_rate")
-ATTITUDE_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-5.0, 5.0), (-1.0, 1.0), (-5.0, 5.0), (-1.0, 1.0))
+ATTITUDE_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-1.0, 1.0), (-0.2, 0.2), (-1.0, 1.0), (-0.2, 0.2))
 #: Oscillators the attitude terms enter: torso roll -> the hip-roll ones, torso pitch -> the ankle-pitch ones.
 ROLL_OSCILLATORS: tuple[str, ...] = ("lhr", "rhr")
 PITCH_OSCILLATORS: tuple[str, ...] = ("lap", "rap")
@@ -374,7 +375,7 @@ PHASE_RESET_GAIN_NAMES: tuple[str, ...] = ("reset_strength", "reset_phase", "res
 PHASE_RESET_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((0.0, 1.0), (0.0, 1.0), (0.0, 0.5))
 #: Load feedback gain: the input added to a leg's hip-pitch extensor per unit of that leg's share of the load.
 LOAD_GAIN_NAMES: tuple[str, ...] = ("k_load",)
-LOAD_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-2.0, 2.0),)
+LOAD_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-0.2, 0.2),)
 #: The hip-pitch oscillators (left, right): the phase reset and the load feedback act on them.
 HIP_PITCH_OSCILLATORS: tuple[str, ...] = ("lhp", "rhp")
 #: A heel strike: a foot's FSR total rising through the walking metrics' loaded-foot force (N); the detector

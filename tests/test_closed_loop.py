@@ -61,7 +61,7 @@ def test_zero_gain_feedback_stepped_every_period_is_the_open_loop_bit_for_bit(ev
 
 def test_feedback_changes_the_walk(evaluator, population):
     ref = evaluator.evaluate(population[:1])
-    gains = [2.0, 0.5, 2.0, 0.5]
+    gains = [1.0, 0.2, 1.0, 0.2]
     got = evaluate_controllers(evaluator, population[:1], lambda g: AttitudeFeedbackCPG(g, gains, **_kw(evaluator)))[0]
     assert got[0]["forward_distance"] != ref[0]["forward_distance"]
 
@@ -136,7 +136,7 @@ def _sensors(n, angles, gyro):
 
 def test_attitude_term_is_minus_k_s_on_the_extensors_of_the_hip_roll_and_ankle_oscillators():
     g = default_genome("straight")
-    gains = [1.5, -0.25, -2.0, 0.75]
+    gains = [0.9, -0.15, -0.6, 0.2]
     c = AttitudeFeedbackCPG(np.tile(g, (2, 1)), gains)
     angles, gyro = [[0.1, -0.2], [0.0, 0.3]], [[0.5, 1.0, 9.0], [-1.0, 0.0, 9.0]]
     extra = c.feedback_input(_sensors(2, angles, gyro))
@@ -153,7 +153,7 @@ def test_attitude_term_is_minus_k_s_on_the_extensors_of_the_hip_roll_and_ankle_o
 def test_nan_sensors_fall_back_to_open_loop_for_that_row_only():
     g = default_genome("straight")
     pop = np.tile(g, (2, 1))
-    fb = AttitudeFeedbackCPG(pop, [3.0, 0.5, 3.0, 0.5])
+    fb = AttitudeFeedbackCPG(pop, [1.0, 0.2, 1.0, 0.2])
     ol = OpenLoopCPG(pop)
     angles = np.array([[np.nan, 0.1], [0.2, 0.1]])  # row 0: an IMU dropout
     for _ in range(50):

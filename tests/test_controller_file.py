@@ -24,7 +24,7 @@ def genome_file(tmp_path):
 
 
 def test_a_controller_file_round_trips_with_its_genome_by_file_and_hash(tmp_path, genome_file):
-    gains = np.linspace(0.1, 0.4, N_ALL)
+    gains = np.linspace(0.01, 0.15, N_ALL)
     spec = ControllerSpec("straight", default_genome("straight"), FEEDBACK_KIND_NAMES, gains)
     path = write_controller(tmp_path / "c.json", spec, genome_file=genome_file)
     data = json.loads(path.read_text())
@@ -42,7 +42,7 @@ def test_a_controller_file_round_trips_with_its_genome_by_file_and_hash(tmp_path
 
 
 def test_bad_controller_files_are_named(tmp_path, genome_file):
-    spec = ControllerSpec("straight", default_genome("straight"), ("load",), [0.5])
+    spec = ControllerSpec("straight", default_genome("straight"), ("load",), [0.15])
     path = write_controller(tmp_path / "c.json", spec, genome_file=genome_file)
     with pytest.raises(ValueError, match="'straight' controller, not a 'circular' one"):
         read_controller(path, "circular")
@@ -79,7 +79,7 @@ def test_zero_gain_feedback_in_the_benchmark_walks_the_genome_runs_exactly_with_
     got = rb.run_population(rb.ControllerControls(spec), "straight", members=1, **kw)[0]
     assert got["runs"] == ref["runs"]
     # and feedback changes them (the controller is really in the loop)
-    on = ControllerSpec("straight", g, ("load",), [1.5])
+    on = ControllerSpec("straight", g, ("load",), [0.15])
     moved = rb.run_population(rb.ControllerControls(on), "straight", members=1, **kw)[0]
     assert moved["runs"][0]["figures"] != ref["runs"][0]["figures"]
 

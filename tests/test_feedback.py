@@ -101,7 +101,7 @@ def test_heel_strikes_are_rising_edges_with_hysteresis_and_the_window_gates_the_
 
 def test_a_constant_load_gives_the_analytic_input_on_the_hip_pitch_extensors():
     g = default_genome("straight")
-    k = 1.3
+    k = 0.13
     c = LoadFeedbackCPG(np.tile(g, (2, 1)), [k])
     fsr = np.vstack([_feet(40.0, 20.0), _feet(3.0, 4.0)])  # row 1: under the loaded-foot force, no term
     extra = c.feedback_input(_sensors(2, fsr))
@@ -116,7 +116,7 @@ def test_combined_feedback_is_the_sum_of_its_kinds_and_gains_are_laid_out_by_kin
     names, bounds = gain_layout(FEEDBACK_KIND_NAMES)
     assert names == ("k_roll", "k_roll_rate", "k_pitch", "k_pitch_rate", "reset_strength", "reset_phase",
                      "reset_window", "k_load")
-    att, load = [1.0, 0.2, -2.0, 0.3], [0.7]
+    att, load = [1.0, 0.2, -0.9, 0.15], [0.07]
     both = FeedbackCPG(g, att + load, kinds=("load", "attitude"))  # any order given: canonical layout
     s = _sensors(1, _feet(30.0, 10.0), angles=[[0.05, -0.1]], gyro=[[0.3, -0.2, 1.0]])
     total = both.feedback_input(s)
@@ -128,8 +128,8 @@ def test_attitude_feedback_leaves_the_hip_pitch_oscillators_alone_load_feedback_
     # one-way coupling: the hip pitches listen to no other oscillator, so a term on the others cannot reach them
     g = default_genome("straight")
     ol = OpenLoopCPG(g)
-    att = AttitudeFeedbackCPG(g, [4.0, 0.8, 4.0, 0.8])
-    load = LoadFeedbackCPG(g, [2.0])
+    att = AttitudeFeedbackCPG(g, [1.0, 0.2, 1.0, 0.2])
+    load = LoadFeedbackCPG(g, [0.2])
     s = _sensors(1, _feet(30.0, 15.0), angles=[[0.1, 0.1]], gyro=[[0.5, 0.5, 0.0]])
     a, b, c = (np.array([x.step(s) for _ in range(150)]) for x in (ol, att, load))
     assert np.array_equal(a[:, 0, HIP_PITCH], b[:, 0, HIP_PITCH])
@@ -139,7 +139,7 @@ def test_attitude_feedback_leaves_the_hip_pitch_oscillators_alone_load_feedback_
 
 def test_fsr_dropout_runs_the_contact_feedback_open_loop_until_the_sensor_returns():
     g = np.tile(default_genome("straight"), (2, 1))
-    gains = [0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 0.5, 2.0]
+    gains = [0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 0.5, 0.2]
     fb, ol = FeedbackCPG(g, gains), OpenLoopCPG(g)
     F = HEEL_STRIKE_FORCE
     seq = [(0.0, 0.0), (2 * F, F)] * 20

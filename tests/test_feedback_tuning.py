@@ -1,0 +1,80 @@
+"""The sixth stage (optimizers.feedback_tuning, nao-cpg tune-feedback): a registered optimizer tunes the
+feedback gains with the genome fixed; the run checkpoints, resumes to the same result, and writes a
+controller file that loads."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from nao_cpg_env import robustness as rb
+from nao_cpg_env.controller_file import read_controller
+from nao_cpg_env.paths import asset_path
+from optimizers import feedback_tuning as ft
+
+TINY = ft.TrainingSet(conditions=("nominal",), seeds=1, n_cycles=1)
+
+
+def _tune(out, **kw):
+    return ft.tune_feedback(out, asset_path("genomes", "straight.json"), "straight", "cmaes", kinds=("load",),
+                            evaluations=4, overrides={"population": 2}, training=TINY, **kw)
+
+
+def test_tuning_resumes_to_the_uninterrupted_result_and_writes_a_loadable_controller(tmp_path, monkeypatch):
+    whole = _tune(tmp_path / "whole")
+    assert whole["evaluations"] == 4 and len(whole["log"]) == 4
+    spec = read_controller(tmp_path / "whole" / "controller.json", "straight")
+    assert spec.kinds == ("load",) and spec.gains[0] == whole["gains"]["k_load"]
+    assert whole["best"]["objective"] == min(e["objective"] for e in whole["log"])
+    # the first batch's checkpoint is written, then the run is killed; resuming gives the same run
+    real_save = ft.save_checkpoint
+
+    def save_then_die(path, payload):
+        real_save(path, payload)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ft, "save_checkpoint", save_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        _tune(tmp_path / "cut")
+    monkeypatch.setattr(ft, "save_checkpoint", real_save)
+    resumed = _tune(tmp_path / "cut", resume=True)
+    same = lambda a, b: json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)  # NaN progress compares too
+    assert same(resumed["log"], whole["log"]) and resumed["gains"] == whole["gains"]
+    with pytest.raises(ValueError, match="other settings"):
+        ft.tune_feedback(tmp_path / "cut", asset_path("genomes", "straight.json"), "straight", "cmaes", kinds=("load",),
+                         evaluations=6, overrides={"population": 2}, training=TINY, resume=True)
+
+
+def test_the_objective_counts_falls_by_their_time_and_a_lost_pace():
+    assert ft.run_score({"outcome": "walked"}, 10.0) == 0.0
+    assert ft.run_score({"outcome": "fell", "time_to_fall": 10.0}, 10.0) == 0.5
+    assert ft.run_score({"outcome": "fell", "time_to_fall": 0.0}, 10.0) == 1.0
+    assert ft.run_score({"outcome": "diverged"}, 10.0) == 1.0
+
+
+def test_bad_training_sets_and_kinds_are_named(tmp_path):
+    with pytest.raises(ValueError, match="must include 'nominal'"):
+        ft.TrainingSet(conditions=("push_15N_sagittal",))
+    with pytest.raises(ValueError, match="overlap the benchmark"):
+        ft.TrainingSet(base_seed=rb.BASE_SEED)
+    with pytest.raises(ValueError, match="unknown robustness condition"):
+        ft.TrainingSet(conditions=("nominal", "lava"))
+    with pytest.raises(ValueError, match="unknown feedback kind 'reflex'"):
+        ft.tune_feedback(tmp_path, asset_path("genomes", "straight.json"), "straight", "cmaes", kinds=("reflex",),
+                         evaluations=2, training=TINY)
+
+
+def test_tune_feedback_command_refuses_the_other_gait_and_a_used_folder(tmp_path, capsys):
+    from optimizers.commands import main
+
+    args = ["tune-feedback", "--gait", "circular", "--genome", str(asset_path("genomes", "straight.json")),
+            "--out", str(tmp_path / "x"), "--evaluations", "2", "--no-progress"]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a 'circular' one" in err[0]
+    (tmp_path / "used").mkdir()
+    (tmp_path / "used" / "result.json").write_text(json.dumps({}))
+    assert main(["tune-feedback", "--gait", "straight", "--out", str(tmp_path / "used"), "--no-progress"]) == 2
+    assert "already holds a run" in capsys.readouterr().err

@@ -701,6 +701,44 @@ def check_walker_targets(payload: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+# ---------------------------------------------------------------- the search subset
+#: The small, seeded subset of the conditions a walker search scores (the physics stage's
+#: ``--walk-objective robust``): the nominal walk, a grippier floor (where the shipped straight
+#: walker shuffles), a sagittal push (where it falls) and a weaker servo. Its seeds start at
+#: :data:`SEARCH_BASE_SEED`, away from the benchmark's, so a walker is not chosen on the runs it is
+#: then measured on.
+SEARCH_CONDITIONS: tuple[str, ...] = ("nominal", "friction_x1.5", "push_10N_sagittal", "kp_-20%")
+SEARCH_SEEDS: int = 1
+SEARCH_BASE_SEED: int = 25_000
+#: Gait cycles per search run (after stand and transition): two pushes in a push condition.
+SEARCH_CYCLES: int = 5
+#: Cost of a fallen search run, and the most its shortened walk adds (times the share of the walk
+#: it missed): a fall outweighs the gait-quality cost of the shipped walkers' nominal walks.
+FALL_COST: float = 20.0
+
+
+def search_cost(payload: dict[str, Any], n_cycles: int | None = None) -> float:
+    """One walker's cost on a (search) payload of :func:`run_population`: the mean over its runs of the
+    run's :func:`gait_quality_cost`, plus :data:`FALL_COST` for a fall and ``FALL_COST`` times the share
+    of the walk it missed. A diverged run costs the most a run can (every target capped, fallen at the start)."""
+    from nao_cpg_env.envs.evaluation import TRANSITION_TIME
+    from nao_cpg_env.paper import GAIT_PERIOD
+
+    s = payload["settings"]
+    gait, cycles = s["gait"], int(n_cycles or s["n_cycles"])
+    walk_time = TRANSITION_TIME + cycles * GAIT_PERIOD
+    worst = len(WALKER_TARGETS[gait]) * TARGET_COST_CAP + 2 * FALL_COST
+    costs = []
+    for r in payload["runs"]:
+        if r["outcome"] == "diverged":
+            costs.append(worst)
+            continue
+        f = r["figures"]
+        missed = 1.0 - min(max(f["time_walked"] / walk_time, 0.0), 1.0)
+        costs.append(gait_quality_cost(f, gait) + FALL_COST * (r["outcome"] == "fell") + FALL_COST * missed)
+    return float(np.mean(costs)) if costs else worst
+
+
 # ---------------------------------------------------------------- reports
 def table_markdown(payload: dict[str, Any]) -> str:
     """One markdown table: per condition, success with its interval, counts and the main gait figures."""

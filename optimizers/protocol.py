@@ -34,6 +34,10 @@ from .staging import StagedRun, stage_plans
 GAITS = paper.GAITS
 PHASES: tuple[str, ...] = ("fixed", "free")
 FITNESSES: tuple[str, ...] = ("fit", "walk", "fit+walk")
+#: What the physics stage walks: "nominal", the evaluator's nominal walk of WALK_CYCLES cycles
+#: (:class:`WalkObjective`); "robust", the robustness benchmark's seeded search subset
+#: (:class:`RobustWalkObjective`, nao_cpg_env.robustness.SEARCH_CONDITIONS).
+WALK_OBJECTIVES: tuple[str, ...] = ("nominal", "robust")
 
 
 @dataclass
@@ -61,6 +65,8 @@ class RunConfig:
     settings: Any = field(default_factory=GASettings)
     #: Accept reference angles outside the NAO joint ranges (``--allow-out-of-range``).
     allow_out_of_range: bool = False
+    #: What the physics stage (fitness walk / fit+walk) walks: one of WALK_OBJECTIVES.
+    walk_objective: str = "nominal"
 
     def __post_init__(self) -> None:
         if self.gait not in GAITS:
@@ -69,6 +75,8 @@ class RunConfig:
             raise ValueError(f"phase must be one of {PHASES}, got {self.phase!r}")
         if self.fitness not in FITNESSES:
             raise ValueError(f"fitness must be one of {FITNESSES}, got {self.fitness!r}")
+        if self.walk_objective not in WALK_OBJECTIVES:
+            raise ValueError(f"walk objective must be one of {WALK_OBJECTIVES}, got {self.walk_objective!r}")
         if self.plan not in ("staged", "joint"):
             raise ValueError(f"plan must be 'staged' or 'joint', got {self.plan!r}")
         if self.period is not None and not self.period > 0:
@@ -162,7 +170,7 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
     genome0, frozen, frozen_source = base_genome(cfg, net)
     plans = stage_plans(net, frozen, cfg.plan)
     # the fitness option only adds a stage after the fit stages: a finished fit resumes into it
-    identity = {**{k: v for k, v in cfg.to_dict().items() if k not in ("fitness", "allow_out_of_range")}, "reference_period": ref.period, "reference_cycle_sha": array_digest(ref.cycle),
+    identity = {**{k: v for k, v in cfg.to_dict().items() if k not in ("fitness", "walk_objective", "allow_out_of_range")}, "reference_period": ref.period, "reference_cycle_sha": array_digest(ref.cycle),
                 "base_genome_sha": array_digest(genome0)}
     t0 = time.perf_counter()
     with make_backend(backend, workers, address) as pool:
@@ -177,7 +185,8 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
     walk_stage = None
     if cfg.fitness != "fit":
         genome, walk_stage = optimize_walk(cfg, net, genome, frozen, backend, workers, address, progress,
-                                           checkpoint_path=out_dir / WALK_CHECKPOINT_NAME, resume=resume)
+                                           checkpoint_path=out_dir / WALK_CHECKPOINT_NAME, resume=resume,
+                                           objective=cfg.walk_objective)
     seconds = time.perf_counter() - t0
     shift = stage_results[0].shift if stage_results else 0.0
     _, y, target = out.full_fit(net, window, genome, shift)
@@ -328,6 +337,76 @@ class WalkObjective:
         return -np.array([r["reward"] for r in results], dtype=float) + np.array(quality)
 
 
+class RobustWalkObjective:
+    """The physics stage on the robustness benchmark's seeded search subset: cost
+    :func:`nao_cpg_env.robustness.search_cost` (per run the gait-quality cost against the walker
+    targets, plus the fall cost) of each genome walked under
+    :data:`~nao_cpg_env.robustness.SEARCH_CONDITIONS` with :data:`~nao_cpg_env.robustness.SEARCH_SEEDS`
+    seeds from :data:`~nao_cpg_env.robustness.SEARCH_BASE_SEED`, for ``n_cycles`` cycles, the whole
+    population in one batched run (:func:`nao_cpg_env.robustness.run_population`). ``fit_weight``
+    adds that times the capped trajectory-fit error (``fit+walk``), as ``NaoCPG-v0``'s reward does."""
+
+    stage = "walk"
+
+    def __init__(self, net, gait: str, genes, base_genome, fit_weight: float, n_cycles: int | None = None,
+                 workers: int = 1, conditions=None, seeds: int | None = None, base_seed: int | None = None):
+        from nao_cpg_env import robustness as rb
+
+        self.net, self.gait, self.fit_weight, self.workers = net, gait, float(fit_weight), int(workers)
+        self.n_cycles = int(rb.SEARCH_CYCLES if n_cycles is None else n_cycles)
+        self.conditions = tuple(rb.SEARCH_CONDITIONS if conditions is None else conditions)
+        self.seeds = int(rb.SEARCH_SEEDS if seeds is None else seeds)
+        self.base_seed = int(rb.SEARCH_BASE_SEED if base_seed is None else base_seed)
+        rb.select_conditions(self.conditions)  # unknown names fail here
+        self.genes = np.asarray(genes, dtype=np.intp)
+        self.base_genome = np.asarray(base_genome, dtype=float)
+        self.seed_values = self.base_genome[self.genes]
+        self._scorer = None
+
+    lower = property(lambda self: np.asarray(self.net.lower, dtype=float)[self.genes])
+    upper = property(lambda self: np.asarray(self.net.upper, dtype=float)[self.genes])
+    gene_names = property(lambda self: tuple(self.net.gene_names[i] for i in self.genes))
+
+    def payloads(self, values) -> list[dict[str, Any]]:
+        """The search subset's payload of each genome (:func:`nao_cpg_env.robustness.run_population`)."""
+        from nao_cpg_env.robustness import run_population
+
+        genomes = np.tile(self.base_genome, (np.shape(values)[0], 1))
+        genomes[:, self.genes] = values
+        return run_population(genomes, self.gait, conditions=self.conditions, seeds=self.seeds, base_seed=self.base_seed,
+                              n_cycles=self.n_cycles, workers=self.workers, min_seeds=1)
+
+    def fit_errors(self, values) -> NDArray[np.float64]:
+        """The capped window fit error of each genome (``NaoCPG-v0``'s ``fit_error``)."""
+        from nao_cpg_env.envs.evaluation import CPG_DT, FIT_ERROR_CAP
+        from nao_cpg_env.fit import FitScorer, load_periodic_reference
+
+        if self._scorer is None:
+            self._scorer = FitScorer(self.net, load_periodic_reference(self.gait), CPG_DT, paper.FIT_WINDOW)
+        genomes = np.tile(self.base_genome, (np.shape(values)[0], 1))
+        genomes[:, self.genes] = values
+        y, _ = self.net.simulate(genomes, self._scorer.duration, dt=CPG_DT, return_status=True)
+        err = np.asarray(self._scorer.scores(y).error("window"), dtype=float)
+        return np.minimum(np.where(np.isfinite(err), err, np.inf), FIT_ERROR_CAP)
+
+    def __call__(self, values) -> NDArray[np.float64]:
+        from nao_cpg_env.robustness import search_cost
+
+        cost = np.array([search_cost(p) for p in self.payloads(values)], dtype=float)
+        if self.fit_weight:
+            cost = cost + self.fit_weight * self.fit_errors(values)
+        return cost
+
+
+def walk_objective(objective: str, net, gait: str, genes, base_genome, fit_weight: float, workers: int = 1):
+    """The physics stage's objective named ``objective`` (one of :data:`WALK_OBJECTIVES`)."""
+    if objective == "nominal":
+        return WalkObjective(net, gait, genes, base_genome, fit_weight=fit_weight, workers=workers)
+    if objective == "robust":
+        return RobustWalkObjective(net, gait, genes, base_genome, fit_weight=fit_weight, workers=workers)
+    raise ValueError(f"walk objective must be one of {WALK_OBJECTIVES}, got {objective!r}")
+
+
 WALK_CHECKPOINT_NAME: str = "walk_checkpoint.npz"
 #: The walking stage's optimizer (any registered name) and its budget (that of a GA of WALK_POPULATION x WALK_GENERATIONS
 #: for the GA); settings it shares with the fit's optimizer (e.g. the GA's gene coding) carry over.
@@ -350,20 +429,27 @@ def walk_settings(cfg: RunConfig, optimizer: str = WALK_OPTIMIZER):
 
 
 def optimize_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, address, progress: bool,
-                  checkpoint_path: Path | None = None, resume: bool = False, optimizer: str = WALK_OPTIMIZER):
+                  checkpoint_path: Path | None = None, resume: bool = False, optimizer: str = WALK_OPTIMIZER,
+                  objective: str = "nominal", settings=None):
     """The optional physics stage after the five fit stages: a small search by the registered
     ``optimizer`` (default the GA, :func:`walk_settings`) over every free gene, started around the
-    fit optimum, minimising :class:`WalkObjective`. Checkpointed after every
+    fit optimum, minimising the ``objective`` (:func:`walk_objective`: :class:`WalkObjective` or
+    :class:`RobustWalkObjective`); ``settings``: the optimizer's, instead of :func:`walk_settings`. Checkpointed after every
     generation to ``checkpoint_path`` (with the fit genome it started from); ``resume`` continues
     from there to the result an uninterrupted run gives."""
     physics_available()
     genes = np.array([g for g in range(net.n_genes) if g not in set(frozen.tolist())], dtype=np.intp)
-    objective = WalkObjective(net, cfg.gait, genes, genome, fit_weight=1.0 if cfg.fitness == "fit+walk" else 0.0,
-                              workers=workers or 1)
-    settings = walk_settings(cfg, optimizer)
+    objective_name = objective
+    objective = walk_objective(objective_name, net, cfg.gait, genes, genome,
+                               fit_weight=1.0 if cfg.fitness == "fit+walk" else 0.0, workers=workers or 1)
+    settings = walk_settings(cfg, optimizer) if settings is None else settings
     rng = np.random.Generator(np.random.PCG64([cfg.seed, 6]))
-    identity = as_data({"fit_genome_sha": array_digest(genome), "optimizer": optimizer, "settings": settings.to_dict(),
-                        "fitness": cfg.fitness, "n_cycles": WALK_CYCLES, "gait": cfg.gait})
+    identity = {"fit_genome_sha": array_digest(genome), "optimizer": optimizer, "settings": settings.to_dict(),
+                "fitness": cfg.fitness, "n_cycles": objective.n_cycles, "gait": cfg.gait}
+    if objective_name != "nominal":
+        identity.update(objective=objective_name, conditions=list(objective.conditions), seeds=objective.seeds,
+                        base_seed=objective.base_seed)
+    identity = as_data(identity)
     state, spent = None, 0.0
     if resume and checkpoint_path is not None and Path(checkpoint_path).is_file():
         ck = load_checkpoint(checkpoint_path)
@@ -381,12 +467,14 @@ def optimize_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, ad
                                               "seconds": spent + time.perf_counter() - t0})
         stop.check()
 
-    optimizer = registry.create(optimizer, settings, make_backend("serial"), progress=progress)
+    optimizer_name = optimizer
+    optimizer = registry.create(optimizer_name, settings, make_backend("serial"), progress=progress)
     with StopOnSignal() as stop:
         values, evaluations, history = optimizer(objective, rng, state, on_step)
     new = genome.copy()
     new[genes] = values
-    return new, {"fitness": cfg.fitness, "optimizer": optimizer, "settings": settings.to_dict(),
+    return new, {"fitness": cfg.fitness, "objective": objective_name, "optimizer": optimizer_name,
+                 "settings": settings.to_dict(),
                  "population": getattr(settings, "population", None), "generations": getattr(settings, "generations", None),
-                 "n_cycles": WALK_CYCLES, "cost_of_fit_optimum": start_cost, "best_cost": float(min(history)),
+                 "n_cycles": objective.n_cycles, "cost_of_fit_optimum": start_cost, "best_cost": float(min(history)),
                  "history": history, "evaluations": evaluations, "seconds": spent + time.perf_counter() - t0}

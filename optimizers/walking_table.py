@@ -1,14 +1,20 @@
-"""Walk CPG genomes in MuJoCo, alone or with a residual policy, with and without random pushes.
+"""The walking table: controllers compared on the robustness benchmark's conditions, with intervals.
 
-The one walking test every optimizer's result goes through: the genome drives
-``NaoCPGResidual-v0`` (the online CPG) for ``n_cycles`` gait cycles after the
-stand / transition phases; a *policy* (any callable ``obs -> action``) adds its
-residuals, no policy means the pure CPG (zero residual). Episode ``i`` is reset
-with seed ``seed + i``, so the same seeds give the same pushes (direction drawn
-per push from the env's ``np_random``) to every controller compared.
+Genome entries (the pure CPG) are walked by the robustness benchmark
+(:func:`nao_cpg_env.robustness.run_population`): all entries in one batched run, under
+:data:`TABLE_CONDITIONS` (benchmark condition names), :data:`TABLE_SEEDS` seeds per condition
+from the benchmark's first seed (the same start noise and pushes for every entry), for
+:data:`TABLE_CYCLES` cycles. Per entry and condition the table gives the success share
+(no fall) with its Wilson 95 % interval and the median gait figures; two entries' success
+is called different (:func:`differences`) only where their intervals are disjoint.
 
-Figures per episode (:data:`METRICS`), measured, like ``NaoCPG-v0``, over the
-walking window (end of settling to the end of the episode or the fall), by
+Entries with a residual *policy* cannot run on the batched benchmark yet (that needs the
+closed-loop controller seam of the feedback work): they, and the genome under each, are
+walked in ``NaoCPGResidual-v0`` (the online CPG; no policy means the pure CPG) for
+``n_cycles`` cycles with and without random pushes; episode ``i`` is reset with seed
+``seed + i``, so the same seeds give the same pushes to every controller compared. Their
+falls carry a Wilson interval too. Figures per episode (:data:`METRICS`), measured over the
+walking window (end of settling to the end of the episode or the fall) by
 :func:`nao_cpg_env.envs.walking.walking_metrics`:
 
 - ``forward_distance``: torso displacement along the initial heading, m;
@@ -46,6 +52,12 @@ GAIT_METRICS: tuple[str, ...] = (
 )
 #: Gait cycles walked in the comparison's walking table (after stand + transition).
 TABLE_CYCLES: int = 10
+#: The benchmark conditions of the walking table (names of nao_cpg_env.robustness.DEFAULT_CONDITIONS):
+#: no pushes, and the 15 N pushes along and across the heading.
+TABLE_CONDITIONS: tuple[str, ...] = ("nominal", "push_15N_sagittal", "push_15N_lateral")
+#: Seeds per benchmark condition: 30 runs tell a controller that never falls from one that falls in
+#: a fifth of its runs (Wilson 95 %: 30/30 gives [0.89, 1], 24/30 gives [0.63, 0.90]).
+TABLE_SEEDS: int = 30
 #: Random pushes of the evaluation: horizontal force on the torso (N), every ``PUSH_INTERVAL`` s
 #: for ``PUSH_DURATION`` s, direction uniform. 15 N for 0.1 s is an impulse of 1.5 N s, about
 #: 0.28 m/s on NAO's 5.3 kg; chosen so that robustness has room to show: the shipped straight
@@ -272,48 +284,133 @@ def best_genome_rl_result(paths: Sequence[str | Path]) -> Path:
 
 def walking_table(entries: Mapping[str, WalkEntry], *, episodes: int = 5, seed: int = DEFAULT_SEED,
                   gait: str = "straight", n_cycles: int = TABLE_CYCLES, push_magnitude: float = TABLE_PUSH_MAGNITUDE,
-                  progress: Callable[[str], None] | None = None) -> dict[str, Any]:
-    """Walk every entry ``episodes`` times without and with pushes, same seeds:
-    ``{"settings": ..., "rows": {name: {"no_push": summary, "push": summary}}}``."""
+                  conditions: Sequence[str] = TABLE_CONDITIONS, seeds: int = TABLE_SEEDS, base_seed: int | None = None,
+                  workers: int = 2, progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """The walking table of ``entries``: ``{"settings", "benchmark": {"rows": {name: {"source",
+    "conditions": {condition: summary}, "overall"}}, "differences": ...}, "env": {"rows": {name:
+    {"no_push": summary, "push": summary}}}}``.
+
+    Genome entries run on the benchmark (``conditions`` x ``seeds`` from ``base_seed``, default the
+    benchmark's first seed, ``n_cycles`` cycles); entries with a policy, and the genome under
+    each as ``"<name>: pure CPG"``, run in ``NaoCPGResidual-v0`` (``episodes`` walks from ``seed``
+    without and with ``push_magnitude`` pushes)."""
+    from nao_cpg_env import robustness as rb
+
     if not entries:
         raise ValueError("walking_table needs at least one entry")
-    rows: dict[str, Any] = {}
-    for name, entry in entries.items():
-        rows[name] = {"source": entry.source}
-        for condition in CONDITIONS:
-            settings = WalkSettings(gait=gait, n_cycles=n_cycles, push=condition == "push", push_magnitude=push_magnitude)
-            if progress:
-                progress(f"walking {name} ({condition})")
-            rows[name][condition] = walk(entry.genome, entry.policy, episodes=episodes, seed=seed, settings=settings,
-                                         **(entry.env_kwargs or {}))
-    return {"settings": {"gait": gait, "n_cycles": n_cycles, "episodes": episodes, "seed": seed,
-                         "push_magnitude": push_magnitude, "push_interval": PUSH_INTERVAL,
-                         "push_duration": PUSH_DURATION}, "rows": rows}
+    names = rb.select_conditions(list(conditions))
+    first = rb.BASE_SEED if base_seed is None else int(base_seed)
+    genomes = {n: e for n, e in entries.items() if e.policy is None}
+    policies = {n: e for n, e in entries.items() if e.policy is not None}
+    table: dict[str, Any] = {"settings": {
+        "gait": gait, "n_cycles": n_cycles, "benchmark": {"version": rb.ROBUSTNESS_VERSION, "conditions": [c.name for c in names],
+                                                          "seeds": int(seeds), "base_seed": first,
+                                                          "confidence": rb.CONFIDENCE},
+        "env": {"episodes": episodes, "seed": seed, "push_magnitude": push_magnitude, "push_interval": PUSH_INTERVAL,
+                "push_duration": PUSH_DURATION}}}
+    if genomes:
+        if progress:
+            progress(f"benchmark: {len(genomes)} genomes x {len(names)} conditions x {seeds} seeds, {n_cycles} cycles")
+        payloads = rb.run_population(np.stack([e.genome for e in genomes.values()]), gait, conditions=names,
+                                     seeds=int(seeds), base_seed=first, n_cycles=int(n_cycles), workers=int(workers),
+                                     progress=progress)
+        rows = {}
+        for (name, entry), p in zip(genomes.items(), payloads):
+            rows[name] = {"source": entry.source, "cannot_walk": p["cannot_walk"],
+                          "conditions": {c["condition"]: c for c in p["conditions"]}, "overall": p["overall"]}
+        table["benchmark"] = {"rows": rows, "differences": differences(rows, [c.name for c in names])}
+    if policies:
+        env_rows: dict[str, Any] = {}
+        for name, entry in policies.items():
+            for label, policy in ((name, entry.policy), (f"{name}: pure CPG", None)):
+                env_rows[label] = {"source": entry.source}
+                for condition in CONDITIONS:
+                    settings = WalkSettings(gait=gait, n_cycles=n_cycles, push=condition == "push", push_magnitude=push_magnitude)
+                    if progress:
+                        progress(f"walking {label} ({condition})")
+                    summary = walk(entry.genome, policy, episodes=episodes, seed=seed, settings=settings,
+                                   **(entry.env_kwargs or {}))
+                    falls = int(round(sum(e["falls"] for e in summary["episodes"])))
+                    summary["falls_interval"] = list(rb.wilson_interval(falls, episodes))
+                    env_rows[label][condition] = summary
+        table["env"] = {"rows": env_rows}
+    return table
+
+
+def table_options(seeds: int | None, n_cycles: int | None) -> dict[str, int]:
+    """``walking_table`` keywords of a command's ``--walk-seeds`` / ``--walk-cycles`` (None: the default)."""
+    from nao_cpg_env.robustness import MIN_SEEDS
+
+    if seeds is not None and seeds < MIN_SEEDS:
+        raise ValueError(f"--walk-seeds must be >= {MIN_SEEDS}: with fewer, a 95 % interval cannot tell a controller "
+                         f"that always walks from a coin flip (got {seeds})")
+    return {**({} if seeds is None else {"seeds": int(seeds)}), **({} if n_cycles is None else {"n_cycles": int(n_cycles)})}
+
+
+def differences(rows: Mapping[str, Any], conditions: Sequence[str]) -> dict[str, list[dict[str, Any]]]:
+    """Per condition, every pair of benchmark rows whose success intervals are disjoint:
+    ``{"higher", "lower"}`` (only those are differences; overlapping intervals tell nothing)."""
+    out: dict[str, list[dict[str, Any]]] = {}
+    names = list(rows)
+    for cond in conditions:
+        found = []
+        for i, a in enumerate(names):
+            for b in names[i + 1 :]:
+                ca, cb = rows[a]["conditions"][cond], rows[b]["conditions"][cond]
+                if ca["success_low"] > cb["success_high"]:
+                    found.append({"higher": a, "lower": b})
+                elif cb["success_low"] > ca["success_high"]:
+                    found.append({"higher": b, "lower": a})
+        out[cond] = found
+    return out
 
 
 def table_markdown(table: Mapping[str, Any]) -> str:
-    """The walking table as markdown: one row per controller and condition, ``mean ± sd`` per figure,
-    then the means of the main gait-quality figures (when the episodes have them)."""
+    """The walking table as markdown: the benchmark rows (success with its interval, median figures)
+    with the differences the intervals show, then the ``NaoCPGResidual-v0`` rows (mean ± sd, falls with
+    their interval)."""
     s = table["settings"]
-    head = ["controller", "pushes", "forward (m)", "falls", "survival (s)", "energy (J)", "lateral drift (m)"]
-    fmt = {"forward_distance": "{:.3f}", "falls": "{:.2f}", "survival_time": "{:.1f}", "energy": "{:.0f}",
-           "lateral_drift": "{:.3f}"}
-    quality = {"drift/m": ("lateral_drift_per_metre",), "clearance L/R (mm)": ("clearance_min_mm_left", "clearance_min_mm_right"),
-               "slip L/R (mm/cycle)": ("slip_mm_per_cycle_left", "slip_mm_per_cycle_right"),
-               "CoT": ("cost_of_transport",), "sat. max": ("torque_saturation_max",)}
-    rows = [(name, condition, row[condition]) for name, row in table["rows"].items() for condition in CONDITIONS
-            if condition in row]
-    with_quality = bool(rows) and all(all(k in r for ks in quality.values() for k in ks) for _, _, r in rows)
-    if with_quality:
-        head += list(quality)
-    lines = [f"Walking in MuJoCo, {s['gait']} gait, {s['n_cycles']} cycles, {s['episodes']} episodes "
-             f"(seeds {s['seed']}..{s['seed'] + s['episodes'] - 1}); pushes: {s['push_magnitude']:g} N for "
-             f"{s['push_duration']:g} s every {s['push_interval']:g} s, random direction. Mean ± sd"
-             + ("; gait-quality figures: means (docs/robustness.md)." if with_quality else "."), "",
-             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for name, condition, r in rows:
-        cells = [fmt[k].format(r[k]["mean"]) + " ± " + fmt[k].format(r[k]["sd"]) for k in METRICS]
-        if with_quality:
-            cells += ["/".join(f"{r[k]['mean']:.3g}" for k in ks) for ks in quality.values()]
-        lines.append("| " + " | ".join([name, "yes" if condition == "push" else "no"] + cells) + " |")
+    lines: list[str] = []
+    if "benchmark" in table:
+        b = s["benchmark"]
+        head = ["controller", "condition", "success [95 % CI]", "walked/fell/div.", "forward m/cycle", "rad/step",
+                "drift/m", "clearance L/R mm", "slip L/R mm/cycle", "CoT", "sat. max"]
+        lines += [f"Robustness benchmark v{b['version']} conditions, {s['gait']} gait, {s['n_cycles']} cycles, "
+                  f"{b['seeds']} seeds per condition (from {b['base_seed']}), same seeds for every controller; "
+                  f"success with Wilson {100 * b['confidence']:g} % intervals; figures: medians.", "",
+                  "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for name, row in table["benchmark"]["rows"].items():
+            for cond, c in row["conditions"].items():
+                f = c["figures"]
+                lines.append("| " + " | ".join([
+                    name, cond, f"{c['success']:.2f} [{c['success_low']:.2f}, {c['success_high']:.2f}]",
+                    f"{c['walked']}/{c['fell']}/{c['diverged']}", f"{f['forward_per_cycle']:.3f}", f"{f['yaw_per_step']:.3f}",
+                    f"{f['lateral_drift_per_metre']:.2f}", f"{f['clearance_min_mm_left']:.1f}/{f['clearance_min_mm_right']:.1f}",
+                    f"{f['slip_mm_per_cycle_left']:.1f}/{f['slip_mm_per_cycle_right']:.1f}", f"{f['cost_of_transport']:.2f}",
+                    f"{f['torque_saturation_max']:.3f}"]) + " |")
+        lines.append("")
+        for cond, found in table["benchmark"]["differences"].items():
+            said = "; ".join(f"{d['higher']} > {d['lower']}" for d in found) if found else \
+                "none (every pair of intervals overlaps)"
+            lines.append(f"Differences in success, {cond}: {said}.")
+    if "env" in table:
+        e = s["env"]
+        head = ["controller", "pushes", "falls [95 % CI]", "forward (m)", "survival (s)", "energy (J)", "lateral drift (m)"]
+        fmt = {"forward_distance": "{:.3f}", "survival_time": "{:.1f}", "energy": "{:.0f}", "lateral_drift": "{:.3f}"}
+        if lines:
+            lines.append("")
+        lines += [f"Residual policies (not on the batched benchmark yet) and the CPG under each, in NaoCPGResidual-v0, "
+                  f"{s['gait']} gait, {s['n_cycles']} cycles, {e['episodes']} episodes (seeds {e['seed']}.."
+                  f"{e['seed'] + e['episodes'] - 1}); pushes: {e['push_magnitude']:g} N for {e['push_duration']:g} s every "
+                  f"{e['push_interval']:g} s, random direction. Falls with Wilson 95 % intervals; the rest mean ± sd.", "",
+                  "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for name, row in table["env"]["rows"].items():
+            for condition in CONDITIONS:
+                r = row[condition]
+                n = r["n_episodes"]
+                k = int(round(r["falls"]["mean"] * n))
+                lo, hi = r["falls_interval"]
+                cells = [f"{k}/{n} [{lo:.2f}, {hi:.2f}]"] + [
+                    fmt[m].format(r[m]["mean"]) + " ± " + fmt[m].format(r[m]["sd"]) for m in fmt]
+                lines.append("| " + " | ".join([name, "yes" if condition == "push" else "no"] + cells) + " |")
     return "\n".join(lines) + "\n"

@@ -199,13 +199,16 @@ def test_shipped_sweep_configs_are_valid(name):
 
 
 def test_compare_walk_table_has_a_row_per_optimizer_and_condition(tmp_path):
-    """--walk-table walks each optimizer's best genome with and without pushes."""
+    """--walk-table walks each optimizer's best genome on the benchmark's table conditions, with intervals."""
+    from optimizers.walking_table import TABLE_CONDITIONS
+
     compare = _script("compare")
     out = tmp_path / "cmp"
     rc = compare.main(["--evaluations", "50", "--seeds", "0", "--optimizers", "random", "--backend", "serial",
-                       "--walk-table", "--walk-episodes", "1", "--out", str(out)])
+                       "--walk-table", "--walk-seeds", "4", "--walk-cycles", "1", "--out", str(out)])
     assert rc == 0
     table = json.loads((out / "walking_table.json").read_text())
-    assert set(table["rows"]) == {"random"}
-    assert {"no_push", "push"} <= set(table["rows"]["random"])
-    assert "| random |" in (out / "walking_table.md").read_text()
+    rows = table["benchmark"]["rows"]
+    assert set(rows) == {"random"} and set(rows["random"]["conditions"]) == set(TABLE_CONDITIONS)
+    assert all(c["runs"] == 4 and c["success_low"] <= c["success_high"] for c in rows["random"]["conditions"].values())
+    assert "| random | nominal |" in (out / "walking_table.md").read_text()

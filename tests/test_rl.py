@@ -232,14 +232,17 @@ def test_walking_table_has_every_entry_and_condition(ppo_run, tmp_path):
 
     genome_file.write_text(json.dumps({"gene_names": list(paper_network("straight").gene_names), "genome": policy_genome}))
     entries = {"GA": wt.genome_entry(genome_file), "CPG + residual": wt.residual_entry(out / "model.zip")}
-    table = wt.walking_table(entries, episodes=1, n_cycles=1, seed=11)
-    assert set(table["rows"]) == {"GA", "CPG + residual"}
-    for row in table["rows"].values():
-        assert set(wt.CONDITIONS) <= set(row)
+    table = wt.walking_table(entries, episodes=1, n_cycles=1, seed=11, conditions=["nominal"], seeds=4)
+    assert set(table["benchmark"]["rows"]) == {"GA"}  # the genome on the benchmark
+    assert table["benchmark"]["rows"]["GA"]["conditions"]["nominal"]["runs"] == 4
+    # the residual policy (not on the batched benchmark yet) and the CPG under it in the env
+    assert set(table["env"]["rows"]) == {"CPG + residual", "CPG + residual: pure CPG"}
+    for row in table["env"]["rows"].values():
         for condition in wt.CONDITIONS:
             assert row[condition]["n_episodes"] == 1 and row[condition]["episodes"][0]["seed"] == 11
+            assert len(row[condition]["falls_interval"]) == 2
     md = wt.table_markdown(table)
-    assert md.count("| GA |") == 2 and md.count("| CPG + residual |") == 2
+    assert md.count("| GA |") == 1 and md.count("| CPG + residual |") == 2
     with pytest.raises(ValueError, match="at least one entry"):
         wt.walking_table({})
 

@@ -451,3 +451,100 @@ def test_a_population_walks_each_member_on_the_same_seeds_and_a_diverging_member
         rb.run_robustness(_blow_up(genome), gait, conditions=["nominal"], seeds=rb.MIN_SEEDS, n_cycles=1)
     with pytest.raises(ValueError, match="seeds must be an integer >= 1"):
         rb.run_population(pop, gait, seeds=0, min_seeds=1)
+
+
+def _search_payload(gait, runs, n_cycles=2):
+    return {"settings": {"gait": gait, "n_cycles": n_cycles}, "runs": runs}
+
+
+def test_search_cost_is_the_mean_gait_quality_cost_plus_the_fall_cost():
+    from nao_cpg_env.envs.evaluation import TRANSITION_TIME
+
+    walk_time = TRANSITION_TIME + 2 * GAIT_PERIOD
+    good = {"forward_per_cycle": 0.04, "lateral_drift_per_metre": 0.0, "clearance_min_mm_left": 20.0,
+            "clearance_min_mm_right": 16.0, "slip_mm_per_cycle_left": 1.0, "slip_mm_per_cycle_right": 0.0,
+            "torque_saturation_max": 0.0, "time_walked": walk_time}
+    shuffle = {**good, "clearance_min_mm_right": 7.5}  # half the clearance target: cost 0.5
+    fell = {**good, "time_walked": walk_time / 4}  # fell a quarter of the way in
+    runs = [{"outcome": "walked", "figures": good}, {"outcome": "walked", "figures": shuffle},
+            {"outcome": "fell", "figures": fell}]
+    expected = (0.0 + 0.5 + rb.FALL_COST * (1 + 0.75)) / 3
+    assert rb.search_cost(_search_payload("straight", runs)) == pytest.approx(expected)
+    worst = len(rb.WALKER_TARGETS["straight"]) * rb.TARGET_COST_CAP + 2 * rb.FALL_COST
+    assert rb.search_cost(_search_payload("straight", [{"outcome": "diverged"}])) == worst
+    assert set(rb.SEARCH_CONDITIONS) <= set(rb.CONDITION_NAMES)
+    # the search seeds stay clear of the benchmark's, even at the seed count that separates 80 % from 95 %
+    search = set(range(rb.SEARCH_BASE_SEED, rb.SEARCH_BASE_SEED + rb.SEARCH_SEEDS))
+    assert not search & set(range(rb.BASE_SEED, rb.BASE_SEED + rb.seeds_to_separate()))
+
+
+def test_robust_walk_objective_scores_the_search_subset_and_adds_the_env_fit_error(monkeypatch, tmp_path):
+    monkeypatch.chdir(tmp_path)
+    from nao_cpg_env.networks import paper_network
+    from nao_cpg_env.population import evaluate_population
+    from optimizers.protocol import RobustWalkObjective, walk_objective
+
+    net = paper_network("straight")
+    _, genome = rb.load_controller(asset_path("genomes", "straight.json"))
+    genes = np.arange(net.n_genes)
+    walk = RobustWalkObjective(net, "straight", genes, genome, fit_weight=0.0, n_cycles=1, conditions=["nominal", "kp_-20%"])
+    both = RobustWalkObjective(net, "straight", genes, genome, fit_weight=1.0, n_cycles=1, conditions=["nominal", "kp_-20%"])
+    values = np.stack([genome, _blow_up(genome)])
+    costs = walk(values)
+    payloads = rb.run_population(values, "straight", conditions=["nominal", "kp_-20%"], seeds=rb.SEARCH_SEEDS,
+                                 base_seed=rb.SEARCH_BASE_SEED, n_cycles=1, min_seeds=1)
+    assert costs.tolist() == [rb.search_cost(p) for p in payloads]
+    assert costs[1] > costs[0]  # the diverging genome costs the most
+    fit_error = evaluate_population(genome[None], "straight", n_cycles=1)[0]["fit_error"]
+    assert both(genome[None])[0] - costs[0] == pytest.approx(min(fit_error, 10.0), rel=1e-9)
+    assert isinstance(walk_objective("robust", net, "straight", genes, genome, 0.0), RobustWalkObjective)
+    with pytest.raises(ValueError, match="walk objective"):
+        walk_objective("sideways", net, "straight", genes, genome, 0.0)
+
+
+def test_walk_search_command_keeps_the_start_unless_beaten_and_refuses_bad_kinds(monkeypatch, tmp_path, capsys):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(rb, "SEARCH_CYCLES", 1)
+    monkeypatch.setattr(rb, "SEARCH_CONDITIONS", ("nominal",))
+    from optimizers.commands import main
+
+    args = ["walk-search", "--gait", "straight", "--evaluations", "4", "--set", "population=2", "--set", "sigma0=0.3",
+            "--gene-kinds", "external", "--out", str(tmp_path / "ws"), "--no-progress"]
+    assert main(args) == 0
+    result = json.loads((tmp_path / "ws" / "result.json").read_text())
+    _, start = rb.load_controller(asset_path("genomes", "straight.json"))
+    _, found = rb.load_controller(tmp_path / "ws" / "result.json")
+    stage = result["walk_stage"]
+    assert stage["objective"] == "robust" and stage["evaluations"] == 4
+    from nao_cpg_env.networks import paper_network
+
+    kinds = np.array(paper_network("straight").gene_kinds)
+    assert np.array_equal(found[kinds != "external"], start[kinds != "external"])  # only the kinds asked for move
+    if stage["improved"]:
+        assert stage["best_cost"] < stage["cost_of_fit_optimum"]
+    else:
+        assert np.array_equal(found, start)
+    capsys.readouterr()
+    assert main(args[:-3] + ["--gene-kinds", "tonic", "--out", str(tmp_path / "ws2")]) == 2
+    assert "known kinds are" in capsys.readouterr().err
+
+
+def test_walking_table_puts_genomes_on_the_benchmark_and_calls_a_difference_only_for_disjoint_intervals(tmp_path,
+                                                                                                       monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    from optimizers import walking_table as wt
+
+    _, genome = rb.load_controller(asset_path("genomes", "straight.json"))
+    entries = {"shipped": wt.WalkEntry(genome=genome), "blows up": wt.WalkEntry(genome=_blow_up(genome))}
+    table = wt.walking_table(entries, conditions=["nominal"], seeds=rb.MIN_SEEDS, n_cycles=1)
+    rows = table["benchmark"]["rows"]
+    assert rows["blows up"]["cannot_walk"] and rows["blows up"]["conditions"]["nominal"]["diverged"] == rb.MIN_SEEDS
+    assert rows["shipped"]["conditions"]["nominal"]["walked"] == rb.MIN_SEEDS and "env" not in table
+    md = wt.table_markdown(table)
+    assert "| shipped | nominal | 1.00 [0.51, 1.00] |" in md  # Wilson 95 % of 4/4
+    # differences: only disjoint intervals count
+    row = lambda k, n: {"conditions": {"c": dict(zip(("success_low", "success_high"), rb.wilson_interval(k, n)))}}
+    found = wt.differences({"a": row(30, 30), "b": row(20, 30), "c": row(27, 30)}, ["c"])["c"]
+    assert found == [{"higher": "a", "lower": "b"}]  # 30/30 vs 27/30 and 27/30 vs 20/30 overlap
+    with pytest.raises(ValueError, match="walk-seeds must be >= 4"):
+        wt.table_options(3, None)

@@ -60,6 +60,9 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
                     help="free: best global time shift of the reference, chosen in stage 1 and kept; fixed: none")
     ap.add_argument("--fitness", choices=FITNESSES, default="fit",
                     help="fit: trajectory fit only (the paper); walk / fit+walk: add a MuJoCo walking stage")
+    ap.add_argument("--walk-objective", choices=("nominal", "robust"), default="nominal",
+                    help="what the walking stage scores: nominal (one nominal walk) or robust (the robustness "
+                         "benchmark's seeded search subset, docs/robustness.md)")
     ap.add_argument("--fit-window", type=finite_float(0.0), nargs=2, metavar=("START", "END"), default=None,
                     help="seconds of CPG simulation the fitness (and every reported error) covers; default 10 15 (Fig. 5)")
     ap.add_argument("--objective", choices=("window", "cycle"), default="window",
@@ -110,7 +113,8 @@ def run_config(args: argparse.Namespace, settings):
     return RunConfig(gait=args.gait, reference=args.reference, period=args.period, seed=args.seed, plan=args.plan,
                      phase=args.phase, fitness=args.fitness, window=window, straight_genome=args.straight_genome,
                      settings=settings, allow_out_of_range=args.allow_out_of_range,
-                     objective=getattr(args, "objective", "window"), substeps=substeps)
+                     objective=getattr(args, "objective", "window"), substeps=substeps,
+                     walk_objective=getattr(args, "walk_objective", "nominal"))
 
 
 def run_protocol_cli(cfg, args: argparse.Namespace, command: str,

@@ -55,7 +55,10 @@ def configure(ap: argparse.ArgumentParser) -> None:
                          "into DIR/walking_table.md, next to --genome-rl and --residual entries")
     ap.add_argument("--genome-rl", nargs="*", type=Path, default=[], help="result.json files of nao-cpg train-genome-rl")
     ap.add_argument("--residual", nargs="*", type=Path, default=[], help="model.zip files of nao-cpg train-residual")
-    ap.add_argument("--walk-episodes", type=positive_int, default=5, help="episodes per controller and condition")
+    ap.add_argument("--walk-episodes", type=positive_int, default=5, help="walks per condition of a residual entry")
+    ap.add_argument("--walk-seeds", type=positive_int, default=None,
+                    help="seeds per robustness condition of the genome entries (default: the walking table's, 30)")
+    ap.add_argument("--walk-cycles", type=positive_int, default=None, help="gait cycles per walk (default: 10)")
 
 
 def parse_overrides(items: list) -> dict[str, dict]:
@@ -163,7 +166,8 @@ def write_walking_table(args, payload: dict) -> str:
         entries["RL over the genome"] = wt.genome_entry(wt.best_genome_rl_result(args.genome_rl), args.gait)
     for model in args.residual:
         entries["CPG + residual" + (f" ({model.parent.name})" if len(args.residual) > 1 else "")] = wt.residual_entry(model)
-    table = wt.walking_table(entries, episodes=args.walk_episodes, gait=args.gait, progress=lambda m: print(m, flush=True))
+    table = wt.walking_table(entries, episodes=args.walk_episodes, gait=args.gait, progress=lambda m: print(m, flush=True),
+                             **wt.table_options(args.walk_seeds, args.walk_cycles))
     md = wt.table_markdown(table)
     write_json(args.out / "walking_table.json", table)
     atomic_write(args.out / "walking_table.md", md)

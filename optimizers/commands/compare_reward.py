@@ -47,7 +47,10 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", action="store_true", help="keep finished runs")
     p.add_argument("--walk-table", action="store_true", help="walk each optimizer's best genome 10 cycles, with and without pushes")
     p.add_argument("--residual", nargs="*", type=Path, default=[], help="residual policies (model.zip) for the walking table")
-    p.add_argument("--walk-episodes", type=positive_int, default=5)
+    p.add_argument("--walk-episodes", type=positive_int, default=5, help="walks per condition of a residual entry")
+    p.add_argument("--walk-seeds", type=positive_int, default=None,
+                   help="seeds per robustness condition of the genome entries (default: the walking table's, 30)")
+    p.add_argument("--walk-cycles", type=positive_int, default=None, help="gait cycles per walk (default: 10)")
     p.add_argument("--out", type=Path, default=Path("results") / "compare_reward")
 
 
@@ -112,7 +115,8 @@ def execute(args: argparse.Namespace) -> dict:
                                                                  source=str(args.start_genome or "shipped"))
         for model in args.residual:
             entries[f"CPG + residual ({model.parent.name})"] = wt.residual_entry(model)
-        walk = wt.walking_table(entries, episodes=args.walk_episodes, gait=args.gait, progress=lambda m: print(m, flush=True))
+        walk = wt.walking_table(entries, episodes=args.walk_episodes, gait=args.gait, progress=lambda m: print(m, flush=True),
+                             **wt.table_options(args.walk_seeds, args.walk_cycles))
         write_json(args.out / "walking_table.json", walk)
         md = wt.table_markdown(walk)
         (args.out / "walking_table.md").write_text(md)

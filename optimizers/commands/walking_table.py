@@ -1,15 +1,19 @@
-"""The walking table: each optimizer's best genome, and the CPG + residual policy, walked in MuJoCo
-for 10 cycles without and with pushes, same seeds, same figures.
+"""The walking table: each optimizer's best genome, the shipped genome and other genome files compared
+on the robustness benchmark's conditions, same seeds, success with 95 % Wilson intervals.
 
     nao-cpg walking-table --compare results/compare/summary.json \
-        --genome-rl runs/genome_rl/ppo_s*/result.json --residual runs/residual/ppo_s0/model.zip \
-        --episodes 5 --out results/walking_table
+        --genome shipped=assets/genomes/straight.json --seeds 30 --out results/walking_table
+    nao-cpg walking-table ... --residual runs/residual/ppo_s0/model.zip --episodes 20
 
 Entries: the best run (lowest final error) of each optimizer in ``--compare`` (a
-``nao-cpg compare`` ``summary.json``), ``--genome NAME=FILE`` genome files (e.g.
-``shipped=assets/genomes/straight.json``), the best of the ``--genome-rl`` results
-(highest reward) and each ``--residual`` model. Writes ``DIR/walking_table.json`` and
-``DIR/walking_table.md`` and prints the table.
+``nao-cpg compare`` ``summary.json``), ``--genome NAME=FILE`` genome files, the best of the
+``--genome-rl`` results (highest reward) and each ``--residual`` model. Genome entries walk
+the benchmark conditions ``--conditions`` (default: nominal and 15 N pushes along and across
+the heading) with ``--seeds`` seeds each for ``--n-cycles`` cycles, all in one batched run; a
+difference in success is reported only where the intervals are disjoint. Residual policies are
+not on the batched benchmark yet: they and the CPG under each walk ``--episodes`` times in
+NaoCPGResidual-v0 with and without ``--push-magnitude`` pushes. Writes
+``DIR/walking_table.json`` and ``DIR/walking_table.md`` and prints the table.
 """
 
 from __future__ import annotations
@@ -27,21 +31,26 @@ from nao_cpg_env.paper import GAITS
 
 NAME = "walking-table"
 ORDER = 71
-HELP = "walk the best genomes and residual policies 10 cycles with and without pushes, same seeds"
+HELP = "compare genomes (and residual policies) on the robustness conditions, same seeds, with intervals"
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    from optimizers.walking_table import DEFAULT_SEED, TABLE_PUSH_MAGNITUDE, TABLE_CYCLES
+    from optimizers.walking_table import DEFAULT_SEED, TABLE_CONDITIONS, TABLE_CYCLES, TABLE_PUSH_MAGNITUDE, TABLE_SEEDS
 
     p.add_argument("--compare", type=Path, default=None, help="summary.json of nao-cpg compare")
     p.add_argument("--genome", nargs="*", default=[], metavar="NAME=FILE", help="extra genome files")
     p.add_argument("--genome-rl", nargs="*", type=Path, default=[], help="result.json files of nao-cpg train-genome-rl")
     p.add_argument("--residual", nargs="*", type=Path, default=[], help="model.zip files of nao-cpg train-residual")
     p.add_argument("--gait", choices=GAITS, default="straight")
-    p.add_argument("--episodes", type=positive_int, default=5)
+    p.add_argument("--conditions", default=",".join(TABLE_CONDITIONS), metavar="A,B,...",
+                   help="robustness benchmark conditions of the genome entries (default: %(default)s)")
+    p.add_argument("--seeds", type=positive_int, default=TABLE_SEEDS, help="seeds per condition (default: %(default)s)")
+    p.add_argument("--base-seed", type=seed, default=None, help="first seed (default: the benchmark's)")
+    p.add_argument("--workers", type=positive_int, default=2, help="physics threads")
+    p.add_argument("--episodes", type=positive_int, default=5, help="walks per condition of a residual entry")
     p.add_argument("--n-cycles", type=positive_int, default=TABLE_CYCLES)
     p.add_argument("--push-magnitude", type=finite_float(0.0), default=TABLE_PUSH_MAGNITUDE)
-    p.add_argument("--seed", type=seed, default=DEFAULT_SEED)
+    p.add_argument("--seed", type=seed, default=DEFAULT_SEED, help="first episode seed of the residual entries")
     p.add_argument("--out", type=Path, default=Path("results") / "walking_table")
 
 
@@ -76,8 +85,15 @@ def execute(args: argparse.Namespace) -> dict:
         entries["CPG + residual" + (f" ({model.parent.name})" if len(args.residual) > 1 else "")] = wt.residual_entry(model)
     if not entries:
         raise ValueError("nothing to walk: give --compare, --genome, --genome-rl or --residual")
+    from nao_cpg_env.robustness import MIN_SEEDS
+
+    conditions = [c.strip() for c in args.conditions.split(",") if c.strip()]
+    if args.seeds < MIN_SEEDS:
+        raise ValueError(f"--seeds must be >= {MIN_SEEDS}: with fewer, a 95 % interval cannot tell a controller that "
+                         f"always walks from a coin flip (got {args.seeds})")
     table = wt.walking_table(entries, episodes=args.episodes, seed=args.seed, gait=args.gait, n_cycles=args.n_cycles,
-                             push_magnitude=args.push_magnitude, progress=lambda m: print(m, flush=True))
+                             push_magnitude=args.push_magnitude, conditions=conditions, seeds=args.seeds,
+                             base_seed=args.base_seed, workers=args.workers, progress=lambda m: print(m, flush=True))
     md = wt.table_markdown(table)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "walking_table.json").write_text(json.dumps(table, indent=2) + "\n")

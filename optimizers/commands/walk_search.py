@@ -1,0 +1,106 @@
+"""The physics stage alone: search for a better walker from a genome file, scored in MuJoCo.
+
+    nao-cpg walk-search --gait straight --genome assets/genomes/straight.json --optimizer cmaes \
+        --evaluations 2000 --set sigma0=0.03 --objective robust --out runs/walk_straight
+
+The same stage as ``nao-cpg fit --fitness walk`` runs after the five fit stages, started from
+``--genome`` instead of a fresh fit: ``--optimizer`` (any registered one, ``--set KEY=VALUE``
+for its settings, ``--evaluations`` its budget) moves every free gene (the circular gait's
+inhibition genes stay those of its genome, as the paper stages them) to minimise
+``--objective``: ``robust`` walks each candidate under the robustness benchmark's seeded search
+subset (``nao_cpg_env.robustness.SEARCH_CONDITIONS``, seeds away from the benchmark's) and
+scores the gait-quality cost against the walker targets plus falls; ``nominal`` is the fit
+command's walking stage (one nominal walk). ``--fitness fit+walk`` adds the trajectory-fit
+error. The result is the search's best genome, or the start genome where the search found
+nothing better. Writes DIR/result.json (a genome file, with the stage's history and its command) and
+DIR/walk_checkpoint.npz after every generation (``--resume`` continues it). Check the result
+on the whole benchmark with ``nao-cpg robustness --controller DIR/result.json``.
+See docs/robustness.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from optimizers.commands import UserError, _args
+from optimizers.commands._types import positive_int, seed
+
+NAME = "walk-search"
+ORDER = 58
+HELP = "search for a better walker from a genome, scored in MuJoCo (nominal walk or the robustness subset)"
+
+
+def configure(ap: argparse.ArgumentParser) -> None:
+    from nao_cpg_env.paper import GAITS
+    from optimizers import registry
+
+    ap.add_argument("--gait", choices=GAITS, default="straight")
+    ap.add_argument("--genome", type=Path, default=None, help="start genome file (default: the gait's shipped genome)")
+    ap.add_argument("--optimizer", choices=registry.names(), default="cmaes")
+    ap.add_argument("--evaluations", type=positive_int, required=True, help="budget of the search (genomes walked)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="one setting of the optimizer, e.g. sigma0=0.03 or population=12 (repeatable)")
+    ap.add_argument("--objective", choices=("robust", "nominal"), default="robust")
+    ap.add_argument("--fitness", choices=("walk", "fit+walk"), default="walk",
+                    help="fit+walk: add the trajectory-fit error to the walking cost")
+    ap.add_argument("--gene-kinds", default=None, metavar="KIND,...",
+                    help="search only these kinds of genes (internal, external, inhibition; default: every free gene)")
+    ap.add_argument("--seed", type=seed, default=0)
+    ap.add_argument("--workers", type=positive_int, default=1, help="physics threads")
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--resume", action="store_true", help="continue DIR/walk_checkpoint.npz")
+    ap.add_argument("--overwrite", action="store_true", help="replace a result or checkpoint already in --out")
+    ap.add_argument("--no-progress", action="store_true")
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from nao_cpg_env.genomes import genome_record, resolve_genome, write_genome
+    from optimizers import registry
+    from optimizers.checkpoint import Interrupted
+    from optimizers.outdir import RunLock, check_fresh
+    from optimizers.protocol import WALK_CHECKPOINT_NAME, RunConfig, network_for, optimize_walk
+
+    net = network_for(args.gait)
+    genome = np.clip(resolve_genome(args.genome, args.gait), net.lower, net.upper)
+    frozen = {i for i, k in enumerate(net.gene_kinds) if k == "inhibition"} if args.gait == "circular" else set()
+    if args.gene_kinds is not None:
+        kinds = {k.strip() for k in args.gene_kinds.split(",") if k.strip()}
+        unknown = kinds - set(net.gene_kinds)
+        if unknown or not kinds:
+            raise UserError(f"--gene-kinds {args.gene_kinds!r}: known kinds are {', '.join(sorted(set(net.gene_kinds)))}")
+        frozen |= {i for i, k in enumerate(net.gene_kinds) if k not in kinds}
+    if len(frozen) == net.n_genes:
+        raise UserError("no gene left to search (the circular gait's inhibition genes stay frozen)")
+    frozen = np.array(sorted(frozen), dtype=np.intp)
+    overrides = dict(_args.parse_key_values(args.overrides, "--set"))
+    settings = registry.settings_from(args.optimizer, args.evaluations, overrides)
+    cfg = RunConfig(gait=args.gait, seed=args.seed, fitness=args.fitness, walk_objective=args.objective)
+    command = _args.recorded_command(args)
+    with RunLock(args.out):
+        check_fresh(args.out, resume=args.resume, overwrite=args.overwrite, names=("result.json", WALK_CHECKPOINT_NAME))
+        try:
+            best, stage = optimize_walk(cfg, net, genome, frozen, "serial", args.workers, None, not args.no_progress,
+                                        checkpoint_path=args.out / WALK_CHECKPOINT_NAME, resume=args.resume,
+                                        optimizer=args.optimizer, objective=args.objective, settings=settings)
+        except Interrupted as exc:
+            import signal
+            import sys
+
+            print(f"\nstopped by {signal.Signals(exc.signum).name} after a checkpoint; resume with: "
+                  f"{_args.resume_command(command)}", file=sys.stderr)
+            return 128 + exc.signum
+    # the search's best, unless it does no better than the start genome (then the start is the result)
+    stage["improved"] = bool(stage["best_cost"] < stage["cost_of_fit_optimum"])
+    if not stage["improved"]:
+        best = genome
+    record = genome_record(net, best, gait=args.gait, seed=args.seed, command=command, fitness=args.fitness,
+                           start_genome=str(args.genome or f"shipped {args.gait}"), walk_stage=stage)
+    path = write_genome(args.out / "result.json", record)
+    print(f"{args.objective} walking cost: start {stage['cost_of_fit_optimum']:.3f}, best {stage['best_cost']:.3f} "
+          f"after {stage['evaluations']} evaluations ({stage['seconds']:.0f} s)"
+          + ("" if stage["improved"] else "; no better than the start genome, which is the result"))
+    print(f"wrote {path}; check it on the whole benchmark: nao-cpg robustness --controller {path} --out DIR")
+    return 0

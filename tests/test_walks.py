@@ -508,10 +508,15 @@ def test_walk_search_command_keeps_the_start_unless_beaten_and_refuses_bad_kinds
     monkeypatch.setattr(rb, "SEARCH_CONDITIONS", ("nominal",))
     from optimizers.commands import main
 
-    args = ["walk-search", "--gait", "straight", "--evaluations", "4", "--set", "population=2", "--set", "sigma0=0.3",
-            "--gene-kinds", "external", "--out", str(tmp_path / "ws"), "--no-progress"]
+    args = ["walk-search", "--gait", "straight", "--evaluations", "4", "--optimizer", "random", "--set", "batch=2",
+            "--set", "spread=0.2", "--gene-kinds", "external", "--out", str(tmp_path / "ws"), "--no-progress"]
     assert main(args) == 0
     result = json.loads((tmp_path / "ws" / "result.json").read_text())
+    # --finish keeps the checkpoint's best: after the last batch's checkpoint, the finished run's result
+    assert main(args + ["--finish"]) == 0
+    finished = json.loads((tmp_path / "ws" / "result.json").read_text())
+    assert finished["genome"] == result["genome"] and finished["walk_stage"]["stopped_early"]
+    assert finished["walk_stage"]["best_cost"] == result["walk_stage"]["best_cost"]
     _, start = rb.load_controller(asset_path("genomes", "straight.json"))
     _, found = rb.load_controller(tmp_path / "ws" / "result.json")
     stage = result["walk_stage"]
@@ -527,6 +532,8 @@ def test_walk_search_command_keeps_the_start_unless_beaten_and_refuses_bad_kinds
     capsys.readouterr()
     assert main(args[:-3] + ["--gene-kinds", "tonic", "--out", str(tmp_path / "ws2")]) == 2
     assert "known kinds are" in capsys.readouterr().err
+    assert main(args[:-3] + ["--out", str(tmp_path / "ws3"), "--finish"]) == 2
+    assert "needs the search's checkpoint" in capsys.readouterr().err
 
 
 def test_walking_table_puts_genomes_on_the_benchmark_and_calls_a_difference_only_for_disjoint_intervals(tmp_path,
@@ -548,3 +555,15 @@ def test_walking_table_puts_genomes_on_the_benchmark_and_calls_a_difference_only
     assert found == [{"higher": "a", "lower": "b"}]  # 30/30 vs 27/30 and 27/30 vs 20/30 overlap
     with pytest.raises(ValueError, match="walk-seeds must be >= 4"):
         wt.table_options(3, None)
+
+
+def test_a_candidate_is_better_on_the_targets_only_if_it_keeps_every_target_met():
+    from nao_cpg_env.bench.walker_choice import better_on_targets
+
+    rec = lambda met, cost=1.0, success=0.8: {"targets": {k: {"met": k in met} for k in ("a", "b", "c")},
+                                              "nominal_cost": cost, "success": success}
+    assert better_on_targets(rec({"a"}), rec({"a", "b"}))
+    assert not better_on_targets(rec({"a"}), rec({"b", "c"}))  # gives up a met target
+    assert better_on_targets(rec({"a"}, cost=2.0), rec({"a"}, cost=1.0))
+    assert not better_on_targets(rec({"a"}, cost=2.0), rec({"a"}, cost=1.0, success=0.7))
+    assert not better_on_targets(rec({"a"}), rec({"a"}))

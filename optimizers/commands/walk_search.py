@@ -50,6 +50,9 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--workers", type=positive_int, default=1, help="physics threads")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--resume", action="store_true", help="continue DIR/walk_checkpoint.npz")
+    ap.add_argument("--finish", action="store_true",
+                    help="search no further: write DIR/result.json from DIR/walk_checkpoint.npz's best so far "
+                         "(same arguments as the interrupted run)")
     ap.add_argument("--overwrite", action="store_true", help="replace a result or checkpoint already in --out")
     ap.add_argument("--no-progress", action="store_true")
 
@@ -57,11 +60,10 @@ def configure(ap: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from nao_cpg_env.genomes import genome_record, resolve_genome, write_genome
+    from nao_cpg_env.genomes import resolve_genome
     from optimizers import registry
-    from optimizers.checkpoint import Interrupted
     from optimizers.outdir import RunLock, check_fresh
-    from optimizers.protocol import WALK_CHECKPOINT_NAME, RunConfig, network_for, optimize_walk
+    from optimizers.protocol import WALK_CHECKPOINT_NAME, RunConfig, network_for
 
     net = network_for(args.gait)
     genome = np.clip(resolve_genome(args.genome, args.gait), net.lower, net.upper)
@@ -80,18 +82,73 @@ def run(args: argparse.Namespace) -> int:
     cfg = RunConfig(gait=args.gait, seed=args.seed, fitness=args.fitness, walk_objective=args.objective)
     command = _args.recorded_command(args)
     with RunLock(args.out):
-        check_fresh(args.out, resume=args.resume, overwrite=args.overwrite, names=("result.json", WALK_CHECKPOINT_NAME))
-        try:
-            best, stage = optimize_walk(cfg, net, genome, frozen, "serial", args.workers, None, not args.no_progress,
-                                        checkpoint_path=args.out / WALK_CHECKPOINT_NAME, resume=args.resume,
-                                        optimizer=args.optimizer, objective=args.objective, settings=settings)
-        except Interrupted as exc:
-            import signal
-            import sys
+        if args.finish:
+            best, stage = _best_so_far(args, net, genome, frozen, settings)
+        else:
+            check_fresh(args.out, resume=args.resume, overwrite=args.overwrite, names=("result.json", WALK_CHECKPOINT_NAME))
+            best, stage = _search(args, net, genome, frozen, settings, cfg, command)
+            if stage is None:
+                return best
+        _write(args, net, genome, best, stage, command)
+    return 0
 
-            print(f"\nstopped by {signal.Signals(exc.signum).name} after a checkpoint; resume with: "
-                  f"{_args.resume_command(command)}", file=sys.stderr)
-            return 128 + exc.signum
+
+def _search(args, net, genome, frozen, settings, cfg, command):
+    """The search; ``(exit status, None)`` when a signal stopped it (after its checkpoint)."""
+    from optimizers.checkpoint import Interrupted
+    from optimizers.protocol import WALK_CHECKPOINT_NAME, optimize_walk
+
+    try:
+        best, stage = optimize_walk(cfg, net, genome, frozen, "serial", args.workers, None, not args.no_progress,
+                                    checkpoint_path=args.out / WALK_CHECKPOINT_NAME, resume=args.resume,
+                                    optimizer=args.optimizer, objective=args.objective, settings=settings)
+    except Interrupted as exc:
+        import signal
+        import sys
+
+        print(f"\nstopped by {signal.Signals(exc.signum).name} after a checkpoint; resume with: "
+              f"{_args.resume_command(command)}, or keep the best so far with --finish", file=sys.stderr)
+        return 128 + exc.signum, None
+    return best, stage
+
+
+def _best_so_far(args, net, genome, frozen, settings):
+    """The best genome of the checkpoint in DIR and a stage record saying where the search stopped."""
+    import numpy as np
+
+    from optimizers import registry
+    from optimizers.backends import make_backend
+    from optimizers.checkpoint import as_data, load_checkpoint
+    from optimizers.protocol import WALK_CHECKPOINT_NAME, walk_objective
+
+    path = args.out / WALK_CHECKPOINT_NAME
+    if not path.is_file():
+        raise UserError(f"--finish needs the search's checkpoint {path}")
+    ck = load_checkpoint(path)
+    made = ck.get("config", {})
+    if made.get("gait") != args.gait or made.get("optimizer") != args.optimizer or made.get("settings") != as_data(settings.to_dict()):
+        raise UserError(f"{path} was made by another search (gait, optimizer or settings); give the same arguments")
+    state = ck["state"]
+    genes = np.array([g for g in range(net.n_genes) if g not in set(frozen.tolist())], dtype=np.intp)
+    objective = walk_objective(args.objective, net, args.gait, genes, genome,
+                               fit_weight=1.0 if args.fitness == "fit+walk" else 0.0, workers=args.workers)
+    optimizer = registry.create(args.optimizer, settings, make_backend("serial"), progress=False)
+    optimizer.bind(objective)
+    if len(optimizer.best(state)) != genes.size:
+        raise UserError(f"{path} was made with other --gene-kinds or another gait")
+    best = genome.copy()
+    best[genes] = optimizer.best(state)
+    history = [float(h) for h in state.history]
+    start_cost = float(objective(genome[genes][None, :])[0])
+    return best, {"fitness": args.fitness, "objective": args.objective, "optimizer": args.optimizer,
+                  "settings": settings.to_dict(), "n_cycles": objective.n_cycles, "cost_of_fit_optimum": start_cost,
+                  "best_cost": float(min(history)), "history": history, "evaluations": int(state.evaluations),
+                  "seconds": float(ck["seconds"]), "stopped_early": True}
+
+
+def _write(args, net, genome, best, stage, command) -> None:
+    from nao_cpg_env.genomes import genome_record, write_genome
+
     # the search's best, unless it does no better than the start genome (then the start is the result)
     stage["improved"] = bool(stage["best_cost"] < stage["cost_of_fit_optimum"])
     if not stage["improved"]:
@@ -103,4 +160,3 @@ def run(args: argparse.Namespace) -> int:
           f"after {stage['evaluations']} evaluations ({stage['seconds']:.0f} s)"
           + ("" if stage["improved"] else "; no better than the start genome, which is the result"))
     print(f"wrote {path}; check it on the whole benchmark: nao-cpg robustness --controller {path} --out DIR")
-    return 0

@@ -567,3 +567,14 @@ def test_a_candidate_is_better_on_the_targets_only_if_it_keeps_every_target_met(
     assert better_on_targets(rec({"a"}, cost=2.0), rec({"a"}, cost=1.0))
     assert not better_on_targets(rec({"a"}, cost=2.0), rec({"a"}, cost=1.0, success=0.7))
     assert not better_on_targets(rec({"a"}), rec({"a"}))
+
+
+def test_fit_command_selects_the_walk_objective_and_refuses_an_unknown_one():
+    from optimizers.commands import _args, build_parser
+    from optimizers.protocol import RunConfig
+
+    args = build_parser().parse_args(["fit", "--fitness", "walk", "--walk-objective", "robust", "--out", "x"])
+    assert _args.run_config(args, RunConfig().settings).walk_objective == "robust"
+    assert RunConfig().walk_objective == "nominal"  # the physics stage as before unless asked
+    with pytest.raises(ValueError, match="walk objective must be one of"):
+        RunConfig(walk_objective="sideways")

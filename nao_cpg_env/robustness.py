@@ -717,17 +717,40 @@ SEARCH_CYCLES: int = 5
 FALL_COST: float = 20.0
 
 
+#: The targets that say the gait makes its progress (straight: forward per cycle; circular: the turn
+#: per step and the path between cycle starts). The search treats them as constraints: missing one
+#: by a share ``s`` of its band's edge costs ``s`` times the most every target together can cost, so
+#: a walker that stops walking can never buy its way out with low drift, slip or saturation.
+PROGRESS_TARGETS: dict[str, tuple[str, ...]] = {"straight": ("forward_per_cycle",),
+                                                 "circular": ("yaw_per_step", "cycle_chord_per_cycle")}
+
+
+def progress_shortfall(figures: dict[str, Any], gait: str) -> float:
+    """Mean over the gait's :data:`PROGRESS_TARGETS` of how far the walk falls short of the band's
+    edge nearer zero, as a share of that edge (0: progress enough, 1: none or backwards)."""
+    out = []
+    for k in PROGRESS_TARGETS[gait]:
+        lo, hi = WALKER_TARGETS[gait][k]
+        edge = lo if lo > 0 else hi
+        v = float(figures[k])
+        out.append(1.0 if not math.isfinite(v) else min(max((edge - v) / edge, 0.0), 1.0))
+    return float(np.mean(out))
+
+
 def search_cost(payload: dict[str, Any], n_cycles: int | None = None) -> float:
     """One walker's cost on a (search) payload of :func:`run_population`: the mean over its runs of the
-    run's :func:`gait_quality_cost`, plus :data:`FALL_COST` for a fall and ``FALL_COST`` times the share
-    of the walk it missed. A diverged run costs the most a run can (every target capped, fallen at the start)."""
+    run's :func:`gait_quality_cost`, plus the progress constraint (:func:`progress_shortfall` times the
+    most the targets can cost), plus :data:`FALL_COST` for a fall and ``FALL_COST`` times the share
+    of the walk it missed. A diverged run costs the most a run can (every target capped, no progress,
+    fallen at the start)."""
     from nao_cpg_env.envs.evaluation import TRANSITION_TIME
     from nao_cpg_env.paper import GAIT_PERIOD
 
     s = payload["settings"]
     gait, cycles = s["gait"], int(n_cycles or s["n_cycles"])
     walk_time = TRANSITION_TIME + cycles * GAIT_PERIOD
-    worst = len(WALKER_TARGETS[gait]) * TARGET_COST_CAP + 2 * FALL_COST
+    most = len(WALKER_TARGETS[gait]) * TARGET_COST_CAP
+    worst = 2 * most + 2 * FALL_COST
     costs = []
     for r in payload["runs"]:
         if r["outcome"] == "diverged":
@@ -735,7 +758,8 @@ def search_cost(payload: dict[str, Any], n_cycles: int | None = None) -> float:
             continue
         f = r["figures"]
         missed = 1.0 - min(max(f["time_walked"] / walk_time, 0.0), 1.0)
-        costs.append(gait_quality_cost(f, gait) + FALL_COST * (r["outcome"] == "fell") + FALL_COST * missed)
+        costs.append(gait_quality_cost(f, gait) + most * progress_shortfall(f, gait)
+                     + FALL_COST * (r["outcome"] == "fell") + FALL_COST * missed)
     return float(np.mean(costs)) if costs else worst
 
 

@@ -470,8 +470,18 @@ def test_search_cost_is_the_mean_gait_quality_cost_plus_the_fall_cost():
             {"outcome": "fell", "figures": fell}]
     expected = (0.0 + 0.5 + rb.FALL_COST * (1 + 0.75)) / 3
     assert rb.search_cost(_search_payload("straight", runs)) == pytest.approx(expected)
-    worst = len(rb.WALKER_TARGETS["straight"]) * rb.TARGET_COST_CAP + 2 * rb.FALL_COST
+    most = len(rb.WALKER_TARGETS["straight"]) * rb.TARGET_COST_CAP
+    worst = 2 * most + 2 * rb.FALL_COST
     assert rb.search_cost(_search_payload("straight", [{"outcome": "diverged"}])) == worst
+    # progress is a constraint: a walk at half the band's lower edge pays half of every target's cap
+    half = {**good, "forward_per_cycle": 0.5 * rb.WALKER_TARGETS["straight"]["forward_per_cycle"][0]}
+    cost = rb.search_cost(_search_payload("straight", [{"outcome": "walked", "figures": half}]))
+    assert cost == pytest.approx(rb.gait_quality_cost(half, "straight") + 0.5 * most)
+    # the circular gait: the turn toward zero (or the wrong way) and a short path fall short
+    lo, hi = rb.WALKER_TARGETS["circular"]["yaw_per_step"]
+    chord = rb.WALKER_TARGETS["circular"]["cycle_chord_per_cycle"][0]
+    assert rb.progress_shortfall({"yaw_per_step": hi, "cycle_chord_per_cycle": chord}, "circular") == 0.0
+    assert rb.progress_shortfall({"yaw_per_step": 0.1, "cycle_chord_per_cycle": chord / 2}, "circular") == 0.75
     assert set(rb.SEARCH_CONDITIONS) <= set(rb.CONDITION_NAMES)
     # the search seeds stay clear of the benchmark's, even at the seed count that separates 80 % from 95 %
     search = set(range(rb.SEARCH_BASE_SEED, rb.SEARCH_BASE_SEED + rb.SEARCH_SEEDS))

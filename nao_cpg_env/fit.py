@@ -10,7 +10,11 @@ the objectives:
 - ``"cycle"`` (the limit cycle's): the same error over :data:`ORBIT_CYCLES` reference periods
   from :data:`ORBIT_SETTLE` s on, plus the period term ``x / (1 + x)``,
   ``x = 2 pi (PERIOD_HORIZON / P) |T / P - 1|`` (``T`` the CPG's period measured on its left hip
-  pitch, ``P`` the reference's; 1 where the hip pitch shows no rhythm).
+  pitch, ``P`` the reference's; 1 where the hip pitch shows no rhythm), plus the amplitude term
+  ``mean_j a_j / (1 + a_j)``, ``a_j = (PERIOD_HORIZON / P) |ln(A_last / A_first)| / (K - 1)``
+  (``A`` joint ``j``'s oscillation, RMS about its mean, over the first and the last of the
+  window's ``K`` periods): the log amplitude change a decaying or growing orbit accumulates
+  over the horizon, so that a slowly dying oscillation cannot pass for a limit cycle.
 
 The reference (:class:`PeriodicReference`) is the mean of the recording's full cycles counted
 back from its end, evaluable at any time; shifts are searched on the CPG's time grid over one
@@ -48,8 +52,10 @@ PERIOD_TERM_CAP: float = 1.0
 #: an output that does not swing through it has no rhythm (it decayed to a fixed point).
 RHYTHM_HYSTERESIS: float = 0.25
 #: An orbit counts as settled when its last scored cycle differs from the one before by at most
-#: this relative error (every scored joint).
+#: this relative error and its amplitude changes by at most this much per period (every scored joint).
 SETTLED_TOLERANCE: float = 0.02
+#: The amplitude term's limit per joint (an oscillation that dies within the window scores it).
+AMPLITUDE_TERM_CAP: float = 1.0
 #: The joint whose crossings give the CPG's period (stage 1's, the rhythm of the whole network).
 RHYTHM_JOINT: str = "LHipPitch"
 
@@ -404,6 +410,44 @@ def period_term(period: NDArray[np.float64], reference_period: float) -> NDArray
     return np.where(np.isfinite(x), PERIOD_TERM_CAP * x / (1.0 + x), PERIOD_TERM_CAP)
 
 
+def amplitude_drift(y: NDArray[np.float64], dt: float, reference_period: float) -> NDArray[np.float64]:
+    """Per-period log amplitude change ``(P, J)`` of window outputs ``y (P, T, J)``:
+    ``|ln(A_last / A_first)| / (K - 1)``, ``A`` the RMS about its mean of the first and of the last
+    whole reference period of the window (``K`` of them); 0 for a joint at rest throughout, inf for
+    one whose oscillation appears from or dies to rest, NaN for non-finite rows."""
+    y = np.ascontiguousarray(y, dtype=float)  # one memory layout: one summation order, one result bit for bit
+    n = int(round(float(reference_period) / dt))
+    k = y.shape[1] // n if n >= 1 else 0
+    if k < 2:
+        raise ValueError(f"the amplitude term needs >= 2 reference periods of outputs, got {y.shape[1]} samples "
+                         f"of {dt} s for a {reference_period} s period")
+    first, last = y[:, :n], y[:, (k - 1) * n : k * n]
+    a_first = np.sqrt(np.mean((first - first.mean(axis=1, keepdims=True)) ** 2, axis=1))
+    a_last = np.sqrt(np.mean((last - last.mean(axis=1, keepdims=True)) ** 2, axis=1))
+    tiny = 1e-12
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rate = np.abs(np.log(np.maximum(a_last, tiny) / np.maximum(a_first, tiny))) / (k - 1)
+    rest_first, rest_last = a_first <= tiny, a_last <= tiny
+    rate = np.where(rest_first ^ rest_last, np.inf, rate)  # appears from or dies to rest
+    rate = np.where(rest_first & rest_last, 0.0, rate)  # at rest throughout: the shape error says so
+    return np.where(np.isfinite(a_first) & np.isfinite(a_last), rate, np.nan)
+
+
+def amplitude_term(y: NDArray[np.float64], dt: float, reference_period: float) -> NDArray[np.float64]:
+    """The cycle objective's amplitude term ``(P,)``: the mean over joints of
+    ``AMPLITUDE_TERM_CAP * a / (1 + a)``, ``a = (PERIOD_HORIZON / P)`` times :func:`amplitude_drift`
+    (the log amplitude change over the horizon); 0 for a settled orbit, NaN for non-finite rows."""
+    return drift_term(amplitude_drift(y, dt, reference_period), reference_period)
+
+
+def drift_term(drift: NDArray[np.float64], reference_period: float) -> NDArray[np.float64]:
+    """:func:`amplitude_term` from :func:`amplitude_drift`'s ``(P, J)``."""
+    a = (PERIOD_HORIZON / float(reference_period)) * np.asarray(drift, dtype=float)
+    with np.errstate(invalid="ignore"):
+        per_joint = np.where(np.isinf(a), AMPLITUDE_TERM_CAP, AMPLITUDE_TERM_CAP * a / (1.0 + a))
+    return np.mean(per_joint, axis=1)
+
+
 def rhythm_level(reference: PeriodicReference) -> float:
     """The hysteresis of the period measurement: :data:`RHYTHM_HYSTERESIS` of the reference hip pitch's half range."""
     col = reference.cycle[:, CPG_JOINTS.index(RHYTHM_JOINT)]
@@ -443,6 +487,7 @@ class FitScores:
     orbit_shift: NDArray[np.float64]
     period: NDArray[np.float64]
     period_term: NDArray[np.float64]
+    amplitude_term: NDArray[np.float64]
     settled: NDArray[np.bool_]
 
     def error(self, objective: str) -> NDArray[np.float64]:
@@ -456,7 +501,8 @@ class FitScores:
 
         return {"window_error": num(self.window_error[p]), "orbit_error": num(self.orbit_error[p]),
                 "orbit_shape_error": num(self.orbit_shape_error[p]), "period": num(self.period[p]),
-                "period_term": num(self.period_term[p]), "settled": bool(self.settled[p]),
+                "period_term": num(self.period_term[p]), "amplitude_term": num(self.amplitude_term[p]),
+                "settled": bool(self.settled[p]),
                 "window_per_joint": dict(zip(CPG_JOINTS, map(num, self.window_per_joint[p]))),
                 "orbit_per_joint": dict(zip(CPG_JOINTS, map(num, self.orbit_per_joint[p]))),
                 "window_shift": num(self.window_shift[p]), "orbit_shift": num(self.orbit_shift[p])}
@@ -486,12 +532,15 @@ class FitScorer:
         period, _ = measure_period(yo[:, :, self._rhythm], self.dt, self._level, float(self.orbit.times[0]))
         pterm = period_term(period, self.reference.period)
         shape = np.mean(oj, axis=1)
+        drift = amplitude_drift(yo, self.dt, self.reference.period)
+        aterm = drift_term(drift, self.reference.period)
         change = settled_change(yo, self.dt, period)
         return FitScores(
             window_error=np.mean(wj, axis=1), window_per_joint=wj, window_shift=self._window_search.shifts[wb],
-            orbit_error=shape + pterm, orbit_shape_error=shape, orbit_per_joint=oj,
-            orbit_shift=self._orbit_search.shifts[ob], period=period, period_term=pterm,
-            settled=(change <= SETTLED_TOLERANCE) & np.isfinite(period),
+            orbit_error=shape + pterm + np.nan_to_num(aterm, nan=0.0), orbit_shape_error=shape, orbit_per_joint=oj,
+            orbit_shift=self._orbit_search.shifts[ob], period=period, period_term=pterm, amplitude_term=aterm,
+            settled=(change <= SETTLED_TOLERANCE) & np.isfinite(period)
+            & np.all(np.nan_to_num(drift, nan=np.inf) <= SETTLED_TOLERANCE, axis=1),
         )
 
 

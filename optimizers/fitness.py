@@ -22,6 +22,7 @@ from nao_cpg_env.fit import (  # noqa: F401  (the one fit pipeline; re-exported 
     DIVERGED_ERROR, OBJECTIVES, FitWindow, PeriodicReference, ShiftSearch, check_objective, detect_period,
     load_periodic_reference, measure_period, period_term, rhythm_level, window_errors, window_for,
 )
+from nao_cpg_env.fit import amplitude_term
 from nao_cpg_env.fit import RHYTHM_JOINT
 
 
@@ -39,7 +40,7 @@ class CPGObjective:
     at its own best shift instead (the phase-invariant stage 1). ``objective="cycle"`` scores
     ``window`` (then :func:`nao_cpg_env.fit.window_for`'s orbit window) and adds the period term
     of the left hip pitch where it is simulated (stage 1 and whole-network runs; later stages
-    are entrained by it). ``substeps``: the CPG integration (``CPGNetwork.simulate``).
+    are entrained by it) and the amplitude term of the scored joints (every stage). ``substeps``: the CPG integration (``CPGNetwork.simulate``).
     Picklable: workers rebuild the simulator once per objective.
     """
 
@@ -141,6 +142,13 @@ class CPGObjective:
                                    float(self.window.times[0]))
         return period_term(period, self.window.reference.period)
 
+    def amplitude_terms(self, y_simulated: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The cycle objective's amplitude term ``(P,)`` of the scored joints (0 for the window objective)."""
+        if self.objective != "cycle":
+            return np.zeros(y_simulated.shape[0])
+        term = amplitude_term(y_simulated[:, :, self._columns], self.window.dt, self.window.reference.period)
+        return np.nan_to_num(term, nan=0.0)  # a diverged row already scores DIVERGED_ERROR
+
     def periods(self, values: ArrayLike) -> NDArray[np.float64]:
         """The left hip pitch's period ``(P,)`` over the window (NaN: no rhythm or not simulated)."""
         if CPG_JOINTS.index(RHYTHM_JOINT) not in self._sim_joints:
@@ -160,11 +168,11 @@ class CPGObjective:
             raise ValueError("this objective was built without search_shift=True")
         ys = self._window_outputs(values)
         best, per_joint = self._search.best(ys[:, :, self._columns])
-        return self.shifts[best], overall(per_joint) + self.period_terms(ys)
+        return self.shifts[best], overall(per_joint) + self.period_terms(ys) + self.amplitude_terms(ys)
 
     def __call__(self, values: ArrayLike) -> NDArray[np.float64]:
         if self.search_shift:
             return self.best_shifts(values)[1]
         ys = self._window_outputs(values)
-        err = overall(window_errors(ys[:, :, self._columns], self._target)) + self.period_terms(ys)
+        err = overall(window_errors(ys[:, :, self._columns], self._target)) + self.period_terms(ys) + self.amplitude_terms(ys)
         return np.asarray(err, dtype=float).reshape(-1)

@@ -29,6 +29,10 @@ LATE_WINDOW: tuple[float, float] = (100.0, 120.0)
 #: Targets: period within this fraction of the reference's; late error within this factor of the fit error.
 PERIOD_TOLERANCE: float = 0.005
 HOLD_FACTOR: float = 1.2
+#: The oscillation (RMS about the mean) of every joint over the late window within this fraction of
+#: its oscillation over the fit's orbit window: the relative error is dominated by the joints' mean
+#: postures, so an orbit that dies away can pass the error ratio; this one it cannot.
+AMPLITUDE_TOLERANCE: float = 0.2
 OPTIMIZERS: tuple[str, ...] = ("ga", "cmaes")
 
 
@@ -54,6 +58,9 @@ def left_running(result: dict[str, Any], late: tuple[float, float] = LATE_WINDOW
     if diverged[0]:
         return {"late_window": list(late), "diverged": True}
     yl = y[0][window.rows]
+    orbit = fit.window_for("cycle", net, ref, dt)
+    yo = y[0][orbit.rows]
+    amplitude_ratio = np.std(yl, axis=0) / np.maximum(np.std(yo, axis=0), 1e-12)
     shift = float(result["reference"]["shift"])
     per_joint = relative_error(yl, window.target(shift))
     rhythm = fit.CPG_JOINTS.index(fit.RHYTHM_JOINT)
@@ -71,6 +78,8 @@ def left_running(result: dict[str, Any], late: tuple[float, float] = LATE_WINDOW
         "late_error_kept_phase": late_error, "late_error_per_joint": dict(zip(fit.CPG_JOINTS, map(float, per_joint))),
         "fit_error": fit_error, "hold_ratio": late_error / fit_error if fit_error > 0 else None,
         "fit_holds": bool(late_error <= HOLD_FACTOR * fit_error),
+        "amplitude_ratio_per_joint": dict(zip(fit.CPG_JOINTS, map(float, amplitude_ratio))),
+        "amplitude_holds": bool(np.all(np.abs(amplitude_ratio - 1.0) <= AMPLITUDE_TOLERANCE)),
         # the run's integration against the converged one (nao_cpg_env.cpg.accuracy, 10-60 s)
         "integration_error": float(next(iter(check["errors"].values()))[0]),
     }
@@ -84,7 +93,7 @@ def rhythm_experiment(out_dir: str | Path, gaits=GAITS, optimizers=OPTIMIZERS, s
     out_dir = Path(out_dir)
     summary: dict[str, Any] = {"objective": objective, "generations": generations,
                                "late_window": list(LATE_WINDOW), "period_tolerance": PERIOD_TOLERANCE,
-                               "hold_factor": HOLD_FACTOR, "runs": []}
+                               "hold_factor": HOLD_FACTOR, "amplitude_tolerance": AMPLITUDE_TOLERANCE, "runs": []}
     path = out_dir / f"rhythm_{objective}.json"
     for gait in gaits:
         for optimizer in optimizers:
@@ -115,11 +124,12 @@ def targets(runs: list[dict[str, Any]]) -> dict[str, Any]:
     table: dict[str, Any] = {}
     for row in runs:
         key = f"{row['gait']}/{row['optimizer']}"
-        t = table.setdefault(key, {"seeds": 0, "period_ok": 0, "fit_holds": 0, "stage_errors": []})
+        t = table.setdefault(key, {"seeds": 0, "period_ok": 0, "fit_holds": 0, "amplitude_holds": 0, "stage_errors": []})
         t["seeds"] += 1
         lr = row["left_running"]
         t["period_ok"] += int(bool(lr.get("period_within_tolerance")))
         t["fit_holds"] += int(bool(lr.get("fit_holds")))
+        t["amplitude_holds"] += int(bool(lr.get("amplitude_holds")))
         t["stage_errors"].append([s["error"] for s in row["stages"]])
     for t in table.values():
         t["stage_error_mean"] = np.mean(t.pop("stage_errors"), axis=0).tolist()

@@ -51,6 +51,31 @@ def test_the_reference_itself_scores_zero_and_its_period(straight):
     assert s.window_error[0] < 1e-12 and s.orbit_shape_error[0] < 1e-12
     assert s.period[0] == pytest.approx(ref.period, rel=1e-4)
     assert s.period_term[0] < 0.02 and bool(s.settled[0])
+    assert s.amplitude_term[0] < 1e-9
+
+
+def test_amplitude_term_is_the_log_decay_a_dying_orbit_accumulates(straight):
+    # the reference oscillating about its mean with an envelope exp(-lam * t / P): every period the
+    # oscillation (RMS about the mean) shrinks by exactly exp(-lam), whatever the waveform
+    net, _, ref = straight
+    scorer = fit.FitScorer(net, ref, 0.01)
+    mean = ref.cycle.mean(axis=0)
+    for lam in (0.003, 0.05):
+        y = _scorer_outputs(ref, scorer, lambda t: mean + np.exp(-lam * t / ref.period)[:, None] * (ref.at(t) - mean))
+        drift = fit.amplitude_drift(y[:, scorer.orbit.rows], 0.01, ref.period)
+        assert drift == pytest.approx(np.full((1, 8), lam), rel=1e-9)
+        a = fit.PERIOD_HORIZON / ref.period * lam
+        s = scorer.scores(y)
+        assert s.amplitude_term[0] == pytest.approx(a / (1 + a), rel=1e-9)
+        assert s.orbit_error[0] == pytest.approx(s.orbit_shape_error[0] + s.period_term[0] + a / (1 + a), rel=1e-12)
+        assert not s.settled[0] if lam > fit.SETTLED_TOLERANCE else True
+    # a 5 %-per-cycle decay still matches the reference's shape closely over the window (the offsets
+    # dominate the relative error), but the objective sees it
+    assert s.orbit_shape_error[0] < 0.5 * s.orbit_error[0]
+    # an oscillation that dies within the window scores the cap on that joint
+    dying = _scorer_outputs(ref, scorer, lambda t: np.where(t[:, None] < scorer.orbit.times[0] + ref.period,
+                                                             ref.at(t), mean))
+    assert fit.amplitude_term(dying[:, scorer.orbit.rows], 0.01, ref.period)[0] == pytest.approx(fit.AMPLITUDE_TERM_CAP)
 
 
 def test_orbit_objective_is_not_fooled_by_a_slip_a_fixed_point_or_a_multiple_period(straight):
@@ -128,7 +153,9 @@ def test_cycle_objective_stage_one_adds_the_period_term(straight):
     values = genome[genes][None]
     period = cyc.periods(values)[0]
     assert np.isfinite(period)
-    assert cyc(values)[0] == pytest.approx(win(values)[0] + fit.period_term(np.array([period]), ref.period)[0], rel=1e-12)
+    amplitude = fit.amplitude_term(cyc.outputs(values), 0.01, ref.period)[0]
+    assert cyc(values)[0] == pytest.approx(win(values)[0] + fit.period_term(np.array([period]), ref.period)[0]
+                                           + amplitude, rel=1e-12)
 
 
 def test_a_tiny_cycle_fit_records_both_objectives_and_its_integration(tmp_path):

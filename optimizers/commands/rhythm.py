@@ -51,8 +51,10 @@ def run(args: argparse.Namespace) -> int:
         stages = " ".join(f"{100 * s['error']:.1f}" for s in row["stages"])
         period = "-" if lr.get("period") is None else f"{lr['period']:.4f}"
         hold = "-" if lr.get("hold_ratio") is None else f"{lr['hold_ratio']:.2f}"
+        ratios = list((lr.get("amplitude_ratio_per_joint") or {}).values())
+        amp = "-" if not ratios else f"{min(ratios):.2f}-{max(ratios):.2f}"
         print(f"{row['gait']:>8} {row['optimizer']:>5} s{row['seed']}: stages {stages} %  period {period} s  "
-              f"late/fit {hold}  orbit {100 * (row['fit']['orbit_error'] or float('nan')):.1f} %  "
+              f"late/fit {hold}  late/fit amplitude {amp}  orbit {100 * (row['fit']['orbit_error'] or float('nan')):.1f} %  "
               f"window {100 * (row['fit']['window_error'] or float('nan')):.1f} %")
     print(json.dumps(summary["targets"], indent=1))
     return 0

@@ -36,14 +36,14 @@ AMPLITUDE_TOLERANCE: float = 0.2
 OPTIMIZERS: tuple[str, ...] = ("ga", "cmaes")
 
 
-def settings_for(optimizer: str, generations: int | None = None):
-    """The registered optimizer's settings at the paper's budget (its defaults), or at the evaluations
-    per stage of a paper GA with ``generations`` generations."""
+def settings_for(optimizer: str, generations: int | None = None, overrides: dict[str, Any] | None = None):
+    """The registered optimizer's settings with ``overrides``, at the evaluations per stage of the
+    paper's GA (``generations`` per stage, default the paper's): every optimizer gets the same budget."""
     from . import registry
     from .ga import GASettings
 
-    per_stage = None if generations is None else GASettings(generations=int(generations)).evaluations
-    return registry.settings_from(optimizer, per_stage)
+    ga = GASettings() if generations is None else GASettings(generations=int(generations))
+    return registry.settings_from(optimizer, ga.evaluations, overrides)
 
 
 def left_running(result: dict[str, Any], late: tuple[float, float] = LATE_WINDOW) -> dict[str, Any]:
@@ -86,19 +86,21 @@ def left_running(result: dict[str, Any], late: tuple[float, float] = LATE_WINDOW
 
 
 def rhythm_experiment(out_dir: str | Path, gaits=GAITS, optimizers=OPTIMIZERS, seeds=range(5),
-                      objective: str = "cycle", generations: int | None = None, progress: bool = False) -> dict[str, Any]:
+                      objective: str = "cycle", generations: int | None = None, progress: bool = False,
+                      overrides: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
     """Run every (gait, optimizer, seed) into ``out_dir/<objective>/<gait>_<optimizer>_s<seed>`` (resuming a
     run whose checkpoint is there), then :func:`left_running`; writes ``out_dir/rhythm_<objective>.json``
-    after every run and returns it."""
+    after every run and returns it. ``overrides``: per optimizer name, settings to change (``--set OPT.KEY=VALUE``)."""
     out_dir = Path(out_dir)
     summary: dict[str, Any] = {"objective": objective, "generations": generations,
                                "late_window": list(LATE_WINDOW), "period_tolerance": PERIOD_TOLERANCE,
-                               "hold_factor": HOLD_FACTOR, "amplitude_tolerance": AMPLITUDE_TOLERANCE, "runs": []}
+                               "hold_factor": HOLD_FACTOR, "amplitude_tolerance": AMPLITUDE_TOLERANCE,
+                               "overrides": overrides or {}, "runs": []}
     path = out_dir / f"rhythm_{objective}.json"
     for gait in gaits:
         for optimizer in optimizers:
             for seed in seeds:
-                settings = settings_for(optimizer, generations)
+                settings = settings_for(optimizer, generations, (overrides or {}).get(optimizer))
                 cfg = RunConfig(gait=gait, seed=int(seed), objective=objective, settings=settings)
                 run_dir = out_dir / objective / f"{gait}_{optimizer}_s{seed}"
                 resume = (run_dir / CHECKPOINT_NAME).is_file()

@@ -19,6 +19,8 @@ import json
 from pathlib import Path
 from nao_cpg_env.paper import GAITS
 
+from ._types import key_value
+
 NAME = "rhythm"
 ORDER = 85
 HELP = "staged runs with the cycle objective and whether their fit holds when left running (docs/fit.md)"
@@ -31,7 +33,9 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--optimizers", nargs="+", default=["ga", "cmaes"])
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
     ap.add_argument("--generations", type=int, default=None,
-                    help="GA generations per stage (default: the paper's 500); every optimizer gets the same evaluations")
+                    help="GA generations per stage (default: the paper's 500); every optimizer gets the same evaluations per stage")
+    ap.add_argument("--set", dest="overrides", type=key_value, action="append", default=[], metavar="OPT.KEY=VALUE",
+                    help="change one setting of an optimizer, e.g. cmaes.restarts=ipop (repeatable)")
     ap.add_argument("--speed", type=int, default=None, metavar="GENERATIONS", help="time the protocols instead")
 
 
@@ -44,8 +48,16 @@ def run(args: argparse.Namespace) -> int:
     unknown = [o for o in args.optimizers if o not in registry.names()]
     if unknown:
         raise ValueError(f"unknown optimizer(s) {unknown}; choose from {list(registry.names())}")
+    overrides: dict[str, dict] = {}
+    for key, value in args.overrides:
+        name, dot, field = key.partition(".")
+        if not dot or name not in args.optimizers:
+            raise ValueError(f"--set {key}: expected OPT.KEY=VALUE with OPT one of {args.optimizers}")
+        overrides.setdefault(name, {})[field] = value
+    for name, fields in overrides.items():
+        rhythm.settings_for(name, args.generations, fields)  # a bad setting fails now, not after the first runs
     summary = rhythm.rhythm_experiment(args.out, args.gaits, args.optimizers, args.seeds, args.objective,
-                                       args.generations)
+                                       args.generations, overrides=overrides)
     for row in summary["runs"]:
         lr = row["left_running"]
         stages = " ".join(f"{100 * s['error']:.1f}" for s in row["stages"])

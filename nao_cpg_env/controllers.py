@@ -358,6 +358,8 @@ class FeedbackKind:
     gain_names: tuple[str, ...]
     gain_bounds: tuple[tuple[float, float], ...]
     description: str
+    #: A search's start: gains that do nothing (strengths 0) with the other gains at a sensible middle.
+    neutral: tuple[float, ...] = ()
 
 
 #: Gains of the attitude feedback, in gene order, and their bounds (per rad, per rad/s): a few times the
@@ -387,12 +389,14 @@ NOMINAL_RECORD_PERIODS: float = 3.0
 
 FEEDBACK_KINDS: dict[str, FeedbackKind] = {
     "attitude": FeedbackKind("attitude", ATTITUDE_GAIN_NAMES, ATTITUDE_GAIN_BOUNDS,
-                             "torso roll/pitch and their rates into the hip-roll and ankle-pitch oscillators (Taga 1991)"),
+                             "torso roll/pitch and their rates into the hip-roll and ankle-pitch oscillators (Taga 1991)",
+                             (0.0, 0.0, 0.0, 0.0)),
     "phase_reset": FeedbackKind("phase_reset", PHASE_RESET_GAIN_NAMES, PHASE_RESET_GAIN_BOUNDS,
                                 "heel strike resets the hip-pitch oscillators toward the nominal cycle's state "
-                                "(Aoi & Tsuchiya 2005; Righetti & Ijspeert 2006)"),
+                                "(Aoi & Tsuchiya 2005; Righetti & Ijspeert 2006)", (0.0, 0.5, 0.25)),
     "load": FeedbackKind("load", LOAD_GAIN_NAMES, LOAD_GAIN_BOUNDS,
-                         "a leg's share of the FSR load into its hip-pitch extensor: stance lasts longer under load"),
+                         "a leg's share of the FSR load into its hip-pitch extensor: stance lasts longer under load",
+                         (0.0,)),
 }
 #: Every feedback kind, in the order their gains are laid out when combined.
 FEEDBACK_KIND_NAMES: tuple[str, ...] = tuple(FEEDBACK_KINDS)

@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 
 from nao_cpg_env import robustness as rb
 from nao_cpg_env.controller_file import ControllerSpec, write_controller
-from nao_cpg_env.controllers import FEEDBACK_KIND_NAMES, check_kinds, gain_layout
+from nao_cpg_env.controllers import FEEDBACK_KIND_NAMES, FEEDBACK_KINDS, check_kinds, gain_layout
 from nao_cpg_env.envs.closed_loop import SENSOR_SETTINGS
 from nao_cpg_env.jsonio import write_json
 
@@ -52,9 +52,9 @@ TUNING_CHECKPOINT: str = "checkpoint.npz"
 
 
 def neutral_gains(kinds) -> NDArray[np.float64]:
-    """The search's start: each gain 0 where its bounds hold 0 (no feedback), else the bounds' middle."""
-    _, bounds = gain_layout(kinds)
-    return np.array([0.0 if lo <= 0.0 <= hi else 0.5 * (lo + hi) for lo, hi in bounds])
+    """The search's start: each kind's ``neutral`` gains (no feedback: every gain and strength 0, the
+    phase reset's target phase and window at their bounds' middle)."""
+    return np.concatenate([FEEDBACK_KINDS[k].neutral for k in check_kinds(kinds)]).astype(float)
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,14 @@ def test_tuning_resumes_to_the_uninterrupted_result_and_writes_a_loadable_contro
                          evaluations=6, overrides={"population": 2}, training=TINY, resume=True)
 
 
+def test_the_search_starts_from_no_feedback():
+    from nao_cpg_env.controllers import FEEDBACK_KIND_NAMES, gain_layout
+
+    start = dict(zip(gain_layout(FEEDBACK_KIND_NAMES)[0], ft.neutral_gains(FEEDBACK_KIND_NAMES)))
+    assert start.pop("reset_phase") == 0.5 and start.pop("reset_window") == 0.25  # inert while the strength is 0
+    assert set(start.values()) == {0.0}
+
+
 def test_the_objective_counts_falls_by_their_time_and_a_lost_pace():
     assert ft.run_score({"outcome": "walked"}, 10.0) == 0.0
     assert ft.run_score({"outcome": "fell", "time_to_fall": 10.0}, 10.0) == 0.5

@@ -10,7 +10,7 @@ walked closed loop in one batched run (:func:`nao_cpg_env.robustness.run_populat
 :class:`~nao_cpg_env.robustness.ControllerControls`). The objective (lower is better)::
 
     mean over the training runs of  0 (walked) | 0.5 + 0.5 (1 - t_fall / t_run) (fell) | 1 (diverged)
-    + max(0, |progress / open-loop progress - 1| - PROGRESS_TOLERANCE)      (nominal runs' median)
+    + progress_weight * max(0, |progress / open-loop progress - 1| - PROGRESS_TOLERANCE)  (nominal runs' median)
 
 progress being the gait's :data:`PROGRESS_FIGURE` (forward m/cycle straight, rad/step circular),
 so that the gains may not buy robustness by walking slower than the issue's +-25 % band. The run
@@ -40,14 +40,18 @@ from .checkpoint import StopOnSignal, as_data, load_checkpoint, save_checkpoint
 #: The training subset (version 1): the nominal walk and three conditions the open-loop walkers fall in.
 TRAINING_CONDITIONS: tuple[str, ...] = ("nominal", "push_15N_sagittal", "push_25N_lateral", "slope_-3deg")
 #: Training seeds per condition, the first of them, and the gait cycles per training run (shorter than the
-#: benchmark's 30: two pushes in six cycles, at a fifth of the cost).
+#: benchmark's 30: four pushes in twelve cycles, at two fifths of the cost).
 TRAINING_SEEDS: int = 2
 TRAINING_BASE_SEED: int = 16_000
-TRAINING_CYCLES: int = 6
-#: Progress may differ from the open loop's by this share before it costs anything.
+TRAINING_CYCLES: int = 12
+#: Progress may differ from the open loop's by this share before it costs anything, and what each unit of
+#: progress ratio beyond that costs (a run that falls costs 0.5 to 1 over the number of runs).
 PROGRESS_TOLERANCE: float = 0.25
+PROGRESS_WEIGHT: float = 4.0
 PROGRESS_FIGURE: dict[str, str] = {"straight": "forward_per_cycle", "circular": "yaw_per_step"}
-TUNING_VERSION: str = "1"
+#: Version 2: 12 training cycles (was 6) and a progress weight of 4 (was 1): version 1's best walkers kept
+#: their feet on the benchmark by hardly walking (docs/feedback.md).
+TUNING_VERSION: str = "2"
 TUNING_CHECKPOINT: str = "checkpoint.npz"
 
 
@@ -66,6 +70,7 @@ class TrainingSet:
     base_seed: int = TRAINING_BASE_SEED
     n_cycles: int = TRAINING_CYCLES
     sensors: str = "ideal"
+    progress_weight: float = PROGRESS_WEIGHT
 
     def __post_init__(self) -> None:
         rb.select_conditions(list(self.conditions))
@@ -73,6 +78,8 @@ class TrainingSet:
             raise ValueError("the training conditions must include 'nominal' (the progress term is measured there)")
         if self.sensors not in SENSOR_SETTINGS:
             raise ValueError(f"unknown sensor setting {self.sensors!r}; known: {', '.join(SENSOR_SETTINGS)}")
+        if not (np.isfinite(self.progress_weight) and self.progress_weight >= 0):
+            raise ValueError(f"progress_weight must be a finite number >= 0, got {self.progress_weight!r}")
         if rb.BASE_SEED <= self.base_seed < rb.BASE_SEED + 1000:
             raise ValueError(f"training seeds from {self.base_seed} overlap the benchmark's ({rb.BASE_SEED} on)")
 
@@ -136,7 +143,8 @@ class FeedbackObjective:
         falls = float(np.mean([run_score(r, self.run_time) for r in runs]))
         progress = self._progress(payload)
         ratio = progress / self.open_loop_progress
-        penalty = 1.0 if not np.isfinite(ratio) else max(0.0, abs(ratio - 1.0) - PROGRESS_TOLERANCE)
+        w = self.training.progress_weight
+        penalty = w if not np.isfinite(ratio) else w * max(0.0, abs(ratio - 1.0) - PROGRESS_TOLERANCE)
         return {"objective": falls + penalty, "fall_score": falls, "progress": progress, "progress_ratio": ratio,
                 "walked": sum(r["outcome"] == "walked" for r in runs), "fell": sum(r["outcome"] == "fell" for r in runs),
                 "diverged": sum(r["outcome"] == "diverged" for r in runs)}

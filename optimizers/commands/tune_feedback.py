@@ -43,7 +43,9 @@ def configure(ap: argparse.ArgumentParser) -> None:
                     help="training conditions (default: the documented training subset; must include nominal)")
     ap.add_argument("--seeds", type=positive_int, default=None, help="training seeds per condition (default 2)")
     ap.add_argument("--base-seed", type=seed, default=None, help="first training seed (default 16000; not the benchmark's)")
-    ap.add_argument("--cycles", type=positive_int, default=None, help="gait cycles per training run (default 6)")
+    ap.add_argument("--cycles", type=positive_int, default=None, help="gait cycles per training run (default 12)")
+    ap.add_argument("--progress-weight", type=float, default=None,
+                    help="cost per unit of progress ratio outside +-25 %% of the open loop's (default 4)")
     ap.add_argument("--sensors", choices=("ideal", "nao-like"), default="ideal")
     ap.add_argument("--workers", type=positive_int, default=1, help="physics threads (default 1)")
     ap.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
@@ -61,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
     training = ft.TrainingSet(
         conditions=defaults.conditions if args.conditions is None else tuple(c.strip() for c in args.conditions.split(",") if c.strip()),
         seeds=args.seeds or defaults.seeds, base_seed=defaults.base_seed if args.base_seed is None else args.base_seed,
-        n_cycles=args.cycles or defaults.n_cycles, sensors=args.sensors)
+        n_cycles=args.cycles or defaults.n_cycles, sensors=args.sensors,
+        progress_weight=defaults.progress_weight if args.progress_weight is None else args.progress_weight)
     if args.genome is None:
         from nao_cpg_env.paths import asset_path
 

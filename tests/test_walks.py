@@ -567,16 +567,20 @@ def test_walking_table_puts_genomes_on_the_benchmark_and_calls_a_difference_only
         wt.table_options(3, None)
 
 
-def test_a_candidate_is_better_on_the_targets_only_if_it_keeps_every_target_met():
+def test_a_candidate_is_better_on_the_targets_only_if_it_is_nowhere_farther_outside_a_band():
     from nao_cpg_env.bench.walker_choice import better_on_targets
 
-    rec = lambda met, cost=1.0, success=0.8: {"targets": {k: {"met": k in met} for k in ("a", "b", "c")},
-                                              "nominal_cost": cost, "success": success}
-    assert better_on_targets(rec({"a"}), rec({"a", "b"}))
-    assert not better_on_targets(rec({"a"}), rec({"b", "c"}))  # gives up a met target
-    assert better_on_targets(rec({"a"}, cost=2.0), rec({"a"}, cost=1.0))
-    assert not better_on_targets(rec({"a"}, cost=2.0), rec({"a"}, cost=1.0, success=0.7))
-    assert not better_on_targets(rec({"a"}), rec({"a"}))
+    band = {"a": (0.0, 1.0), "b": (10.0, 20.0)}
+    rec = lambda a, b, success=0.8: {"success": success, "targets": {
+        k: {"value": v, "low": band[k][0], "high": band[k][1], "met": band[k][0] <= v <= band[k][1]}
+        for k, v in (("a", a), ("b", b))}}
+    assert better_on_targets(rec(2.0, 5.0), rec(1.5, 5.0))  # nearer on one, as near on the other
+    assert not better_on_targets(rec(2.0, 5.0), rec(0.5, 4.0))  # trades b for a: another compromise
+    assert not better_on_targets(rec(2.0, 5.0), rec(1.0, 5.0, success=0.7))  # lower success
+    assert better_on_targets(rec(2.0, 5.0), rec(2.0, 5.0, success=0.9))
+    assert not better_on_targets(rec(2.0, 5.0), rec(2.0, 5.0))
+    assert not better_on_targets(rec(0.5, 5.0), rec(1.2, 9.0))  # a met target must stay met
+
 
 
 def test_fit_command_selects_the_walk_objective_and_refuses_an_unknown_one():

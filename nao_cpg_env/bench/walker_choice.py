@@ -17,17 +17,26 @@ from pathlib import Path
 from typing import Any
 
 
+def _outside(t: dict[str, Any]) -> float:
+    """How far a target check's value lies outside its band (0 when met; inf when not finite)."""
+    v, lo, hi = float(t["value"]), float(t["low"]), float(t["high"])
+    if v != v or v in (float("inf"), float("-inf")):
+        return float("inf")
+    return max(lo - v, v - hi, 0.0)
+
+
 def better_on_targets(old: dict[str, Any], new: dict[str, Any]) -> bool:
-    """Whether walker-target checks ``new`` beat ``old``: every target ``old`` meets is met by ``new``,
-    and ``new`` meets more targets, or as many at a lower nominal gait-quality cost with no lower
-    success over the set."""
-    met_old = {k for k, t in old["targets"].items() if t["met"]}
-    met_new = {k for k, t in new["targets"].items() if t["met"]}
-    if not met_old <= met_new:
+    """Whether walker-target checks ``new`` beat ``old``: on no target farther outside its band
+    (a met target stays met), on at least one nearer, and no lower success over the set. A
+    candidate that trades one target for another is not better: it is another compromise."""
+    if new["success"] < old["success"]:
         return False
-    if len(met_new) > len(met_old):
-        return True
-    return new["nominal_cost"] < old["nominal_cost"] and new["success"] >= old["success"]
+    keys = [k for k in old["targets"] if k != "success"]
+    a = {k: _outside(old["targets"][k]) for k in keys}
+    b = {k: _outside(new["targets"][k]) for k in keys}
+    if any(b[k] > a[k] for k in keys):
+        return False
+    return any(b[k] < a[k] for k in keys) or new["success"] > old["success"]
 
 
 def target_record(payload: dict[str, Any]) -> dict[str, Any]:

@@ -57,6 +57,10 @@ class Sensors:
     :data:`nao_cpg_env.robot.FSR_NAMES` order (left foot FL, FR, RL, RR, then right);
     ``gyro (P, 3)`` rad/s about the torso's x, y, z; ``torso_angles (P, 2)`` rad
     (AngleX roll, AngleY pitch); ``time`` s since the controller's start.
+
+    Two simulator-only channels, ``None`` where a source lacks them (NAOqi reports neither
+    directly): ``joint_velocities (P, 12)`` rad/s and ``torso_quaternion (P, 4)`` (w, x, y, z,
+    world frame), which a residual policy trained in ``NaoCPGResidual-v0`` observes.
     """
 
     joint_angles: NDArray[np.float64]
@@ -64,12 +68,16 @@ class Sensors:
     gyro: NDArray[np.float64]
     torso_angles: NDArray[np.float64]
     time: float = 0.0
+    joint_velocities: NDArray[np.float64] | None = None
+    torso_quaternion: NDArray[np.float64] | None = None
 
     def __post_init__(self) -> None:
         shapes = {"joint_angles": len(LEG_JOINTS), "fsr": len(FSR_NAMES), "gyro": len(GYRO_NAMES),
-                  "torso_angles": len(TORSO_ANGLE_NAMES)}
+                  "torso_angles": len(TORSO_ANGLE_NAMES), "joint_velocities": len(LEG_JOINTS), "torso_quaternion": 4}
         n = None
         for name, width in shapes.items():
+            if getattr(self, name) is None:
+                continue
             value = np.asarray(getattr(self, name), dtype=float)
             if value.ndim == 1:
                 value = value[None, :]

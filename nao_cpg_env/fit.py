@@ -556,3 +556,57 @@ def fit_record(net, genome: ArrayLike, reference: PeriodicReference, dt: float =
     record["reference_period"] = float(reference.period)
     return record
 
+
+
+# ---------------------------------------------------------------------------- retiming
+#: Gene-name endings of the time constants: the Matsuoka equations' only genes with a time unit.
+TIME_CONSTANT_GENES: tuple[str, ...] = (".tau1", ".tau2")
+#: Retime iterations (the period is measured on the integrated orbit, so a step is not exact when
+#: the integration's substeps change with the time constants).
+RETIME_ITERATIONS: int = 4
+
+
+def time_constant_genes(net) -> NDArray[np.intp]:
+    """Indices of ``net``'s time-constant genes (:data:`TIME_CONSTANT_GENES`)."""
+    return np.array([i for i, n in enumerate(net.gene_names) if n.endswith(TIME_CONSTANT_GENES)], dtype=np.intp)
+
+
+def time_scaled(net, genome: ArrayLike, factor: float) -> NDArray[np.float64]:
+    """``genome`` with every time constant multiplied by ``factor``: the Matsuoka network's
+    ``tau1 dx/dt = ...``, ``tau2 dv/dt = ...`` then runs ``factor`` times slower, the same orbit
+    (``y'(factor t) = y(t)`` from the same initial state). ``ValueError`` naming the genes a factor
+    would take outside their bounds."""
+    if not (np.isfinite(factor) and factor > 0):
+        raise ValueError(f"the time factor must be a positive number, got {factor!r}")
+    g = np.array(genome, dtype=float)
+    taus = time_constant_genes(net)
+    g[taus] = g[taus] * float(factor)
+    out = [f"{net.gene_names[i]} = {g[i]:.4g} (bounds {net.lower[i]}..{net.upper[i]})" for i in taus
+           if not (net.lower[i] <= g[i] <= net.upper[i])]
+    if out:
+        raise ValueError(f"a time factor of {factor:.6g} takes {len(out)} time constant(s) out of bounds: {'; '.join(out)}")
+    return g
+
+
+def retime(net, genome: ArrayLike, reference: PeriodicReference, dt: float = DEFAULT_DT, substeps="auto",
+           iterations: int = RETIME_ITERATIONS) -> tuple[NDArray[np.float64], dict]:
+    """``genome`` time-scaled (:func:`time_scaled`) so that its settled period (the cycle objective's,
+    :func:`fit_record`) is the reference's: the period is then exact and the orbit's shape unchanged.
+    Returns the genome and a record (factor, period before and after, figures of both objectives
+    before and after). ``ValueError`` where the genome has no rhythm or the factor needs a time
+    constant beyond its bounds (naming it)."""
+    g = np.array(genome, dtype=float)
+    before = fit_record(net, g, reference, dt, substeps)
+    if before["period"] is None or not np.isfinite(before["period"]):
+        raise ValueError("the genome's CPG shows no rhythm on its settled orbit: there is no period to retime")
+    factor, record = 1.0, before
+    for _ in range(int(iterations)):
+        factor *= float(reference.period) / float(record["period"])
+        g = time_scaled(net, genome, factor)
+        record = fit_record(net, g, reference, dt, substeps)
+        if record["period"] is None or not np.isfinite(record["period"]):
+            raise ValueError(f"the genome time-scaled by {factor:.6g} shows no rhythm")
+    keys = ("window_error", "orbit_error", "orbit_shape_error", "period", "period_term", "amplitude_term", "settled",
+            "window_shift", "orbit_shift")
+    return g, {"factor": factor, "reference_period": float(reference.period),
+               "before": {k: before.get(k) for k in keys}, "after": {k: record.get(k) for k in keys}}

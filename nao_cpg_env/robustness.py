@@ -420,6 +420,8 @@ def run_controller(spec, *, conditions: Sequence[str | Condition] | None = None,
         raise ValueError("the genome's CPG diverges: it cannot walk under any condition")
     payload.pop("member")
     payload["feedback"] = {"kinds": list(spec.kinds), "gains": dict(zip(spec.gain_names, map(float, spec.gains)))}
+    if hasattr(spec, "record"):  # a residual policy (nao_cpg_env.residual_controller.ResidualSpec)
+        payload["residual"] = spec.record()
     return payload
 
 

@@ -67,6 +67,9 @@ class RunConfig:
     allow_out_of_range: bool = False
     #: What the physics stage (fitness walk / fit+walk) walks: one of WALK_OBJECTIVES.
     walk_objective: str = "nominal"
+    #: After the fit stages, scale every time constant so that the settled period is the reference's
+    #: (:func:`nao_cpg_env.fit.retime`: the orbit's shape kept, its period exact; docs/fit.md).
+    retime: bool = False
 
     def __post_init__(self) -> None:
         if self.gait not in GAITS:
@@ -170,7 +173,7 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
     genome0, frozen, frozen_source = base_genome(cfg, net)
     plans = stage_plans(net, frozen, cfg.plan)
     # the fitness option only adds a stage after the fit stages: a finished fit resumes into it
-    identity = {**{k: v for k, v in cfg.to_dict().items() if k not in ("fitness", "walk_objective", "allow_out_of_range")}, "reference_period": ref.period, "reference_cycle_sha": array_digest(ref.cycle),
+    identity = {**{k: v for k, v in cfg.to_dict().items() if k not in ("fitness", "walk_objective", "allow_out_of_range", "retime")}, "reference_period": ref.period, "reference_cycle_sha": array_digest(ref.cycle),
                 "base_genome_sha": array_digest(genome0)}
     t0 = time.perf_counter()
     with make_backend(backend, workers, address) as pool:
@@ -182,13 +185,24 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
                         phase_search=cfg.phase == "free", config=identity, fit_objective=cfg.objective,
                         substeps=cfg.substeps)
         genome, stage_results = run.run(resume=resume)
+    retime_record = None
+    shift = stage_results[0].shift if stage_results else 0.0
+    if cfg.retime:  # deterministic, after the fit stages: a finished fit resumes into it
+        from nao_cpg_env.fit import retime
+
+        try:
+            genome, retime_record = retime(net, genome, ref, cfg.dt, cfg.substeps)
+            shift = retime_record["after"]["window_shift" if cfg.objective == "window" else "orbit_shift"]
+        except ValueError as err:
+            retime_record = {"error": str(err)}
+            if progress:
+                print(f"retime: {err}; the genome is kept as fitted", flush=True)
     walk_stage = None
     if cfg.fitness != "fit":
         genome, walk_stage = optimize_walk(cfg, net, genome, frozen, backend, workers, address, progress,
                                            checkpoint_path=out_dir / WALK_CHECKPOINT_NAME, resume=resume,
                                            objective=cfg.walk_objective)
     seconds = time.perf_counter() - t0
-    shift = stage_results[0].shift if stage_results else 0.0
     _, y, target = out.full_fit(net, window, genome, shift)
     from nao_cpg_env.metrics import range_normalised_rmse, relative_error
 
@@ -211,6 +225,7 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
         "reference": {"source": cfg.reference or cfg.gait, "period": ref.period, "shift": shift,
                       "cycle_sha1": identity["reference_cycle_sha"]},
         "walk_stage": walk_stage,
+        "retime": retime_record,
         "frozen_genes_from": frozen_source, "n_frozen_genes": int(frozen.size),
         "gene_names": list(net.gene_names), "genome": [float(v) for v in genome],
         "settings": cfg.to_dict(), "evaluations": int(sum(r.evaluations for r in stage_results)),

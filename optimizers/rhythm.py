@@ -87,14 +87,15 @@ def left_running(result: dict[str, Any], late: tuple[float, float] = LATE_WINDOW
 
 def rhythm_experiment(out_dir: str | Path, gaits=GAITS, optimizers=OPTIMIZERS, seeds=range(5),
                       objective: str = "cycle", generations: int | None = None, progress: bool = False,
-                      overrides: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+                      overrides: dict[str, dict[str, Any]] | None = None, retime: bool = False) -> dict[str, Any]:
     """Run every (gait, optimizer, seed) into ``out_dir/<objective>/<gait>_<optimizer>_s<seed>`` (resuming a
     run whose checkpoint is there), then :func:`left_running`; writes ``out_dir/rhythm_<objective>.json``
-    after every run and returns it. ``overrides``: per optimizer name, settings to change (``--set OPT.KEY=VALUE``)."""
+    after every run and returns it. ``overrides``: per optimizer name, settings to change (``--set OPT.KEY=VALUE``).
+    ``retime``: also the run's genome time-scaled to the reference period (:func:`retimed`), left running."""
     out_dir = Path(out_dir)
     summary: dict[str, Any] = {"objective": objective, "generations": generations,
                                "late_window": list(LATE_WINDOW), "period_tolerance": PERIOD_TOLERANCE,
-                               "hold_factor": HOLD_FACTOR, "amplitude_tolerance": AMPLITUDE_TOLERANCE,
+                               "hold_factor": HOLD_FACTOR, "amplitude_tolerance": AMPLITUDE_TOLERANCE, "retime": retime,
                                "overrides": overrides or {}, "runs": []}
     path = out_dir / f"rhythm_{objective}.json"
     for gait in gaits:
@@ -114,11 +115,33 @@ def rhythm_experiment(out_dir: str | Path, gaits=GAITS, optimizers=OPTIMIZERS, s
                                   for s in result["stages"]],
                        "fit": result["fit"], "integration": result["integration"],
                        "left_running": left_running(result)}
+                if retime:
+                    row["retimed"] = retimed(result)
                 summary["runs"].append(row)
                 write_json(path, summary)
     summary["targets"] = targets(summary["runs"])
     write_json(path, summary)
     return summary
+
+
+def retimed(result: dict[str, Any]) -> dict[str, Any]:
+    """The run's genome with its time constants scaled so that its settled period is the reference's
+    (:func:`nao_cpg_env.fit.retime`: the Matsuoka equations' time-scale symmetry, the orbit's shape kept),
+    its figures and :func:`left_running` (kept phase and fit error: the retimed genome's own, of the run's
+    objective); ``{"error": ...}`` where it cannot be retimed (no rhythm, a time constant at its bound)."""
+    net = network_for(result["gait"])
+    ref = fit.load_periodic_reference(result["reference"]["source"], period=result["settings"]["period"])
+    try:
+        genome, record = fit.retime(net, np.asarray(result["genome"], dtype=float), ref, float(result["settings"]["dt"]),
+                                    result["settings"].get("substeps", "auto"))
+    except ValueError as err:
+        return {"error": str(err)}
+    after = record["after"]
+    window = result.get("objective", "window") == "window"
+    shifted = dict(result, genome=genome.tolist(),
+                   relative_error_mean=after["window_error"] if window else after["orbit_shape_error"],
+                   reference=dict(result["reference"], shift=after["window_shift"] if window else after["orbit_shift"]))
+    return {"retime": record, "genome": genome.tolist(), "left_running": left_running(shifted)}
 
 
 def targets(runs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -133,6 +156,11 @@ def targets(runs: list[dict[str, Any]]) -> dict[str, Any]:
         t["fit_holds"] += int(bool(lr.get("fit_holds")))
         t["amplitude_holds"] += int(bool(lr.get("amplitude_holds")))
         t["stage_errors"].append([s["error"] for s in row["stages"]])
+        if "retimed" in row:
+            rl = row["retimed"].get("left_running") or {}
+            for key in ("period_ok", "fit_holds", "amplitude_holds"):
+                t[f"retimed_{key}"] = t.get(f"retimed_{key}", 0) + int(bool(rl.get(
+                    {"period_ok": "period_within_tolerance"}.get(key, key))))
     for t in table.values():
         t["stage_error_mean"] = np.mean(t.pop("stage_errors"), axis=0).tolist()
     return table

@@ -9,7 +9,7 @@ from nao_cpg_env import fit
 from nao_cpg_env.networks import paper_network
 from nao_cpg_env.joints import CPG_JOINTS
 from optimizers.fitness import CPGObjective
-from nao_cpg_env.genomes import read_genome
+from nao_cpg_env.genomes import default_genome, read_genome
 from nao_cpg_env.paths import asset_path
 
 
@@ -173,3 +173,69 @@ def test_a_tiny_cycle_fit_records_both_objectives_and_its_integration(tmp_path):
     assert result["integration"]["method"] == "Heun" and result["integration"]["substeps"] >= 16
     assert "orbit error" in (out / "table.md").read_text()
     assert main(["fit", "--substeps", "zero", "--out", str(tmp_path / "bad")]) == 2  # a one-line error
+
+
+def test_scaling_the_time_constants_scales_time_and_nothing_else():
+    # tau1 dx/dt = f(x, v), tau2 dv/dt = g(x, v): with every tau times k the same orbit runs k times slower,
+    # so Heun at k dt on the scaled network takes the original's steps (same substeps)
+    from nao_cpg_env.fit import time_constant_genes, time_scaled
+
+    net = paper_network("straight")
+    g = default_genome("straight")
+    k = 0.9 * float(np.min(net.upper[time_constant_genes(net)] / g[time_constant_genes(net)]))
+    k = min(k, 1.5)
+    y, _ = net.simulate(g[None], 20.0, dt=0.01, return_status=True, substeps=8)
+    ys, _ = net.simulate(time_scaled(net, g, k)[None], 20.0 * k, dt=0.01 * k, return_status=True, substeps=8)
+    n = min(y.shape[1], ys.shape[1])
+    np.testing.assert_allclose(ys[0, :n], y[0, :n], rtol=0, atol=1e-9)
+    assert len(time_constant_genes(net)) == 2 * len(net.oscillator_names) - 2  # lhp/rhp share theirs in the straight network
+
+
+def test_retime_pins_the_period_and_keeps_the_shape():
+    from nao_cpg_env.fit import retime
+
+    net = paper_network("straight")
+    ref = fit.load_periodic_reference("straight")
+    g = default_genome("straight")
+    slow = g.copy()
+    slow[fit.time_constant_genes(net)] *= 0.97  # a period about 3 % short
+    retimed, record = retime(net, slow, ref)
+    assert abs(record["before"]["period"] / ref.period - 1) > 0.02
+    assert abs(record["after"]["period"] / ref.period - 1) < 1e-6
+    assert record["after"]["period_term"] < 1e-4
+    # one orbit, one period: the too-fast genome and the original retime to the same network
+    other, _ = retime(net, g, ref)
+    np.testing.assert_allclose(retimed, other, rtol=1e-6)
+    assert record["after"]["orbit_shape_error"] < record["before"]["orbit_shape_error"]
+
+
+def test_retime_names_the_time_constants_a_factor_would_push_out_of_bounds():
+    from nao_cpg_env.fit import time_scaled
+
+    net = paper_network("straight")
+    with pytest.raises(ValueError, match=r"out of bounds: .*tau"):
+        time_scaled(net, default_genome("straight"), 100.0)
+    with pytest.raises(ValueError, match="positive number"):
+        time_scaled(net, default_genome("straight"), -1.0)
+
+
+def test_a_fit_with_retime_ends_on_the_reference_period_and_a_finished_fit_resumes_into_it(tmp_path):
+    import json
+
+    from optimizers.commands import main
+
+    out = tmp_path / "fit"
+    args = ["fit", "--seed", "1", "--population", "8", "--generations", "1", "--no-progress", "--no-figures", "--out", str(out)]
+    assert main(args) == 0
+    plain = json.loads((out / "result.json").read_text())
+    assert plain["retime"] is None and abs(plain["fit"]["period"] / 3.0 - 1) > 0.01
+    assert main(args + ["--resume", "--retime"]) == 0  # no new fit: the stages are in the checkpoint
+    result = json.loads((out / "result.json").read_text())
+    assert [s["relative_error"] for s in result["stages"]] == [s["relative_error"] for s in plain["stages"]]
+    assert result["fit"]["period"] == pytest.approx(3.0, rel=1e-6)
+    net = paper_network("straight")
+    taus = fit.time_constant_genes(net)
+    ratio = np.asarray(result["genome"])[taus] / np.asarray(plain["genome"])[taus]
+    np.testing.assert_allclose(ratio, result["retime"]["factor"], rtol=1e-12)  # every time constant, one factor
+    others = np.setdiff1d(np.arange(net.n_genes), taus)
+    assert np.array_equal(np.asarray(result["genome"])[others], np.asarray(plain["genome"])[others])

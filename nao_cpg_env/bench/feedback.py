@@ -1,14 +1,16 @@
 """Open loop against each feedback kind and all together, on the robustness benchmark's conditions and seeds.
 
     python scripts/bench/bench_feedback.py --controller open=assets/genomes/straight.json \\
-        --controller all=results/feedback/straight_all/controller.json ... [--conditions A,B] [--out results/feedback]
+        --controller all=results/feedback/straight_all/controller.json ... [--residual ppo=shipped] \\
+        [--conditions A,B] [--out results/feedback]
 
 Each controller (a genome file: open loop, fast path; a controller file: closed loop) walks the
 chosen conditions of the versioned default set (default: all of them) with the benchmark's seeds
 and cycles. Per controller: success over the conditions with its Wilson 95 % interval, success
 per condition, the nominal walk's medians of forward distance per cycle, lateral drift per metre
 and cost of transport, the benchmark's wall time, and the compute its tuning took (evaluations,
-wall time, from the ``result.json`` next to a tuned controller file). Writes
+wall time, from the ``result.json`` next to a tuned controller file; a residual policy's training
+steps and wall time from its ``config.json``). Writes
 ``OUT/feedback_comparison.json`` (after every controller, so a cut run keeps what it finished),
 ``OUT/<name>/robustness.json`` and a markdown table ``OUT/feedback_comparison.md``.
 """
@@ -67,10 +69,24 @@ def table(report: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(argv=None) -> int:
+def training_compute(spec) -> dict[str, Any] | None:
+    """Environment steps and wall time of a residual policy's training (its ``config.json``), or None."""
+    model = (getattr(spec, "provenance", None) or {}).get("model")
+    config = Path(model).parent / "config.json" if model else None
+    if config is None or not config.is_file():
+        return None
+    c = json.loads(config.read_text())
+    return {"evaluations": c.get("timesteps"), "unit": "env steps", "wall_time_s": c.get("seconds"), "algo": c.get("algo")}
+
+
+def main(argv=None, residual_loader=None) -> int:
+    """``residual_loader(ref) -> spec``: how ``--residual`` entries load (the script passes
+    ``optimizers.rl``'s; this package does not import it)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controller", action="append", required=True, metavar="NAME=FILE",
                     help="a controller to compare (genome or controller file); repeatable, in order")
+    ap.add_argument("--residual", action="append", default=[], metavar="NAME=MODEL.zip|shipped",
+                    help="a residual policy over the genome it was trained on, stepped closed loop (repeatable)")
     ap.add_argument("--conditions", default=None, metavar="A,B,...", help="default: the whole versioned set")
     ap.add_argument("--sensors", action="append", default=[], metavar="NAME",
                     help="walk controller NAME with NAO-like sensors as well (as NAME+nao-like)")
@@ -90,14 +106,21 @@ def main(argv=None) -> int:
         name, eq, path = item.partition("=")
         if not eq:
             raise SystemExit(f"--controller {item!r}: expected NAME=FILE")
-        jobs.append((name, Path(path), "ideal"))
+        jobs.append((name, Path(path), "ideal", False))
         if name in args.sensors:
-            jobs.append((f"{name}+nao-like", Path(path), "nao-like"))
+            jobs.append((f"{name}+nao-like", Path(path), "nao-like", False))
+    for item in args.residual:
+        name, eq, ref = item.partition("=")
+        if not eq or residual_loader is None:
+            raise SystemExit(f"--residual {item!r}: expected NAME=MODEL.zip (and the rl extra)")
+        jobs.append((name, ref, "ideal", True))
+        if name in args.sensors:
+            jobs.append((f"{name}+nao-like", ref, "nao-like", True))
     report: dict[str, Any] = {"version": rb.ROBUSTNESS_VERSION, "seeds": rb.DEFAULT_SEEDS, "base_seed": rb.BASE_SEED,
                               "n_cycles": args.cycles or rb.N_CYCLES, "conditions": names or list(rb.CONDITION_NAMES),
                               "workers": args.workers, "load_before": os.getloadavg(), "controllers": {}}
-    for name, path, sensors in jobs:
-        spec = read_controller(path)
+    for name, path, sensors, residual in jobs:
+        spec = residual_loader(path) if residual else read_controller(path)
         t0 = time.perf_counter()
         payload = rb.run_controller(spec, conditions=names, workers=args.workers, sensors=SENSOR_SETTINGS[sensors],
                                     n_cycles=args.cycles or rb.N_CYCLES,
@@ -107,7 +130,8 @@ def main(argv=None) -> int:
         row = summary(payload)
         row.update({"file": str(path), "kinds": list(spec.kinds), "sensors": sensors if spec.closed_loop else None,
                     "gains": dict(zip(spec.gain_names, map(float, spec.gains))), "wall_time_s": wall,
-                    "load_after": os.getloadavg(), "tuning": tuning_compute(path)})
+                    "load_after": os.getloadavg(),
+                    "tuning": training_compute(spec) if residual else tuning_compute(path)})
         report["controllers"][name] = row
         write_json(args.out / "feedback_comparison.json", report)
         (args.out / "feedback_comparison.md").write_text(table(report))

@@ -46,7 +46,8 @@ class SensorModel:
     Gaussian noise (standard deviations, SI units: rad, N, rad/s, rad) is drawn per
     reading from ``seed``; ``delay_ticks`` control periods of delay (0: this period's
     reading, 1: the previous period's, as on a robot whose sensor read and command
-    write fall in different DCM cycles). The defaults are ideal sensors.
+    write fall in different DCM cycles). The defaults are ideal sensors. The simulator-only
+    channels (joint velocities, the torso quaternion) are delayed but get no noise.
     """
 
     joint_noise: float = 0.0
@@ -93,6 +94,7 @@ class SensorLayout:
     def __init__(self, model: mujoco.MjModel):
         adr = lambda name: int(model.sensor(name).adr[0])
         self.joints = np.array([adr(f"{j}_pos") for j in LEG_JOINTS], dtype=np.intp)
+        self.joint_velocities = np.array([adr(f"{j}_vel") for j in LEG_JOINTS], dtype=np.intp)
         self.fsr = np.array([adr(n) for n in robot.FSR_NAMES], dtype=np.intp)
         g = adr(robot.IMU_SENSOR_NAMES[0])
         self.gyro = np.arange(g, g + 3, dtype=np.intp)
@@ -101,16 +103,22 @@ class SensorLayout:
             raise ValueError("the model has no free joint: the torso angles need a floating base")
         self.quat = int(model.jnt_qposadr[free[0]]) + 3
 
-    def read(self, sensordata: NDArray[np.float64], qpos: NDArray[np.float64]) -> tuple[NDArray[np.float64], ...]:
-        """``(joint_angles, fsr, gyro, torso_angles)`` of rows of ``sensordata (n, nsensordata)`` and ``qpos (n, nq)``."""
+    def read(self, sensordata: NDArray[np.float64], qpos: NDArray[np.float64],
+             qpos_now: NDArray[np.float64] | None = None) -> tuple[NDArray[np.float64], ...]:
+        """``(joint_angles, fsr, gyro, torso_angles, joint_velocities, torso_quaternion)`` of rows of
+        ``sensordata (n, nsensordata)`` and ``qpos (n, nq)`` (the state the sensors were computed from);
+        the quaternion is ``qpos_now``'s where given (the state after the step, as ``NaoCPGResidual-v0``
+        observes it)."""
+        quat = qpos[:, self.quat : self.quat + 4]
+        now = quat if qpos_now is None else qpos_now[:, self.quat : self.quat + 4]
         return (sensordata[:, self.joints], sensordata[:, self.fsr], sensordata[:, self.gyro],
-                torso_angles(qpos[:, self.quat : self.quat + 4]))
+                torso_angles(quat), sensordata[:, self.joint_velocities], np.array(now, dtype=float))
 
 
 def read_sensors(model: mujoco.MjModel, data: mujoco.MjData, time: float = 0.0) -> Sensors:
     """One simulation's :class:`~nao_cpg_env.controllers.Sensors` now (population of one)."""
-    j, f, g, a = SensorLayout(model).read(data.sensordata[None, :], data.qpos[None, :])
-    return Sensors(j, f, g, a, time)
+    j, f, g, a, v, q = SensorLayout(model).read(data.sensordata[None, :], data.qpos[None, :])
+    return Sensors(j, f, g, a, time, joint_velocities=v, torso_quaternion=q)
 
 
 #: ``make_controller(genomes (n, n_genes))`` -> a controller of ``n`` rows.
@@ -223,13 +231,14 @@ class ControllerStepper:
 
     # ------------------------------------------------------------ sensors
     def _sensors(self, reading: tuple, tick: int) -> Sensors | None:
-        joints, fsr, gyro, angles = (np.array(a, dtype=float) for a in reading)
+        joints, fsr, gyro, angles, velocities, quat = (np.array(a, dtype=float) for a in reading)
         m = self.sensor_model
         if not m.ideal:
             for arr, sd in ((joints, m.joint_noise), (fsr, m.fsr_noise), (gyro, m.gyro_noise), (angles, m.angle_noise)):
                 if sd > 0:
                     arr += sd * self.rng.standard_normal(arr.shape)
-        now = Sensors(joints, fsr, gyro, angles, time=tick * self.controller.control_period)
+        now = Sensors(joints, fsr, gyro, angles, time=tick * self.controller.control_period,
+                      joint_velocities=velocities, torso_quaternion=quat)
         self.history.append(now)
         if len(self.history) > m.delay_ticks + 1:
             self.history.pop(0)
@@ -356,7 +365,7 @@ class ControllerStepper:
     def _remember(self, sim_ids: NDArray[np.intp], part: dict, n: int) -> None:
         """Keep each simulation's reading of the state one physics step before its current one."""
         before_last = part["qpos"][:, -2] if n >= 2 else self._prev_qpos[sim_ids]
-        for dst, src in zip(self._reading, self.layout.read(part["sensordata"][:, -1], before_last)):
+        for dst, src in zip(self._reading, self.layout.read(part["sensordata"][:, -1], before_last, part["qpos"][:, -1])):
             dst[sim_ids] = src
         self._prev_qpos[sim_ids] = part["qpos"][:, -1]
 

@@ -54,6 +54,8 @@ FORWARD_SPEED_CAP: float = 2.0
 PUSH_MAGNITUDE: float = 0.0
 PUSH_INTERVAL: float = 2.0
 PUSH_DURATION: float = 0.1
+#: Length of the observation (see the class docstring's table).
+OBSERVATION_SIZE: int = 49
 
 _CPG_COLUMNS = np.array([LEG_JOINTS.index(j) for j in CPG_JOINTS])
 
@@ -240,7 +242,7 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         # no target steps by more than the joint's velocity limit x the control period
         self._limiter = TargetRateLimiter(velocity_limits(robot.ACTUATOR_NAMES) * self.control_dt)
         self.action_space = spaces.Box(-1.0, 1.0, (len(CPG_JOINTS),), np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, (49,), np.float64)
+        self.observation_space = spaces.Box(-np.inf, np.inf, (OBSERVATION_SIZE,), np.float64)
         self._yaw_rate = 2.0 * self.spec_gait.yaw_per_step / self.spec_gait.period
         self._view = TrackingView(self.model, width, height)
         self._reset_state()

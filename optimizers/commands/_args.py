@@ -68,6 +68,9 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
     ap.add_argument("--objective", choices=("window", "cycle"), default="window",
                     help="window: the paper's 10-15 s fit (default); cycle: the settled orbit, 4 periods from 20 s plus a "
                          "period term (docs/fit.md)")
+    ap.add_argument("--retime", action="store_true",
+                    help="after the fit stages, scale every time constant so that the settled period is the "
+                         "reference's (the orbit's shape kept; docs/fit.md)")
     ap.add_argument("--substeps", default="auto",
                     help="CPG Heun steps per 10 ms output step: auto (the accurate default, docs/cpg.md) or an int (1: the paper's)")
     ap.add_argument("--straight-genome", default=None,
@@ -114,7 +117,7 @@ def run_config(args: argparse.Namespace, settings):
                      phase=args.phase, fitness=args.fitness, window=window, straight_genome=args.straight_genome,
                      settings=settings, allow_out_of_range=args.allow_out_of_range,
                      objective=getattr(args, "objective", "window"), substeps=substeps,
-                     walk_objective=getattr(args, "walk_objective", "nominal"))
+                     walk_objective=getattr(args, "walk_objective", "nominal"), retime=getattr(args, "retime", False))
 
 
 def run_protocol_cli(cfg, args: argparse.Namespace, command: str,

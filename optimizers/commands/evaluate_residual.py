@@ -33,7 +33,8 @@ HELP = "walk the pure CPG and the CPG + residual policy on the same seeds and co
 def configure(p: argparse.ArgumentParser) -> None:
     from optimizers.walking_table import DEFAULT_SEED, TABLE_PUSH_MAGNITUDE, TABLE_CYCLES
 
-    p.add_argument("--model", type=Path, required=True, help="model.zip of nao-cpg train-residual")
+    p.add_argument("--model", type=Path, default=None,
+                   help="model.zip of nao-cpg train-residual (default: the shipped straight policy, assets/policies/)")
     p.add_argument("--vecnormalize", type=Path, default=None, help="normalisation statistics (default: found beside the model)")
     p.add_argument("--episodes", type=positive_int, default=10)
     p.add_argument("--push", action="store_true", help="random pushes on the torso")
@@ -52,6 +53,10 @@ def evaluate(args: argparse.Namespace) -> dict:
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.model is None:
+        from optimizers.rl import shipped_residual_model
+
+        args.model = shipped_residual_model("straight")
     policy = load_policy(args.model, args.vecnormalize)
     if policy.genome is None:
         raise ValueError(f"{args.model} was not trained on the residual env (its config.json has no genome)")

@@ -36,6 +36,9 @@ def configure(ap: argparse.ArgumentParser) -> None:
                     help="GA generations per stage (default: the paper's 500); every optimizer gets the same evaluations per stage")
     ap.add_argument("--set", dest="overrides", type=key_value, action="append", default=[], metavar="OPT.KEY=VALUE",
                     help="change one setting of an optimizer, e.g. cmaes.restarts=ipop (repeatable)")
+    ap.add_argument("--retime", action="store_true",
+                    help="also report each run's genome with its time constants scaled to the reference period "
+                         "(the orbit's shape kept, its period exact; docs/fit.md)")
     ap.add_argument("--speed", type=int, default=None, metavar="GENERATIONS", help="time the protocols instead")
 
 
@@ -57,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     for name, fields in overrides.items():
         rhythm.settings_for(name, args.generations, fields)  # a bad setting fails now, not after the first runs
     summary = rhythm.rhythm_experiment(args.out, args.gaits, args.optimizers, args.seeds, args.objective,
-                                       args.generations, overrides=overrides)
+                                       args.generations, overrides=overrides, retime=args.retime)
     for row in summary["runs"]:
         lr = row["left_running"]
         stages = " ".join(f"{100 * s['error']:.1f}" for s in row["stages"])
@@ -68,5 +71,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"{row['gait']:>8} {row['optimizer']:>5} s{row['seed']}: stages {stages} %  period {period} s  "
               f"late/fit {hold}  late/fit amplitude {amp}  orbit {100 * (row['fit']['orbit_error'] or float('nan')):.1f} %  "
               f"window {100 * (row['fit']['window_error'] or float('nan')):.1f} %")
+        if "retimed" in row:
+            rt = row["retimed"]
+            if "error" in rt:
+                print(f"{'':>17} retimed: {rt['error']}")
+            else:
+                rl, after = rt["left_running"], rt["retime"]["after"]
+                print(f"{'':>17} retimed x{rt['retime']['factor']:.4f}: period {rl.get('period') or float('nan'):.4f} s  "
+                      f"late/fit {rl.get('hold_ratio') or float('nan'):.2f}  orbit {100 * after['orbit_error']:.1f} %  "
+                      f"window {100 * after['window_error']:.1f} %")
     print(json.dumps(summary["targets"], indent=1))
     return 0

@@ -22,10 +22,14 @@ HELP = "robustness benchmark of a controller: success with 95 %% intervals and g
 
 def configure(parser: argparse.ArgumentParser) -> None:
     # defaults are the versioned set's (nao_cpg_env.robustness), resolved in run(): --help stays light
-    parser.add_argument("--controller", type=Path, required=True, metavar="FILE",
+    source = parser.add_mutually_exclusive_group(required=True)
+    source.add_argument("--controller", type=Path, metavar="FILE",
                         help="genome JSON (assets/genomes/*.json or an optimizer's result.json: the open-loop CPG) "
                              "or a controller file (a genome with feedback gains, e.g. nao-cpg tune-feedback's "
                              "controller.json: stepped closed loop inside the physics)")
+    source.add_argument("--residual", metavar="MODEL.zip|shipped",
+                        help="a residual policy (nao-cpg train-residual's model.zip, or 'shipped': the one under "
+                             "assets/policies/) over the genome it was trained on, stepped closed loop (needs the rl extra)")
     parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder")
     parser.add_argument("--gait", choices=GAITS, default=None,
                         help="the controller's gait (default: the one its file names; a mismatch is an error)")
@@ -56,14 +60,17 @@ def run(args: argparse.Namespace) -> int:
     from nao_cpg_env.controller_file import read_controller
     from nao_cpg_env.envs.closed_loop import SENSOR_SETTINGS
 
-    spec = read_controller(args.controller, args.gait)
+    if args.residual is not None:
+        spec, label = _residual_spec(args.residual, args.gait), args.residual
+    else:
+        spec, label = read_controller(args.controller, args.gait), str(args.controller)
     start = time.perf_counter()
     payload = rb.run_controller(spec, conditions=names, sensors=SENSOR_SETTINGS[args.sensors],
                                 seeds=rb.DEFAULT_SEEDS if args.seeds is None else args.seeds,
                                 base_seed=rb.BASE_SEED if args.base_seed is None else args.base_seed,
                                 n_cycles=rb.N_CYCLES if args.cycles is None else args.cycles, workers=args.workers,
                                 progress=None if args.quiet else (lambda m: print(m, flush=True)))
-    payload["controller"] = str(args.controller)
+    payload["controller"] = label
     if spec.closed_loop:
         payload["sensors"] = args.sensors
     payload["wall_time_s"] = time.perf_counter() - start
@@ -77,3 +84,17 @@ def run(args: argparse.Namespace) -> int:
     print(md)
     print(f"wrote {out}, robustness.md, robustness.png ({payload['wall_time_s']:.1f} s)")
     return 0
+
+
+def _residual_spec(ref: str, gait: str | None):
+    from optimizers.commands import UserError
+
+    try:
+        from optimizers.rl import load_policy, residual_spec, shipped_residual_model
+    except ImportError as err:  # torch / SB3 missing
+        raise UserError(f"--residual needs the rl extra (pip install -e '.[rl]'): {err}") from err
+    path = shipped_residual_model(gait or "straight") if ref == "shipped" else Path(ref)
+    spec = residual_spec(load_policy(path))
+    if gait is not None and spec.gait != gait:
+        raise UserError(f"{path} is a {spec.gait!r} policy, not a {gait!r} one")
+    return spec

@@ -14,7 +14,7 @@ import torch
 from numpy.typing import NDArray
 
 from .hyperparams import ALGOS, algorithm_class
-from .training import CONFIG_FILE, VECNORMALIZE_FILE, file_sha256
+from .training import CONFIG_FILE, MODEL_FILE, VECNORMALIZE_FILE, file_sha256
 
 
 @dataclass
@@ -106,3 +106,42 @@ def load_policy(model_path: str | Path, vecnormalize: str | Path | None = None) 
             normalizer = pickle.load(fh)
         normalizer.training = False
     return LoadedPolicy(model=model, config=config, normalizer=normalizer, path=path)
+
+
+#: Where the shipped residual policy of a gait lies under the package's assets (trained by
+#: ``scripts/train_shipped_residual.py``; see docs/rl.md).
+SHIPPED_RESIDUAL_DIR: dict[str, tuple[str, ...]] = {"straight": ("policies", "straight_residual_ppo")}
+#: Residual-env keywords a policy's training must share with the benchmark's walk for the seam to be its loop.
+_SEAM_TIMING = ("cpg_dt", "cpg_warmup", "settle_time", "transition_time")
+
+
+def shipped_residual_model(gait: str = "straight") -> Path:
+    """``model.zip`` of the residual policy shipped for ``gait`` (``FileNotFoundError`` naming what is missing)."""
+    from nao_cpg_env.paths import asset_path
+
+    if gait not in SHIPPED_RESIDUAL_DIR:
+        raise FileNotFoundError(f"no residual policy is shipped for the {gait!r} gait (shipped: {', '.join(SHIPPED_RESIDUAL_DIR)})")
+    return asset_path(*SHIPPED_RESIDUAL_DIR[gait], MODEL_FILE)
+
+
+def residual_spec(policy: LoadedPolicy):
+    """The policy as a controller for the robustness benchmark (:class:`~nao_cpg_env.residual_controller.ResidualSpec`):
+    its genome, gait, residual bound and control period from its ``config.json``. A policy trained with
+    another CPG step, warm-up or start than the benchmark's walk is refused (the seam would not be its loop)."""
+    from nao_cpg_env.envs import evaluation
+    from nao_cpg_env.envs.residual import CONTROL_DT, RESIDUAL_SCALE
+    from nao_cpg_env.residual_controller import ResidualSpec
+
+    if policy.genome is None:
+        raise ValueError(f"{policy.path} was not trained on the residual env (its config.json has no genome)")
+    kw = policy.config.get("env_kwargs") or {}
+    defaults = {"cpg_dt": evaluation.CPG_DT, "cpg_warmup": evaluation.CPG_WARMUP,
+                "settle_time": evaluation.SETTLE_TIME, "transition_time": evaluation.TRANSITION_TIME}
+    for key in _SEAM_TIMING:
+        if key in kw and abs(float(kw[key]) - defaults[key]) > 1e-12:
+            raise ValueError(f"{policy.path} was trained with {key} = {kw[key]}, the benchmark walks with {defaults[key]}")
+    provenance = {"model": str(policy.path), "model_sha256": file_sha256(policy.path) if policy.path else None,
+                  "algo": policy.config.get("algo"), "timesteps": policy.config.get("timesteps")}
+    return ResidualSpec(kw.get("gait", "straight"), policy.genome, policy,
+                        residual_scale=float(kw.get("residual_scale", RESIDUAL_SCALE)),
+                        control_period=float(kw.get("control_dt", CONTROL_DT)), provenance=provenance)

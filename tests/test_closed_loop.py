@@ -204,3 +204,21 @@ def test_pushes_reach_the_simulations_a_stepper_drives(evaluator, population):
     calm = run(evaluator_stepper(ev, OpenLoopCPG(g, **_kw(ev))), None)
     assert np.array_equal(ref.position, got.position)
     assert not np.array_equal(calm.position, got.position)
+
+
+def test_naocpg_env_steps_a_controller_inside_its_physics():
+    from nao_cpg_env.envs.nao_cpg import NaoCPGEnv
+
+    plain = NaoCPGEnv("straight", n_cycles=1)
+    action = plain.genome_to_action(default_genome("straight"))
+    _, ref_reward, *_, ref_info = plain.step(action)
+    kw = dict(cpg_dt=plain.evaluator.cpg_dt, cpg_warmup=plain.evaluator.cpg_warmup)
+    same = NaoCPGEnv("straight", n_cycles=1, controller=lambda g: OpenLoopCPG(g, "straight", **kw))
+    _, reward, *_, info = same.step(action)
+    assert reward == ref_reward and info == ref_info  # the open loop through the seam, bit for bit
+    lean = NaoCPGEnv("straight", n_cycles=1, sensors=SensorModel(delay_ticks=1),
+                     controller=lambda g: AttitudeFeedbackCPG(g, [0.5, 0.05, 0.5, 0.05], "straight", **kw))
+    _, moved, *_ = lean.step(action)
+    assert moved != ref_reward
+    with pytest.raises(ValueError, match="controller must be a callable"):
+        NaoCPGEnv("straight", controller="attitude")

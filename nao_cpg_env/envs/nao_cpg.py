@@ -155,6 +155,8 @@ class NaoCPGEnv(gymnasium.Env, utils.EzPickle):
     | `energy_cost_weight`    | float   | `0.01`       | see Rewards                                                      |
     | `fit_cost_weight`       | float   | `1.0`        | see Rewards                                                      |
     | `fit_objective`         | str     | `"window"`   | `"window"` (the paper's 10-15 s) or `"cycle"` (the settled orbit), docs/fit.md |
+    | `controller`            | callable | `None`      | closed loop: `genomes (n, n_genes) -> Controller` (made with this env's `cpg_dt` and `cpg_warmup`), stepped every control period inside the batched physics (docs/feedback.md); `None`: the open-loop CPG |
+    | `sensors`               | SensorModel | `None`   | what a closed-loop controller's sensors see (noise, delay); `None`: ideal |
     | `render_mode`           | str     | `None`       | `"rgb_array"`: the robot where the last rollout stopped          |
     | `width`, `height`       | int     | `480`, `360` | render size, pixels                                              |
 
@@ -183,6 +185,8 @@ class NaoCPGEnv(gymnasium.Env, utils.EzPickle):
         energy_cost_weight: float = ev.ENERGY_COST_WEIGHT,
         fit_cost_weight: float = ev.FIT_COST_WEIGHT,
         fit_objective: str = "window",
+        controller: Any = None,
+        sensors: Any = None,
         render_mode: str | None = None,
         width: int = RENDER_WIDTH,
         height: int = RENDER_HEIGHT,
@@ -195,7 +199,11 @@ class NaoCPGEnv(gymnasium.Env, utils.EzPickle):
             upright_cost_weight=upright_cost_weight, energy_cost_weight=energy_cost_weight,
             fit_cost_weight=fit_cost_weight, fit_objective=fit_objective,
         )
-        utils.EzPickle.__init__(self, gait, render_mode=render_mode, width=width, height=height, **kwargs)
+        utils.EzPickle.__init__(self, gait, render_mode=render_mode, width=width, height=height, controller=controller,
+                                sensors=sensors, **kwargs)
+        if controller is not None and not callable(controller):
+            raise ValueError(f"controller must be a callable genomes (n, n_genes) -> Controller, got {type(controller).__name__}")
+        self.controller, self.sensors = controller, sensors
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
@@ -231,7 +239,12 @@ class NaoCPGEnv(gymnasium.Env, utils.EzPickle):
     def step(self, action):
         a, n_clipped = check_action(action, self.action_space.shape)
         genome = np.clip(self.action_to_genome(a), self.genome_lower, self.genome_upper)
-        results, states = self.evaluator.evaluate_with_states(genome[None, :], workers=1)
+        if self.controller is None:
+            results, states = self.evaluator.evaluate_with_states(genome[None, :], workers=1)
+        else:
+            from nao_cpg_env.envs.closed_loop import evaluate_controllers
+
+            results, states = evaluate_controllers(self.evaluator, genome[None, :], self.controller, 1, self.sensors)
         info = dict(results[0])
         reward = float(info.pop("reward"))
         info["action_clipped"] = n_clipped

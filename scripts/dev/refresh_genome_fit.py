@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from nao_cpg_env.fit import RETIME_ITERATIONS, fit_record, load_periodic_reference, retime, time_constant_genes
-from nao_cpg_env.genomes import read_genome, write_genome
+from nao_cpg_env.genomes import genome_record, read_genome, write_genome
 from nao_cpg_env.networks import paper_network
 
 KEYS = ("window_error", "orbit_error", "orbit_shape_error", "period", "period_term", "amplitude_term", "settled")
@@ -29,6 +29,8 @@ def main(argv=None) -> int:
     p.add_argument("files", nargs="+", type=Path)
     p.add_argument("--check", action="store_true", help="report only, write nothing back")
     p.add_argument("--retime", action="store_true", help="also report the genomes retimed to the reference period")
+    p.add_argument("--write-retimed", type=Path, default=None, metavar="DIR",
+                   help="with --retime: write each retimed genome (inside its bounds) as DIR/<name>_retimed.json")
     p.add_argument("--json", type=Path, default=Path("results/refresh_genome_fit.json"))
     args = p.parse_args(argv)
     report = {}
@@ -48,8 +50,14 @@ def main(argv=None) -> int:
         if args.retime:
             ref = load_periodic_reference(gait)
             try:
-                _, rec = retime(net, genome, ref)
+                retimed_genome, rec = retime(net, genome, ref)
                 report[str(path)]["retimed"] = dict(rec, bounds_lifted=False)
+                if args.write_retimed is not None:
+                    extra = {k: record[k] for k in ("gait", "seed") if k in record}
+                    out = write_genome(args.write_retimed / f"{path.stem}_retimed.json",
+                                       genome_record(net, retimed_genome, **extra, retime=rec,
+                                                     command=f"fit.retime of {path}"))
+                    print(f"  wrote {out}")
             except ValueError as err:
                 g, k, after = genome.copy(), 1.0, new
                 for _ in range(RETIME_ITERATIONS):  # the same scaling, bounds lifted

@@ -7,7 +7,8 @@ For every run (and its retimed genome where the run was made with ``--retime``):
 errors the run's optimizer reached (its objective), the per-stage errors of the settled orbit
 (:func:`nao_cpg_env.fit.fit_record`'s ``orbit_per_joint``, averaged over each stage's joints,
 at the orbit's own best phase), the whole network's window and orbit errors, the period over
-100-120 s, and whether the fit holds there (late error <= 1.2 x the fit error). Prints a
+100-120 s, whether the fit holds there (late error <= 1.2 x the fit error), and the left hip
+pitch's mean posture and swing over the orbit window against the reference's. Prints a
 markdown table and writes the rows as JSON.
 """
 
@@ -21,6 +22,20 @@ import numpy as np
 
 from nao_cpg_env import fit, paper
 from nao_cpg_env.networks import paper_network
+
+DT = 0.01
+
+
+def posture(net, genome, reference, joint: str = "LHipPitch") -> dict:
+    """Mean and swing (max - min) of ``joint`` over the orbit window (20-32 s), and the reference's."""
+    window = fit.window_for("cycle", net, reference, DT)
+    y, _ = net.simulate(np.asarray(genome, dtype=float)[None], float(window.times[-1]) + DT, dt=DT, return_status=True,
+                        check_bounds=False)
+    k = list(net.joint_names).index(joint)
+    out = y[0][window.rows][:, k]
+    ref = reference.cycle[:, list(reference.joint_names).index(joint)]
+    return {"joint": joint, "mean": float(out.mean()), "swing": float(np.ptp(out)),
+            "reference_mean": float(ref.mean()), "reference_swing": float(np.ptp(ref))}
 
 
 def stage_orbit_errors(net, genome, reference) -> tuple[list[float], dict]:
@@ -56,7 +71,8 @@ def rows_of(path: Path) -> list[dict]:
                          "orbit_shape_error": record["orbit_shape_error"], "settled": record["settled"],
                          "period_late": lr.get("period"), "period_error_late": lr.get("period_error"),
                          "hold_ratio": lr.get("hold_ratio"), "fit_holds": lr.get("fit_holds"),
-                         "amplitude_holds": lr.get("amplitude_holds"), "run_seconds": run.get("seconds")})
+                         "amplitude_holds": lr.get("amplitude_holds"), "run_seconds": run.get("seconds"),
+                         "hip_pitch_posture": posture(net, g, reference)})
     return rows
 
 

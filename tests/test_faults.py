@@ -253,3 +253,26 @@ def test_a_damaged_or_foreign_checkpoint_is_a_one_line_error_naming_it(tmp_path,
     lines = again.stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in again.stderr, again.stderr
     assert str(path) in lines[0] and "not a usable checkpoint" in lines[0], lines[0]
+
+
+def test_a_job_whose_record_landed_with_the_signal_counts_as_finished(tmp_path, monkeypatch):
+    """The race the Ctrl-C test can hit: a run writes its record.json, the signal lands before the
+    parent has taken the record; the interrupted command's summary still holds it (resume reuses it)."""
+    import argparse
+
+    from optimizers import jobs as jobs_module
+    from optimizers.commands import _args
+    from optimizers.results import write_json
+
+    jobs = [{"optimizer": "ga", "seed": s, "out": str(tmp_path / f"seed_{s}")} for s in (0, 1)]
+    record = {"optimizer": "ga", "seed": 0, "final_error": 0.1}
+
+    def interrupted(js, *a, **k):
+        write_json(Path(js[0]["out"]) / jobs_module.RECORD_NAME, {"job": jobs_module.job_identity(js[0]), "record": record})
+        raise jobs_module.JobsInterrupted([None, None], signal.SIGINT)
+
+    monkeypatch.setattr(jobs_module, "run_jobs", interrupted)
+    args = argparse.Namespace(resume=False, overwrite=False, allow_out_of_range=False)
+    monkeypatch.setattr(_args, "recorded_command", lambda a: "nao-cpg compare")
+    finished, code = _args.run_jobs_cli(jobs, args, tmp_path, "serial", 1, None)
+    assert finished == [record] and code == 128 + signal.SIGINT

@@ -161,7 +161,11 @@ def run_jobs_cli(jobs: list[dict], args: argparse.Namespace, out: Path, backend:
     try:
         return run_jobs(jobs, backend, workers, address, on_done=on_done), None
     except JobsInterrupted as exc:
-        finished = [r for r in exc.records if r is not None]
+        from optimizers.jobs import finished_record
+
+        # a job that wrote its record as the signal landed is finished too (--resume reuses it)
+        records = [r if r is not None else finished_record(job) for r, job in zip(exc.records, jobs)]
+        finished = [r for r in records if r is not None]
         print(f"\n{exc}; resume with: {resume_command(recorded_command(args))}", file=sys.stderr, flush=True)
         return finished, 128 + (exc.signum or 0) if exc.signum else 1
 

@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env.controllers import PhaseTracker, Sensors
 from nao_cpg_env.envs.evaluation import CPG_DT, CPG_WARMUP
-from nao_cpg_env.envs.residual import CONTROL_DT, OBSERVATION_SIZE, RESIDUAL_SCALE
+from nao_cpg_env.envs.residual import CONTROL_DT, OBSERVATION_SIZE, RESIDUAL_SCALE, whole_steps
 from nao_cpg_env.joints import CPG_JOINTS
 from nao_cpg_env.networks import paper_network
 from nao_cpg_env.paper import GAITS
@@ -59,11 +59,10 @@ class ResidualCPG:
             raise ValueError(f"unknown gait {gait!r} (known: {', '.join(GAITS)})")
         if not callable(policy):
             raise ValueError(f"policy must be a callable obs (n, {OBSERVATION_SIZE}) -> actions (n, 8), got {type(policy).__name__}")
-        for name, value in (("residual_scale", residual_scale),):
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        self.steps_per_tick = _whole(control_period, cpg_dt, "control_period", "cpg_dt")
-        warmup_steps = _whole(cpg_warmup, cpg_dt, "cpg_warmup", "cpg_dt", allow_zero=True)
+        if not (np.isfinite(residual_scale) and residual_scale >= 0):
+            raise ValueError(f"residual_scale must be a finite number >= 0, got {residual_scale!r}")
+        self.steps_per_tick = whole_steps(control_period, cpg_dt, "control_period", "cpg_dt")
+        warmup_steps = whole_steps(cpg_warmup, cpg_dt, "cpg_warmup", "cpg_dt", allow_zero=True)
         if warmup_steps < self.steps_per_tick:
             raise ValueError(f"cpg_warmup ({cpg_warmup} s) must be at least one control period ({control_period} s)")
         self.gait, self.policy = gait, policy
@@ -168,12 +167,3 @@ class ResidualSpec:
     def record(self) -> dict[str, Any]:
         """What a benchmark payload says of the controller."""
         return {"residual_scale": self.residual_scale, "control_period": self.control_period, **self.provenance}
-
-
-def _whole(total: float, step: float, what: str, of: str, allow_zero: bool = False) -> int:
-    if not (np.isfinite(total) and np.isfinite(step) and step > 0 and total >= 0):
-        raise ValueError(f"{what} ({total!r}) and {of} ({step!r}) must be finite, {of} > 0")
-    n = int(round(total / step))
-    if (n < 1 and not allow_zero) or abs(n * step - total) > 1e-9:
-        raise ValueError(f"{what} ({total} s) must be a whole number (>= 1) of {of} ({step} s)")
-    return n

@@ -189,8 +189,8 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         self.model = robot.load_model()
         self.data = mujoco.MjData(self.model)
         self.dt = float(self.model.opt.timestep)
-        self.frame_skip = _whole(control_dt, self.dt, "control_dt", "the physics step")
-        self.cpg_substeps = _whole(control_dt, cpg_dt, "control_dt", "cpg_dt")
+        self.frame_skip = whole_steps(control_dt, self.dt, "control_dt", "the physics step")
+        self.cpg_substeps = whole_steps(control_dt, cpg_dt, "control_dt", "cpg_dt")
         for name, value in (("residual_scale", residual_scale), ("settle_time", settle_time),
                             ("transition_time", transition_time), ("push_magnitude", push_magnitude),
                             ("reset_noise_scale", reset_noise_scale)):
@@ -368,10 +368,11 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         }
 
 
-def _whole(total: float, step: float, what: str, of: str) -> int:
+def whole_steps(total: float, step: float, what: str, of: str, allow_zero: bool = False) -> int:
+    """``total / step`` as a whole number (>= 1, or >= 0 with ``allow_zero``); ``ValueError`` naming ``what`` otherwise."""
     if not (np.isfinite(total) and np.isfinite(step) and step > 0):
         raise ValueError(f"{what} ({total}) and {of} ({step}) must be positive finite numbers")
     n = int(round(total / step))
-    if n < 1 or abs(n * step - total) > 1e-9:
-        raise ValueError(f"{what} ({total}) must be a whole number (>= 1) of {of} ({step})")
+    if n < (0 if allow_zero else 1) or abs(n * step - total) > 1e-9:
+        raise ValueError(f"{what} ({total}) must be a whole number (>= {0 if allow_zero else 1}) of {of} ({step})")
     return n

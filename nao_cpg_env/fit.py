@@ -557,7 +557,6 @@ def fit_record(net, genome: ArrayLike, reference: PeriodicReference, dt: float =
     return record
 
 
-
 # ---------------------------------------------------------------------------- retiming
 #: Gene-name endings of the time constants: the Matsuoka equations' only genes with a time unit.
 TIME_CONSTANT_GENES: tuple[str, ...] = (".tau1", ".tau2")
@@ -571,11 +570,11 @@ def time_constant_genes(net) -> NDArray[np.intp]:
     return np.array([i for i, n in enumerate(net.gene_names) if n.endswith(TIME_CONSTANT_GENES)], dtype=np.intp)
 
 
-def time_scaled(net, genome: ArrayLike, factor: float) -> NDArray[np.float64]:
+def time_scaled(net, genome: ArrayLike, factor: float, check_bounds: bool = True) -> NDArray[np.float64]:
     """``genome`` with every time constant multiplied by ``factor``: the Matsuoka network's
     ``tau1 dx/dt = ...``, ``tau2 dv/dt = ...`` then runs ``factor`` times slower, the same orbit
     (``y'(factor t) = y(t)`` from the same initial state). ``ValueError`` naming the genes a factor
-    would take outside their bounds."""
+    would take outside their bounds (unless ``check_bounds`` is False)."""
     if not (np.isfinite(factor) and factor > 0):
         raise ValueError(f"the time factor must be a positive number, got {factor!r}")
     g = np.array(genome, dtype=float)
@@ -583,18 +582,18 @@ def time_scaled(net, genome: ArrayLike, factor: float) -> NDArray[np.float64]:
     g[taus] = g[taus] * float(factor)
     out = [f"{net.gene_names[i]} = {g[i]:.4g} (bounds {net.lower[i]}..{net.upper[i]})" for i in taus
            if not (net.lower[i] <= g[i] <= net.upper[i])]
-    if out:
+    if out and check_bounds:
         raise ValueError(f"a time factor of {factor:.6g} takes {len(out)} time constant(s) out of bounds: {'; '.join(out)}")
     return g
 
 
 def retime(net, genome: ArrayLike, reference: PeriodicReference, dt: float = DEFAULT_DT, substeps="auto",
-           iterations: int = RETIME_ITERATIONS) -> tuple[NDArray[np.float64], dict]:
+           iterations: int = RETIME_ITERATIONS, check_bounds: bool = True) -> tuple[NDArray[np.float64], dict]:
     """``genome`` time-scaled (:func:`time_scaled`) so that its settled period (the cycle objective's,
     :func:`fit_record`) is the reference's: the period is then exact and the orbit's shape unchanged.
     Returns the genome and a record (factor, period before and after, figures of both objectives
     before and after). ``ValueError`` where the genome has no rhythm or the factor needs a time
-    constant beyond its bounds (naming it)."""
+    constant beyond its bounds (naming it; ``check_bounds=False`` scales past them, for a report)."""
     g = np.array(genome, dtype=float)
     before = fit_record(net, g, reference, dt, substeps)
     if before["period"] is None or not np.isfinite(before["period"]):
@@ -602,7 +601,7 @@ def retime(net, genome: ArrayLike, reference: PeriodicReference, dt: float = DEF
     factor, record = 1.0, before
     for _ in range(int(iterations)):
         factor *= float(reference.period) / float(record["period"])
-        g = time_scaled(net, genome, factor)
+        g = time_scaled(net, genome, factor, check_bounds)
         record = fit_record(net, g, reference, dt, substeps)
         if record["period"] is None or not np.isfinite(record["period"]):
             raise ValueError(f"the genome time-scaled by {factor:.6g} shows no rhythm")

@@ -217,6 +217,9 @@ def test_retime_names_the_time_constants_a_factor_would_push_out_of_bounds():
         time_scaled(net, default_genome("straight"), 100.0)
     with pytest.raises(ValueError, match="positive number"):
         time_scaled(net, default_genome("straight"), -1.0)
+    lifted = time_scaled(net, default_genome("straight"), 100.0, check_bounds=False)  # for a report only
+    taus = fit.time_constant_genes(net)
+    np.testing.assert_allclose(lifted[taus], 100.0 * default_genome("straight")[taus])
 
 
 def test_a_fit_with_retime_ends_on_the_reference_period_and_a_finished_fit_resumes_into_it(tmp_path):

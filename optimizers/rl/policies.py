@@ -108,10 +108,11 @@ def load_policy(model_path: str | Path, vecnormalize: str | Path | None = None) 
     return LoadedPolicy(model=model, config=config, normalizer=normalizer, path=path)
 
 
-#: Where the shipped residual policy of a gait lies under the package's assets (trained by
-#: ``scripts/train_shipped_residual.py``; see docs/rl.md).
+#: Where the shipped residual policy of a gait lies under the package's assets (its training command
+#: is in its ``config.json``; docs/feedback.md).
 SHIPPED_RESIDUAL_DIR: dict[str, tuple[str, ...]] = {"straight": ("policies", "straight_residual_ppo")}
-#: Residual-env keywords a policy's training must share with the benchmark's walk for the seam to be its loop.
+#: Residual-env keywords a policy's training must share with the benchmark's walk for the seam to be its
+#: loop (each the ``nao_cpg_env.envs.evaluation`` constant of its name in capitals).
 _SEAM_TIMING = ("cpg_dt", "cpg_warmup", "settle_time", "transition_time")
 
 
@@ -135,11 +136,10 @@ def residual_spec(policy: LoadedPolicy):
     if policy.genome is None:
         raise ValueError(f"{policy.path} was not trained on the residual env (its config.json has no genome)")
     kw = policy.config.get("env_kwargs") or {}
-    defaults = {"cpg_dt": evaluation.CPG_DT, "cpg_warmup": evaluation.CPG_WARMUP,
-                "settle_time": evaluation.SETTLE_TIME, "transition_time": evaluation.TRANSITION_TIME}
     for key in _SEAM_TIMING:
-        if key in kw and abs(float(kw[key]) - defaults[key]) > 1e-12:
-            raise ValueError(f"{policy.path} was trained with {key} = {kw[key]}, the benchmark walks with {defaults[key]}")
+        walked = getattr(evaluation, key.upper())
+        if key in kw and abs(float(kw[key]) - walked) > 1e-12:
+            raise ValueError(f"{policy.path} was trained with {key} = {kw[key]}, the benchmark walks with {walked}")
     provenance = {"model": str(policy.path), "model_sha256": file_sha256(policy.path) if policy.path else None,
                   "algo": policy.config.get("algo"), "timesteps": policy.config.get("timesteps")}
     return ResidualSpec(kw.get("gait", "straight"), policy.genome, policy,

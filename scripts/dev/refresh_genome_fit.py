@@ -15,9 +15,7 @@ import argparse
 import json
 from pathlib import Path
 
-import numpy as np
-
-from nao_cpg_env.fit import RETIME_ITERATIONS, fit_record, load_periodic_reference, retime, time_constant_genes
+from nao_cpg_env.fit import fit_record, load_periodic_reference, retime
 from nao_cpg_env.genomes import genome_record, read_genome, write_genome
 from nao_cpg_env.networks import paper_network
 
@@ -41,14 +39,14 @@ def main(argv=None) -> int:
             raise SystemExit(f"{path}: no 'gait' in the genome file")
         net = paper_network(gait)
         genome = read_genome(path, net)
-        new = fit_record(net, genome, load_periodic_reference(gait))
+        ref = load_periodic_reference(gait)
+        new = fit_record(net, genome, ref)
         old = record.get("fit") or {}
         report[str(path)] = {"old": {k: old.get(k) for k in KEYS}, "new": {k: new.get(k) for k in KEYS}}
         print(path)
         for k in KEYS:
             print(f"  {k:18s} {old.get(k)!s:>24}  ->  {new.get(k)!s}")
         if args.retime:
-            ref = load_periodic_reference(gait)
             try:
                 retimed_genome, rec = retime(net, genome, ref)
                 report[str(path)]["retimed"] = dict(rec, bounds_lifted=False)
@@ -58,14 +56,9 @@ def main(argv=None) -> int:
                                        genome_record(net, retimed_genome, **extra, retime=rec,
                                                      command=f"fit.retime of {path}"))
                     print(f"  wrote {out}")
-            except ValueError as err:
-                g, k, after = genome.copy(), 1.0, new
-                for _ in range(RETIME_ITERATIONS):  # the same scaling, bounds lifted
-                    k *= ref.period / after["period"]
-                    g[time_constant_genes(net)] = genome[time_constant_genes(net)] * k
-                    after = fit_record(net, g, ref)
-                report[str(path)]["retimed"] = {"factor": k, "after": {x: after.get(x) for x in KEYS},
-                                                "bounds_lifted": True, "error": str(err)}
+            except ValueError as err:  # the same scaling with the bounds lifted, reported as such
+                _, rec = retime(net, genome, ref, check_bounds=False)
+                report[str(path)]["retimed"] = dict(rec, bounds_lifted=True, error=str(err))
             rt = report[str(path)]["retimed"]
             print(f"  retimed x{rt['factor']:.5f}{' (bounds lifted: ' + rt['error'] + ')' if rt['bounds_lifted'] else ''}")
             for k in KEYS:

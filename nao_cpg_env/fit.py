@@ -563,6 +563,47 @@ TIME_CONSTANT_GENES: tuple[str, ...] = (".tau1", ".tau2")
 #: Retime iterations (the period is measured on the integrated orbit, so a step is not exact when
 #: the integration's substeps change with the time constants).
 RETIME_ITERATIONS: int = 4
+#: How the cycle objective treats the period (docs/fit.md): ``"term"`` scores the orbit as it runs,
+#: its period error through the period term; ``"retime"`` scores the orbit retimed to the
+#: reference period (within :data:`RETIME_SEARCH_RANGE` and the time constants' bounds), so that
+#: the search sees the orbit's shape, and the stage's best genome is then retimed exactly.
+PERIOD_FITS: tuple[str, ...] = ("term", "retime")
+#: The time factors ``period_fit="retime"`` applies inside a search; a period further off keeps
+#: the rest of its error in the period term. Its lower end sets how much longer stage 1 simulates
+#: (the retimed window ends at ``end / factor`` of the genome's own time).
+RETIME_SEARCH_RANGE: tuple[float, float] = (0.8, 1.25)
+
+
+def check_period_fit(period_fit: str) -> str:
+    if period_fit not in PERIOD_FITS:
+        raise ValueError(f"period fit must be one of {PERIOD_FITS}, got {period_fit!r}")
+    return period_fit
+
+
+def time_factor_bounds(lower: ArrayLike, upper: ArrayLike, taus: ArrayLike) -> tuple[NDArray, NDArray]:
+    """``(lowest, highest)`` time factor ``(P,)`` that keeps every time constant ``taus (P, K)`` within
+    ``lower``..``upper`` ``(K,)`` (:func:`time_scaled`'s bound check, for a population)."""
+    t = np.atleast_2d(np.asarray(taus, dtype=float))
+    return np.max(np.asarray(lower, dtype=float) / t, axis=1), np.min(np.asarray(upper, dtype=float) / t, axis=1)
+
+
+def time_stretched(y: NDArray[np.float64], dt: float, factor: ArrayLike, times: ArrayLike) -> NDArray[np.float64]:
+    """Outputs at ``times`` of the network time-scaled by ``factor`` (per row, :func:`time_scaled`):
+    ``y'(t) = y(t / factor)``, linearly interpolated from ``y (P, N, J)`` sampled at ``dt * (1..N)``.
+    ``ValueError`` where ``times / factor`` leaves the sampled span."""
+    y = np.asarray(y, dtype=float)
+    k = np.broadcast_to(np.asarray(factor, dtype=float), (y.shape[0],))
+    u = np.asarray(times, dtype=float)[None, :] / (k[:, None] * dt) - 1.0  # (P, T) fractional sample index
+    u = np.where(np.abs(u - np.round(u)) < 1e-9, np.round(u), u)  # a factor of 1 reads the samples themselves
+    i0 = np.floor(u).astype(np.intp)
+    inside = (i0 >= 0) & ((i0 + 1 < y.shape[1]) | ((i0 == y.shape[1] - 1) & (u == i0)))
+    if not inside.all():
+        raise ValueError(f"time-stretched times span {np.min(u + 1) * dt:.3f}..{np.max(u + 1) * dt:.3f} s of the "
+                         f"genome's own time; the outputs cover {dt:.3f}..{y.shape[1] * dt:.3f} s")
+    i1 = np.minimum(i0 + 1, y.shape[1] - 1)
+    w = (u - i0)[:, :, None]
+    rows = np.arange(y.shape[0])[:, None]
+    return (1.0 - w) * y[rows, i0] + w * y[rows, i1]
 
 
 def time_constant_genes(net) -> NDArray[np.intp]:

@@ -19,11 +19,11 @@ from nao_cpg_env.joints import CPG_JOINTS
 from nao_cpg_env.metrics import overall
 
 from nao_cpg_env.fit import (  # noqa: F401  (the one fit pipeline; re-exported for the optimizers)
-    DIVERGED_ERROR, OBJECTIVES, FitWindow, PeriodicReference, ShiftSearch, check_objective, detect_period,
+    DIVERGED_ERROR, OBJECTIVES, PERIOD_FITS, FitWindow, PeriodicReference, ShiftSearch, check_objective, detect_period,
     load_periodic_reference, measure_period, period_term, rhythm_level, window_errors, window_for,
 )
-from nao_cpg_env.fit import amplitude_term
-from nao_cpg_env.fit import RHYTHM_JOINT
+from nao_cpg_env.fit import (RETIME_ITERATIONS, RETIME_SEARCH_RANGE, RHYTHM_JOINT, TIME_CONSTANT_GENES,
+                             amplitude_term, check_period_fit, time_factor_bounds, time_stretched)
 
 
 _SIMULATORS: dict[str, Any] = {}
@@ -41,14 +41,22 @@ class CPGObjective:
     ``window`` (then :func:`nao_cpg_env.fit.window_for`'s orbit window) and adds the period term
     of the left hip pitch where it is simulated (stage 1 and whole-network runs; later stages
     are entrained by it) and the amplitude term of the scored joints (every stage). ``substeps``: the CPG integration (``CPGNetwork.simulate``).
+    ``period_fit="retime"`` (cycle objective, where the hip pitch is simulated): each genome is
+    scored as its time-scaled copy (every simulated time constant times ``P / T``, clipped to
+    :data:`nao_cpg_env.fit.RETIME_SEARCH_RANGE` and the bounds), read off its own outputs by
+    :func:`nao_cpg_env.fit.time_stretched`; :meth:`retime_values` makes a found genome's period exact.
     Picklable: workers rebuild the simulator once per objective.
     """
 
     def __init__(self, net, window: FitWindow, genes: ArrayLike, base_genome: ArrayLike, *,
                  stage: int | None = None, joints: ArrayLike | None = None,
-                 shift: float = 0.0, search_shift: bool = False, objective: str = "window", substeps="auto"):
+                 shift: float = 0.0, search_shift: bool = False, objective: str = "window", substeps="auto",
+                 period_fit: str = "term"):
         self.net, self.window, self.stage = net, window, stage
         self.objective = check_objective(objective)
+        self.period_fit = check_period_fit(period_fit)
+        if period_fit == "retime" and self.objective != "cycle":
+            raise ValueError("period_fit='retime' retimes the settled orbit: it needs objective='cycle'")
         self.substeps = substeps
         self.genes = np.asarray(genes, dtype=np.intp)
         self.base_genome = np.asarray(base_genome, dtype=float).copy()
@@ -76,13 +84,30 @@ class CPGObjective:
             if rhythm in self._sim_joints:
                 self._rhythm_column = int(np.flatnonzero(self._sim_joints == rhythm)[0])
                 self._level = rhythm_level(window.reference)
+        #: Columns of ``values`` holding the simulated oscillators' time constants, where retiming applies.
+        self._tau_columns: NDArray[np.intp] | None = None
+        self._duration = window.duration
+        if self.period_fit == "retime" and self._rhythm_column is not None:
+            simulated = np.asarray(net.stage_genes(stage) if stage is not None else range(net.n_genes), dtype=np.intp)
+            taus = [int(g) for g in simulated if net.gene_names[g].endswith(TIME_CONSTANT_GENES)]
+            fixed = [net.gene_names[g] for g in taus if g not in set(self.genes.tolist())]
+            if fixed:
+                raise ValueError(f"period_fit='retime' scales every simulated time constant, but {fixed} are not free")
+            self._tau_columns = np.array([int(np.flatnonzero(self.genes == g)[0]) for g in taus], dtype=np.intp)
+            n = int(np.ceil(window.duration / RETIME_SEARCH_RANGE[0] / window.dt - 1e-9)) + 1
+            self._duration = n * window.dt
         self.shift, self.search_shift = float(shift), bool(search_shift)
         self._target = window.target(self.shift, self.joints)
         if self.search_shift:
             self._search = ShiftSearch(window, self.joints)
             self.shifts = self._search.shifts
         self.key = hashlib.sha1(pickle.dumps((repr(net), tuple(net.gene_names), stage, self.base_genome.tobytes(),
-                                              window.duration, window.dt, str(substeps)))).hexdigest()
+                                              self._duration, window.dt, str(substeps)))).hexdigest()
+
+    @property
+    def retimes(self) -> bool:
+        """Whether genomes are scored retimed (``period_fit="retime"`` where the hip pitch is simulated)."""
+        return self._tau_columns is not None
 
     def __getstate__(self):
         return dict(self.__dict__)
@@ -112,22 +137,64 @@ class CPGObjective:
         out[:, self.genes] = vals
         return out
 
-    def _window_outputs(self, values: ArrayLike) -> NDArray[np.float64]:
-        """Simulated-joint outputs over the window ``(P, T_window, n_simulated)``; NaN rows where the CPG diverged."""
-        vals = np.atleast_2d(np.asarray(values, dtype=float))
+    def _simulated(self, vals: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Simulated-joint outputs from t = dt ``(P, N, n_simulated)``; NaN rows where the CPG diverged."""
         if self.stage is None:
-            y, _ = self.net.simulate(self.full_genomes(vals), self.window.duration, dt=self.window.dt,
+            y, _ = self.net.simulate(self.full_genomes(vals), self._duration, dt=self.window.dt,
                                      return_status=True, substeps=self.substeps)
         else:
             sim = _SIMULATORS.get(self.key)
             if sim is None:
                 _SIMULATORS.clear()
-                sim = _SIMULATORS[self.key] = self.net.stage_simulator(self.stage, self.base_genome, self.window.duration,
+                sim = _SIMULATORS[self.key] = self.net.stage_simulator(self.stage, self.base_genome, self._duration,
                                                                        dt=self.window.dt, substeps=self.substeps)
             stage_vals = np.tile(self.base_genome[self._stage_genes], (vals.shape[0], 1))
             stage_vals[:, self._free_in_stage] = vals
             y, _ = sim(stage_vals, return_status=True)
-        return np.asarray(y, dtype=float)[:, self.window.rows]
+        return np.asarray(y, dtype=float)
+
+    def _own_periods(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The hip pitch's period ``(P,)`` over the window of unretimed outputs ``y (P, N, n_simulated)``."""
+        return measure_period(y[:, self.window.rows, self._rhythm_column], self.window.dt, self._level,
+                              float(self.window.times[0]))[0]
+
+    def time_factors(self, values: ArrayLike, periods: ArrayLike) -> NDArray[np.float64]:
+        """The retiming factor ``(P,)`` for genomes ``values`` of hip-pitch ``periods``: ``P_ref / T``
+        clipped to the search range and to the time constants' bounds (1 where there is no rhythm)."""
+        vals = np.atleast_2d(np.asarray(values, dtype=float))
+        lo, hi = time_factor_bounds(self.lower[self._tau_columns], self.upper[self._tau_columns],
+                                    vals[:, self._tau_columns])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            k = self.window.reference.period / np.asarray(periods, dtype=float)
+        k = np.where(np.isfinite(k), k, 1.0)
+        k = np.clip(k, RETIME_SEARCH_RANGE[0], RETIME_SEARCH_RANGE[1])
+        return np.clip(k, np.minimum(lo, 1.0), np.maximum(hi, 1.0))
+
+    def _window_outputs(self, values: ArrayLike) -> NDArray[np.float64]:
+        """Simulated-joint outputs over the window ``(P, T_window, n_simulated)`` (retimed where
+        :attr:`retimes`); NaN rows where the CPG diverged."""
+        vals = np.atleast_2d(np.asarray(values, dtype=float))
+        y = self._simulated(vals)
+        if not self.retimes:
+            return y[:, self.window.rows]
+        k = self.time_factors(vals, self._own_periods(y))
+        return time_stretched(y, self.window.dt, k, self.window.times)
+
+    def retime_values(self, values: ArrayLike, iterations: int = RETIME_ITERATIONS) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(values with their time constants scaled, factor (P,))``: :func:`nao_cpg_env.fit.retime`
+        for the simulated oscillators, each step measured on a fresh integration, each factor
+        clipped as in :meth:`time_factors`. Only where :attr:`retimes`."""
+        if not self.retimes:
+            raise ValueError("retime_values needs period_fit='retime' and a stage that simulates the hip pitch")
+        vals = np.array(np.atleast_2d(values), dtype=float)
+        original = vals[:, self._tau_columns].copy()
+        factor = np.ones(vals.shape[0])
+        for _ in range(int(iterations)):
+            k = self.time_factors(vals, self._own_periods(self._simulated(vals)))
+            factor = factor * k
+            vals[:, self._tau_columns] = np.clip(original * factor[:, None], self.lower[self._tau_columns],
+                                                 self.upper[self._tau_columns])
+        return vals, factor
 
     def outputs(self, values: ArrayLike) -> NDArray[np.float64]:
         """Scored-joint outputs ``(P, T_window, J)``; NaN rows where the CPG diverged."""
@@ -154,7 +221,7 @@ class CPGObjective:
         if CPG_JOINTS.index(RHYTHM_JOINT) not in self._sim_joints:
             return np.full(np.atleast_2d(values).shape[0], np.nan)
         col = int(np.flatnonzero(self._sim_joints == CPG_JOINTS.index(RHYTHM_JOINT))[0])
-        y = self._window_outputs(values)[:, :, col]
+        y = self._window_outputs(values)[:, :, col]  # retimed where ``retimes``: the period that is scored
         return measure_period(y, self.window.dt, rhythm_level(self.window.reference), float(self.window.times[0]))[0]
 
     def per_joint(self, values: ArrayLike, shift: float | None = None) -> NDArray[np.float64]:

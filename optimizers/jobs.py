@@ -50,6 +50,19 @@ RECORD_NAME = "record.json"
 _JOB_CONTROL_KEYS = ("resume", "overwrite", "figures", "out")
 
 
+def objective_keys(objective: str = "window", period_fit: str = "term") -> dict[str, str]:
+    """The job keys of a fit objective (:class:`optimizers.protocol.RunConfig`'s ``objective`` and
+    ``period_fit``), left out at their defaults so that jobs made before them keep their identity;
+    ``ValueError`` for a pair the protocol refuses."""
+    from .protocol import RunConfig
+
+    RunConfig(objective=objective, period_fit=period_fit)  # validates
+    keys = {"objective": objective} if objective != "window" else {}
+    if period_fit != "term":
+        keys["period_fit"] = period_fit
+    return keys
+
+
 def job_identity(job: dict[str, Any]) -> dict[str, Any]:
     """What determines a job's record (JSON-normalised, for comparing with a saved one)."""
     return json.loads(json.dumps({k: v for k, v in job.items() if k not in _JOB_CONTROL_KEYS}, default=str))
@@ -69,7 +82,7 @@ def finished_record(job: dict[str, Any]) -> dict[str, Any] | None:
 
 def run_job(job: dict[str, Any]) -> dict[str, Any]:
     """One run: ``job`` has ``optimizer``, ``seed``, ``gait``, ``evaluations`` (total), ``out``
-    and optionally ``fitness``, ``phase``, ``reference``, ``period``, ``overrides`` (settings),
+    and optionally ``fitness``, ``phase``, ``reference``, ``period``, ``objective``, ``period_fit``, ``overrides`` (settings),
     ``label`` (a name for sweeps), ``resume`` / ``overwrite`` (see :func:`run_protocol`).
     Returns the run's figures and stage curves, also saved as ``out/record.json``. Every
     evaluation an optimizer counts is one simulation (no duplicate cache), as for the others.
@@ -90,7 +103,8 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
     base, plan, settings = job_settings(job["optimizer"], int(job["evaluations"]), job.get("overrides"))
     cfg = RunConfig(gait=job["gait"], reference=job.get("reference"), period=job.get("period"), seed=int(job["seed"]),
                     plan=plan, phase=job.get("phase", "free"), fitness=job.get("fitness", "fit"), settings=settings,
-                    allow_out_of_range=bool(job.get("allow_out_of_range", False)))
+                    allow_out_of_range=bool(job.get("allow_out_of_range", False)),
+                    objective=job.get("objective", "window"), period_fit=job.get("period_fit", "term"))
     tracers: list[TracingBackend] = []
 
     def optimizer(backend):
@@ -124,6 +138,7 @@ def run_job(job: dict[str, Any]) -> dict[str, Any]:
         "out": str(job["out"]),
         # both objectives of the final genome (docs/fit.md): window error, orbit error, period, settled
         "fit": {k: result["fit"].get(k) for k in ("window_error", "orbit_error", "period", "settled")},
+        "objective": result["objective"], "period_fit": cfg.period_fit,
     }
     if "point" in job:
         record["point"] = job["point"]

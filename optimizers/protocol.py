@@ -26,7 +26,7 @@ from . import results as out
 from .backends import make_backend
 from . import registry
 from .checkpoint import CHECKPOINT_NAME, StopOnSignal, as_data, load_checkpoint, save_checkpoint
-from .fitness import FitWindow, PeriodicReference, check_objective, load_periodic_reference, window_for
+from .fitness import FitWindow, PeriodicReference, check_objective, check_period_fit, load_periodic_reference, window_for
 from .ga import GASettings
 from .outdir import RunLock, check_fresh
 from .staging import StagedRun, stage_plans
@@ -70,6 +70,10 @@ class RunConfig:
     #: After the fit stages, scale every time constant so that the settled period is the reference's
     #: (:func:`nao_cpg_env.fit.retime`: the orbit's shape kept, its period exact; docs/fit.md).
     retime: bool = False
+    #: The cycle objective's period: "term" (the orbit as it runs, its period error in the period term)
+    #: or "retime" (each stage that runs the hip pitch searches on orbits retimed to the reference
+    #: period and retimes its best genome: nao_cpg_env.fit.PERIOD_FITS, docs/fit.md).
+    period_fit: str = "term"
 
     def __post_init__(self) -> None:
         if self.gait not in GAITS:
@@ -86,6 +90,9 @@ class RunConfig:
             raise ValueError(f"period must be > 0 s, got {self.period}")
         self.window = tuple(float(w) for w in self.window)
         check_objective(self.objective)
+        check_period_fit(self.period_fit)
+        if self.period_fit == "retime" and self.objective != "cycle":
+            raise ValueError("period_fit 'retime' (--period-fit retime) needs the cycle objective (--objective cycle)")
         if not (self.substeps == "auto" or (isinstance(self.substeps, int) and self.substeps >= 1)):
             raise ValueError(f"substeps must be 'auto' or an int >= 1, got {self.substeps!r}")
         if len(self.window) != 2 or not 0.0 <= self.window[0] < self.window[1]:
@@ -175,6 +182,8 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
     # the fitness option only adds a stage after the fit stages: a finished fit resumes into it
     identity = {**{k: v for k, v in cfg.to_dict().items() if k not in ("fitness", "walk_objective", "allow_out_of_range", "retime")}, "reference_period": ref.period, "reference_cycle_sha": array_digest(ref.cycle),
                 "base_genome_sha": array_digest(genome0)}
+    if cfg.period_fit == "term":  # the default: checkpoints made before the option resume
+        identity.pop("period_fit")
     t0 = time.perf_counter()
     with make_backend(backend, workers, address) as pool:
         if optimizer is not None:
@@ -183,7 +192,7 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
             stage_optimizer = registry.create(registry.name_of(cfg.settings), cfg.settings, pool, progress=progress)
         run = StagedRun(net, window, genome0, plans, stage_optimizer, cfg.seed, out_dir / CHECKPOINT_NAME,
                         phase_search=cfg.phase == "free", config=identity, fit_objective=cfg.objective,
-                        substeps=cfg.substeps)
+                        substeps=cfg.substeps, period_fit=cfg.period_fit)
         genome, stage_results = run.run(resume=resume)
     retime_record = None
     shift = stage_results[0].shift if stage_results else 0.0

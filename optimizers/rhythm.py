@@ -87,31 +87,35 @@ def left_running(result: dict[str, Any], late: tuple[float, float] = LATE_WINDOW
 
 def rhythm_experiment(out_dir: str | Path, gaits=GAITS, optimizers=OPTIMIZERS, seeds=range(5),
                       objective: str = "cycle", generations: int | None = None, progress: bool = False,
-                      overrides: dict[str, dict[str, Any]] | None = None, retime: bool = False) -> dict[str, Any]:
-    """Run every (gait, optimizer, seed) into ``out_dir/<objective>/<gait>_<optimizer>_s<seed>`` (resuming a
-    run whose checkpoint is there), then :func:`left_running`; writes ``out_dir/rhythm_<objective>.json``
-    after every run and returns it. ``overrides``: per optimizer name, settings to change (``--set OPT.KEY=VALUE``).
+                      overrides: dict[str, dict[str, Any]] | None = None, retime: bool = False,
+                      period_fit: str = "term") -> dict[str, Any]:
+    """Run every (gait, optimizer, seed) into ``out_dir/<label>/<gait>_<optimizer>_s<seed>`` (resuming a
+    run whose checkpoint is there), then :func:`left_running`; writes ``out_dir/rhythm_<label>.json``
+    after every run and returns it (``label``: the objective, ``cycle_retime`` for ``period_fit="retime"``).
+    ``overrides``: per optimizer name, settings to change (``--set OPT.KEY=VALUE``).
     ``retime``: also the run's genome time-scaled to the reference period (:func:`retimed`), left running."""
     out_dir = Path(out_dir)
-    summary: dict[str, Any] = {"objective": objective, "generations": generations,
+    label = objective if period_fit == "term" else f"{objective}_{period_fit}"
+    summary: dict[str, Any] = {"objective": objective, "period_fit": period_fit, "generations": generations,
                                "late_window": list(LATE_WINDOW), "period_tolerance": PERIOD_TOLERANCE,
                                "hold_factor": HOLD_FACTOR, "amplitude_tolerance": AMPLITUDE_TOLERANCE, "retime": retime,
                                "overrides": overrides or {}, "runs": []}
-    path = out_dir / f"rhythm_{objective}.json"
+    path = out_dir / f"rhythm_{label}.json"
     for gait in gaits:
         for optimizer in optimizers:
             for seed in seeds:
                 settings = settings_for(optimizer, generations, (overrides or {}).get(optimizer))
-                cfg = RunConfig(gait=gait, seed=int(seed), objective=objective, settings=settings)
-                run_dir = out_dir / objective / f"{gait}_{optimizer}_s{seed}"
+                cfg = RunConfig(gait=gait, seed=int(seed), objective=objective, settings=settings, period_fit=period_fit)
+                run_dir = out_dir / label / f"{gait}_{optimizer}_s{seed}"
                 resume = (run_dir / CHECKPOINT_NAME).is_file()
                 t0 = time.perf_counter()
                 result = run_protocol(cfg, run_dir, resume=resume, progress=progress, figures=False,
                                       command=f"nao-cpg rhythm --gaits {gait} --optimizers {optimizer} --seeds {seed} "
-                                              f"--objective {objective}")
+                                              f"--objective {objective} --period-fit {period_fit}")
                 row = {"gait": gait, "optimizer": optimizer, "seed": int(seed), "seconds": time.perf_counter() - t0,
                        "stages": [{"stage": s["stage"], "error": s["relative_error"],
-                                   "period_term": s.get("period_term", 0.0), "period": s.get("period")}
+                                   "period_term": s.get("period_term", 0.0), "period": s.get("period"),
+                                   "retime_factor": s.get("retime_factor")}
                                   for s in result["stages"]],
                        "fit": result["fit"], "integration": result["integration"],
                        "left_running": left_running(result)}
@@ -187,10 +191,11 @@ def protocol_speed(out_dir: str | Path, generations: int, gait: str = "straight"
     rows = {}
     kernel.integrate = timed
     try:
-        for label, objective, substeps in (("window_1_substep", "window", 1), ("window", "window", "auto"),
-                                           ("cycle", "cycle", "auto")):
+        for label, objective, substeps, period_fit in (
+                ("window_1_substep", "window", 1, "term"), ("window", "window", "auto", "term"),
+                ("cycle", "cycle", "auto", "term"), ("cycle_retime", "cycle", "auto", "retime")):
             cfg = RunConfig(gait=gait, seed=seed, objective=objective, substeps=substeps,
-                            settings=GASettings(generations=int(generations)))
+                            settings=GASettings(generations=int(generations)), period_fit=period_fit)
             spent[0] = 0.0
             t0 = time.perf_counter()
             result = run_protocol(cfg, Path(out_dir) / f"speed_{label}", progress=False, figures=False)
@@ -201,6 +206,7 @@ def protocol_speed(out_dir: str | Path, generations: int, gait: str = "straight"
         kernel.integrate = real
     rows["cycle_over_window"] = rows["cycle"]["wall_s"] / rows["window"]["wall_s"]
     rows["cycle_over_window_1_substep"] = rows["cycle"]["wall_s"] / rows["window_1_substep"]["wall_s"]
+    rows["cycle_retime_over_window"] = rows["cycle_retime"]["wall_s"] / rows["window"]["wall_s"]
     rows["generations"] = int(generations)
     write_json(Path(out_dir) / "protocol_speed.json", rows)
     return rows

@@ -65,6 +65,9 @@ class StageResult:
     objective: str = "window"
     period_term: float = 0.0
     period: float | None = None
+    #: ``period_fit="retime"``: the factor the stage's best genome's time constants were scaled by
+    #: (``nao_cpg_env.fit.retime``; None where the stage was not retimed).
+    retime_factor: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -100,10 +103,15 @@ class StagedRun:
     fit_objective: str = "window"
     #: CPG integration substeps ("auto": per genome, see ``CPGNetwork.simulate``).
     substeps: Any = "auto"
+    #: The cycle objective's period: "term" (scored as it runs) or "retime" (the search scores each
+    #: genome retimed to the reference period, and the stage's best is retimed; docs/fit.md).
+    period_fit: str = "term"
 
-    def objective(self, plan: StagePlan, genome: NDArray[np.float64], shift: float, search: bool) -> CPGObjective:
+    def objective(self, plan: StagePlan, genome: NDArray[np.float64], shift: float, search: bool,
+                  period_fit: str | None = None) -> CPGObjective:
         return CPGObjective(self.net, self.window, plan.genes, genome, stage=plan.stage, joints=plan.joints,
-                            shift=shift, search_shift=search, objective=self.fit_objective, substeps=self.substeps)
+                            shift=shift, search_shift=search, objective=self.fit_objective, substeps=self.substeps,
+                            period_fit=self.period_fit if period_fit is None else period_fit)
 
     def run(self, resume: bool = False) -> tuple[NDArray[np.float64], list[StageResult]]:
         """Optimize every stage; returns (final genome, stage results). With ``resume`` it
@@ -146,11 +154,15 @@ class StagedRun:
                     stop.check()
 
                 values, evaluations, history = self.optimizer(objective, rng, state, on_step)
-                if search:
-                    shifts, _ = objective.best_shifts(values[None, :])
+                factor = None
+                if objective.retimes:  # deterministic: the rng and a resumed run are untouched
+                    retimed, k = objective.retime_values(values[None, :])
+                    values, factor = retimed[0], float(k[0])
+                if search:  # the stage's figures are the objective proper's, not the retimed search's
+                    shifts, _ = self.objective(plan, genome, shift, True, "term").best_shifts(values[None, :])
                     shift = float(shifts[0])
                 genome = objective.full_genomes(values[None, :])[0]
-                scored = self.objective(plan, genome, shift, False)
+                scored = self.objective(plan, genome, shift, False, "term")
                 per_joint = scored.per_joint(values[None, :])[0]
                 if not np.all(np.isfinite(per_joint)):
                     label = "the joint run" if plan.stage is None else f"stage {plan.stage}"
@@ -162,7 +174,7 @@ class StagedRun:
                     plan.stage, list(objective.gene_names), float(overall(per_joint)),
                     {name: float(e) for name, e in zip(scored.joint_names, per_joint)},
                     int(evaluations), float(spent + time.perf_counter() - start), shift, [float(h) for h in history],
-                    self.fit_objective, term, period if np.isfinite(period) else None))
+                    self.fit_objective, term, period if np.isfinite(period) else None, factor))
             if self.checkpoint_path is not None:
                 save_checkpoint(self.checkpoint_path, {
                     "config": self.config, "rng": rng.bit_generator.state, "genome": genome, "shift": shift,

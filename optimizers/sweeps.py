@@ -8,14 +8,14 @@ from typing import Any, Sequence
 from nao_cpg_env import paper
 
 from . import registry
-from .jobs import job_settings
+from .jobs import job_settings, objective_keys
 from .staging import N_STAGES
 from .tracing import evaluations_to_reach
 
 #: Keys of a sweep point that are not optimizer settings.
 RUN_KEYS: tuple[str, ...] = ("optimizer", "evaluations")
 SWEEP_KEYS: tuple[str, ...] = ("name", "gait", "reference", "optimizer", "evaluations", "seeds", "fitness", "phase",
-                               "grid", "list", "backend", "workers", "address", "out")
+                               "objective", "period_fit", "grid", "list", "backend", "workers", "address", "out")
 
 
 def sweep_points(config: dict[str, Any]) -> list[dict[str, Any]]:
@@ -68,6 +68,7 @@ def sweep_jobs(config: dict[str, Any], out_dir: Path) -> list[dict[str, Any]]:
     seeds = config.get("seeds", [0])
     if not isinstance(seeds, list) or not seeds or not all(isinstance(s, int) for s in seeds):
         raise ValueError(f"sweep 'seeds' must be a non-empty list of integers, got {seeds!r}")
+    objective = objective_keys(config.get("objective", "window"), config.get("period_fit", "term"))
     jobs = []
     for i, p in enumerate(sweep_points(config)):
         overrides = {k: v for k, v in p.items() if k not in RUN_KEYS}
@@ -76,7 +77,7 @@ def sweep_jobs(config: dict[str, Any], out_dir: Path) -> list[dict[str, Any]]:
             jobs.append({"optimizer": p["optimizer"], "seed": int(s), "gait": config.get("gait", "straight"),
                          "reference": config.get("reference"), "evaluations": int(p["evaluations"]),
                          "fitness": config.get("fitness", "fit"), "phase": config.get("phase", "free"),
-                         "overrides": overrides, "label": point_label(p), "point": p,
+                         "overrides": overrides, "label": point_label(p), "point": p, **objective,
                          "out": str(Path(out_dir) / "runs" / f"point_{i:03d}" / f"seed_{s}")})
     return jobs
 

@@ -212,3 +212,29 @@ def test_compare_walk_table_has_a_row_per_optimizer_and_condition(tmp_path):
     assert set(rows) == {"random"} and set(rows["random"]["conditions"]) == set(TABLE_CONDITIONS)
     assert all(c["runs"] == 4 and c["success_low"] <= c["success_high"] for c in rows["random"]["conditions"].values())
     assert "| random | nominal |" in (out / "walking_table.md").read_text()
+
+
+def test_compare_and_sweep_take_the_cycle_objective(tmp_path, capsys):
+    from optimizers.sweeps import sweep_jobs
+
+    compare = _script("compare")
+    out = tmp_path / "cmp"
+    assert compare.main(["--evaluations", "100", "--seeds", "0", "--optimizers", "random", "--objective", "cycle",
+                         "--backend", "serial", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["objective"] == "cycle"
+    run = summary["runs"][0]
+    assert run["objective"] == "cycle"
+    result = json.loads((Path(run["out"]) / "result.json").read_text())
+    assert result["settings"]["objective"] == "cycle"
+    # the run's final error is the cycle objective's window (4 periods from 20 s), not the paper's 10-15 s
+    assert result["fit"]["orbit_window"][0] == pytest.approx(20.0)
+    rc = compare.main(["--evaluations", "100", "--optimizers", "random", "--period-fit", "retime", "--out",
+                       str(tmp_path / "bad")])
+    assert rc == 2 and "--objective cycle" in capsys.readouterr().err
+    jobs = sweep_jobs({"optimizer": "random", "evaluations": 100, "objective": "cycle", "period_fit": "retime"}, tmp_path)
+    assert jobs[0]["objective"] == "cycle" and jobs[0]["period_fit"] == "retime"
+    plain = sweep_jobs({"optimizer": "random", "evaluations": 100}, tmp_path)
+    assert "objective" not in plain[0]  # the defaults leave a job's identity as it was
+    with pytest.raises(ValueError, match="one of"):
+        sweep_jobs({"optimizer": "random", "evaluations": 100, "objective": "orbit"}, tmp_path)

@@ -242,3 +242,104 @@ def test_a_fit_with_retime_ends_on_the_reference_period_and_a_finished_fit_resum
     np.testing.assert_allclose(ratio, result["retime"]["factor"], rtol=1e-12)  # every time constant, one factor
     others = np.setdiff1d(np.arange(net.n_genes), taus)
     assert np.array_equal(np.asarray(result["genome"])[others], np.asarray(plain["genome"])[others])
+
+
+def test_time_stretched_is_the_signal_at_scaled_time():
+    dt, period = 0.01, 3.0
+    t = dt * np.arange(1, 4001)
+    y = np.stack([np.sin(2 * np.pi * t / period), np.cos(4 * np.pi * t / period)], axis=-1)[None]
+    times = np.arange(2000, 3200) * dt
+    same = fit.time_stretched(y, dt, 1.0, times)
+    np.testing.assert_array_equal(same[0], y[0, 1999:3199])  # factor 1 reads the samples themselves
+    for k in (0.85, 1.2):
+        stretched = fit.time_stretched(np.repeat(y, 2, axis=0), dt, [k, 1.0], times)
+        exact = np.stack([np.sin(2 * np.pi * times / (k * period)), np.cos(4 * np.pi * times / (k * period))], axis=-1)
+        np.testing.assert_allclose(stretched[0], exact, atol=5e-4)  # linear interpolation on a 10 ms grid
+        np.testing.assert_array_equal(stretched[1], same[0])
+    with pytest.raises(ValueError, match="outputs cover"):
+        fit.time_stretched(y, dt, 0.5, times)  # would need 64 s of a 40 s record
+
+
+def test_retimed_search_scores_the_time_scaled_genome_and_retime_values_pins_the_period(straight):
+    net, genome, ref = straight
+    window = fit.window_for("cycle", net, ref, 0.01)
+    genes = np.asarray(net.stage_genes(1))
+    kwargs = dict(stage=1, search_shift=True, objective="cycle")
+    retimed = CPGObjective(net, window, genes, genome, period_fit="retime", **kwargs)
+    plain = CPGObjective(net, window, genes, genome, **kwargs)
+    assert retimed.retimes and not plain.retimes
+    values = genome[genes].copy()
+    taus = np.flatnonzero([n.endswith(fit.TIME_CONSTANT_GENES) for n in retimed.gene_names])
+    values[taus] *= 0.95  # about 5 % fast: the plain objective's period term is large
+    period = plain.periods(values[None])[0]
+    assert abs(period / ref.period - 1) > 0.03
+    # the independent truth: the Matsuoka time-scale symmetry, integrated afresh
+    scaled = values.copy()
+    scaled[taus] *= ref.period / period
+    assert retimed(values[None])[0] == pytest.approx(plain(scaled[None])[0], abs=2e-3)
+    assert plain(values[None])[0] > retimed(values[None])[0] + 0.3
+    pinned, factor = retimed.retime_values(values[None])
+    assert plain.periods(pinned)[0] == pytest.approx(ref.period, rel=1e-6)
+    np.testing.assert_allclose(pinned[0, taus] / values[taus], factor[0], rtol=1e-12)  # one factor, every tau
+    others = np.setdiff1d(np.arange(values.size), taus)
+    np.testing.assert_array_equal(pinned[0, others], values[others])
+
+
+def test_retimed_period_fit_names_what_it_needs(straight):
+    from optimizers.protocol import RunConfig
+
+    net, genome, ref = straight
+    window = fit.window_for("cycle", net, ref, 0.01)
+    genes = np.asarray(net.stage_genes(1))
+    with pytest.raises(ValueError, match="needs objective='cycle'"):
+        CPGObjective(net, window, genes, genome, stage=1, period_fit="retime")
+    tau = [g for g in genes if net.gene_names[g].endswith(".tau1")][0]
+    with pytest.raises(ValueError, match=rf"{net.gene_names[tau]}.*not free"):
+        CPGObjective(net, window, np.setdiff1d(genes, [tau]), genome, stage=1, objective="cycle", period_fit="retime")
+    with pytest.raises(ValueError, match="one of"):
+        CPGObjective(net, window, genes, genome, stage=1, objective="cycle", period_fit="exact")
+    with pytest.raises(ValueError, match="--objective cycle"):
+        RunConfig(period_fit="retime")
+    # stages that do not run the hip pitch are entrained by it: nothing to retime
+    later = CPGObjective(net, window, np.asarray(net.stage_genes(2)), genome, stage=2, objective="cycle",
+                         period_fit="retime")
+    assert not later.retimes
+
+
+def test_a_retimed_cycle_fit_retimes_stage_one_and_resumes_bit_identically(tmp_path):
+    from optimizers import registry
+    from optimizers.ga import GASettings
+    from optimizers.protocol import RunConfig, run_protocol
+
+    settings = GASettings(population=16, generations=3)  # seed 1 finds a rhythm on this budget
+    cfg = RunConfig(seed=1, objective="cycle", period_fit="retime", settings=settings)
+    whole = run_protocol(cfg, tmp_path / "whole", progress=False, figures=False)
+    first = whole["stages"][0]
+    assert first["period"] == pytest.approx(3.0, rel=1e-6) and first["retime_factor"] != 1.0
+    assert all(s["retime_factor"] is None for s in whole["stages"][1:])
+    assert whole["fit"]["period"] == pytest.approx(3.0, rel=1e-6)  # the later stages keep the rhythm
+
+    class Stop(Exception):
+        pass
+
+    def stopping(pool):  # the GA, stopped after its 6th checkpoint (stage 2: stage 1 was retimed and kept)
+        ga = registry.create("ga", settings, pool)
+        calls = [0]
+
+        def run(objective, rng, state, on_step):
+            def step(opt_state):
+                on_step(opt_state)
+                calls[0] += 1
+                if calls[0] == 6:
+                    raise Stop
+
+            return ga(objective, rng, state, step)
+
+        return run
+
+    with pytest.raises(Stop):
+        run_protocol(cfg, tmp_path / "cut", progress=False, figures=False, optimizer=stopping)
+    resumed = run_protocol(cfg, tmp_path / "cut", resume=True, progress=False, figures=False)
+    assert resumed["genome"] == whole["genome"]
+    strip = lambda stages: [{k: v for k, v in s.items() if k != "seconds"} for s in stages]  # noqa: E731
+    assert strip(resumed["stages"]) == strip(whole["stages"])

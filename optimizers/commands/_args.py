@@ -71,6 +71,10 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
     ap.add_argument("--retime", action="store_true",
                     help="after the fit stages, scale every time constant so that the settled period is the "
                          "reference's (the orbit's shape kept; docs/fit.md)")
+    ap.add_argument("--period-fit", choices=("term", "retime"), default="term",
+                    help="cycle objective: term scores the orbit as it runs (a period error through the period term); "
+                         "retime scores each genome retimed to the reference period and retimes each stage's best "
+                         "(docs/fit.md)")
     ap.add_argument("--substeps", default="auto",
                     help="CPG Heun steps per 10 ms output step: auto (the accurate default, docs/cpg.md) or an int (1: the paper's)")
     ap.add_argument("--straight-genome", default=None,
@@ -117,7 +121,8 @@ def run_config(args: argparse.Namespace, settings):
                      phase=args.phase, fitness=args.fitness, window=window, straight_genome=args.straight_genome,
                      settings=settings, allow_out_of_range=args.allow_out_of_range,
                      objective=getattr(args, "objective", "window"), substeps=substeps,
-                     walk_objective=getattr(args, "walk_objective", "nominal"), retime=getattr(args, "retime", False))
+                     walk_objective=getattr(args, "walk_objective", "nominal"), retime=getattr(args, "retime", False),
+                     period_fit=getattr(args, "period_fit", "term"))
 
 
 def run_protocol_cli(cfg, args: argparse.Namespace, command: str,

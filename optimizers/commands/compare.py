@@ -42,6 +42,10 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--optimizers", nargs="+", choices=optimizer_names(), default=["ga", "cmaes", "random"])
     ap.add_argument("--fitness", choices=FITNESSES, default="fit")
     ap.add_argument("--phase", choices=PHASES, default="free")
+    ap.add_argument("--objective", choices=("window", "cycle"), default="window",
+                    help="window: the paper's 10-15 s fit; cycle: the settled orbit (docs/fit.md)")
+    ap.add_argument("--period-fit", choices=("term", "retime"), default="term",
+                    help="cycle objective: the period through the period term, or retimed inside the search (docs/fit.md)")
     ap.add_argument("--backend", choices=BACKENDS, default="process", help="how runs are spread over cores")
     ap.add_argument("--workers", type=positive_int, default=None, help="parallel runs (default: the CPU count)")
     ap.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
@@ -113,11 +117,13 @@ def _run(args: argparse.Namespace) -> int:
     if args.evaluations < 5:
         raise UserError(f"--evaluations must be >= 5 (one per stage), got {args.evaluations}")
     overrides = parse_overrides(args.overrides)
+    runs.objective_keys(args.objective, args.period_fit)  # a bad pair fails before any run
     for o in args.optimizers:  # bad settings fail before any run
         runs.job_settings(o, args.evaluations, overrides.get(registry.split_plan(o)[0]))
     _args.check_output_folder(args.out, args, ("summary.json",))
     jobs = [{"optimizer": o, "seed": s, "gait": args.gait, "reference": args.reference, "evaluations": args.evaluations,
              "fitness": args.fitness, "phase": args.phase, "overrides": overrides.get(registry.split_plan(o)[0]),
+             **runs.objective_keys(args.objective, args.period_fit),
              "out": str(args.out / "runs" / o / f"seed_{s}")}
             for o in args.optimizers for s in args.seeds]
     t0 = time.perf_counter()
@@ -134,7 +140,7 @@ def _run(args: argparse.Namespace) -> int:
     summary = summarise_runs(records)
     command = _args.recorded_command(args)
     payload = {"gait": args.gait, "evaluations": args.evaluations, "seeds": args.seeds, "fitness": args.fitness,
-               "overrides": overrides,
+               "objective": args.objective, "period_fit": args.period_fit, "overrides": overrides,
                "phase": args.phase, "paper_stage_errors": list(paper.STAGE_ERRORS), "wall_seconds": wall,
                "backend": args.backend, "workers": args.workers, "command": command,
                "optimizers": summary, "runs": records}

@@ -2,6 +2,7 @@
 
     nao-cpg rhythm --out runs/rhythm                                   # paper budget, GA + CMA-ES, seeds 0-4
     nao-cpg rhythm --out runs/rhythm --seeds 0 --gaits straight --generations 60
+    nao-cpg rhythm --out runs/rhythm --period-fit retime               # the search sees the orbit's shape
     nao-cpg rhythm --out runs/rhythm --speed 20                        # window vs cycle protocol time
 
 Writes OUT/rhythm_<objective>.json (per run: stage errors, both objectives, the integration, the
@@ -39,6 +40,9 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--retime", action="store_true",
                     help="also report each run's genome with its time constants scaled to the reference period "
                          "(the orbit's shape kept, its period exact; docs/fit.md)")
+    ap.add_argument("--period-fit", choices=("term", "retime"), default="term",
+                    help="cycle objective: term (the orbit as it runs, plus the period term) or retime (each genome "
+                         "scored retimed to the reference period, each stage's best retimed; docs/fit.md)")
     ap.add_argument("--speed", type=int, default=None, metavar="GENERATIONS", help="time the protocols instead")
 
 
@@ -60,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
     for name, fields in overrides.items():
         rhythm.settings_for(name, args.generations, fields)  # a bad setting fails now, not after the first runs
     summary = rhythm.rhythm_experiment(args.out, args.gaits, args.optimizers, args.seeds, args.objective,
-                                       args.generations, overrides=overrides, retime=args.retime)
+                                       args.generations, overrides=overrides, retime=args.retime,
+                                       period_fit=args.period_fit)
     for row in summary["runs"]:
         lr = row["left_running"]
         stages = " ".join(f"{100 * s['error']:.1f}" for s in row["stages"])

@@ -8,7 +8,8 @@ total ``evaluations`` per run, the ``seeds``, and the settings points: a ``grid`
 combination of the listed values) and/or a ``list`` of explicit points. A point may also set
 ``optimizer`` or ``evaluations`` (so the budget can be swept); every other key is a field of
 that optimizer's settings (GASettings, CMAESSettings, RandomSearchSettings). Optional keys:
-``gait``, ``reference``, ``fitness``, ``phase``, ``backend`` (serial / process / ray),
+``gait``, ``reference``, ``fitness``, ``phase``, ``objective`` (window / cycle), ``period_fit``
+(term / retime), ``backend`` (serial / process / ray),
 ``workers``, ``address``, ``out``; the command line overrides the last four. Writes
 DIR/sweep.csv (one row per run), DIR/sweep.json and DIR/sweep.png.
 """

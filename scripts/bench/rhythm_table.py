@@ -47,13 +47,16 @@ def stage_orbit_errors(net, genome, reference) -> tuple[list[float], dict]:
 
 def rows_of(path: Path) -> list[dict]:
     summary = json.loads(path.read_text())
+    period_fit = summary.get("period_fit", "term")
+    label = summary["objective"] if period_fit == "term" else f"{summary['objective']}_{period_fit}"
+    objective = summary["objective"] if period_fit == "term" else f"{summary['objective']} ({period_fit})"
     rows = []
     for run in summary["runs"]:
         net = paper_network(run["gait"])
         reference = fit.load_periodic_reference(run["gait"])
         genome = run.get("genome")
         if genome is None:  # older summaries: the genome is in the run's result.json
-            result = path.parent / summary["objective"] / f"{run['gait']}_{run['optimizer']}_s{run['seed']}" / "result.json"
+            result = path.parent / label / f"{run['gait']}_{run['optimizer']}_s{run['seed']}" / "result.json"
             genome = json.loads(result.read_text())["genome"]
         variants = [("as fitted", genome, run["left_running"])]
         if "retimed" in run and "error" not in run["retimed"]:
@@ -61,11 +64,11 @@ def rows_of(path: Path) -> list[dict]:
                              run["retimed"]["left_running"]))
         elif "retimed" in run:
             rows.append({"file": str(path), "gait": run["gait"], "optimizer": run["optimizer"], "seed": run["seed"],
-                         "objective": summary["objective"], "variant": "retimed", "error": run["retimed"]["error"]})
+                         "objective": objective, "variant": "retimed", "error": run["retimed"]["error"]})
         for name, g, lr in variants:
             stages, record = stage_orbit_errors(net, g, reference)
             rows.append({"file": str(path), "gait": run["gait"], "optimizer": run["optimizer"], "seed": run["seed"],
-                         "objective": summary["objective"], "variant": name,
+                         "objective": objective, "variant": name,
                          "stage_errors_fitted": [s["error"] for s in run["stages"]], "stage_orbit_errors": stages,
                          "window_error": record["window_error"], "orbit_error": record["orbit_error"],
                          "orbit_shape_error": record["orbit_shape_error"], "settled": record["settled"],

@@ -85,6 +85,12 @@ def left_running(result: dict[str, Any], late: tuple[float, float] = LATE_WINDOW
     }
 
 
+def run_label(objective: str, period_fit: str = "term") -> str:
+    """The folder and summary name of :func:`rhythm_experiment`'s runs: the objective, with
+    ``_<period_fit>`` where it is not the default ("cycle_retime")."""
+    return objective if period_fit == "term" else f"{objective}_{period_fit}"
+
+
 def rhythm_experiment(out_dir: str | Path, gaits=GAITS, optimizers=OPTIMIZERS, seeds=range(5),
                       objective: str = "cycle", generations: int | None = None, progress: bool = False,
                       overrides: dict[str, dict[str, Any]] | None = None, retime: bool = False,
@@ -95,7 +101,7 @@ def rhythm_experiment(out_dir: str | Path, gaits=GAITS, optimizers=OPTIMIZERS, s
     ``overrides``: per optimizer name, settings to change (``--set OPT.KEY=VALUE``).
     ``retime``: also the run's genome time-scaled to the reference period (:func:`retimed`), left running."""
     out_dir = Path(out_dir)
-    label = objective if period_fit == "term" else f"{objective}_{period_fit}"
+    label = run_label(objective, period_fit)
     summary: dict[str, Any] = {"objective": objective, "period_fit": period_fit, "generations": generations,
                                "late_window": list(LATE_WINDOW), "period_tolerance": PERIOD_TOLERANCE,
                                "hold_factor": HOLD_FACTOR, "amplitude_tolerance": AMPLITUDE_TOLERANCE, "retime": retime,

@@ -65,16 +65,10 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
                          "benchmark's seeded search subset, docs/robustness.md)")
     ap.add_argument("--fit-window", type=finite_float(0.0), nargs=2, metavar=("START", "END"), default=None,
                     help="seconds of CPG simulation the fitness (and every reported error) covers; default 10 15 (Fig. 5)")
-    ap.add_argument("--objective", choices=("window", "cycle"), default="window",
-                    help="window: the paper's 10-15 s fit (default); cycle: the settled orbit, 4 periods from 20 s plus a "
-                         "period term (docs/fit.md)")
+    add_objective_arguments(ap)
     ap.add_argument("--retime", action="store_true",
                     help="after the fit stages, scale every time constant so that the settled period is the "
                          "reference's (the orbit's shape kept; docs/fit.md)")
-    ap.add_argument("--period-fit", choices=("term", "retime"), default="term",
-                    help="cycle objective: term scores the orbit as it runs (a period error through the period term); "
-                         "retime scores each genome retimed to the reference period and retimes each stage's best "
-                         "(docs/fit.md)")
     ap.add_argument("--substeps", default="auto",
                     help="CPG Heun steps per 10 ms output step: auto (the accurate default, docs/cpg.md) or an int (1: the paper's)")
     ap.add_argument("--straight-genome", default=None,
@@ -85,6 +79,19 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
     add_output_arguments(ap, "continue the run from DIR/checkpoint.npz")
     ap.add_argument("--no-progress", action="store_true")
     ap.add_argument("--no-figures", action="store_true")
+
+
+def add_objective_arguments(ap: argparse.ArgumentParser, default: str = "window") -> None:
+    """``--objective`` and ``--period-fit``: the fit objective of every run (nao_cpg_env.fit, docs/fit.md)."""
+    from nao_cpg_env.fit import OBJECTIVES, PERIOD_FITS
+
+    ap.add_argument("--objective", choices=OBJECTIVES, default=default,
+                    help="window: the paper's 10-15 s fit; cycle: the settled orbit, 4 periods from 20 s plus a "
+                         f"period and an amplitude term (default {default}; docs/fit.md)")
+    ap.add_argument("--period-fit", choices=PERIOD_FITS, default="term",
+                    help="cycle objective: term scores the orbit as it runs (a period error through the period term); "
+                         "retime scores each genome retimed to the reference period and retimes each stage's best "
+                         "(docs/fit.md)")
 
 
 def period_type():

@@ -42,10 +42,7 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--optimizers", nargs="+", choices=optimizer_names(), default=["ga", "cmaes", "random"])
     ap.add_argument("--fitness", choices=FITNESSES, default="fit")
     ap.add_argument("--phase", choices=PHASES, default="free")
-    ap.add_argument("--objective", choices=("window", "cycle"), default="window",
-                    help="window: the paper's 10-15 s fit; cycle: the settled orbit (docs/fit.md)")
-    ap.add_argument("--period-fit", choices=("term", "retime"), default="term",
-                    help="cycle objective: the period through the period term, or retimed inside the search (docs/fit.md)")
+    _args.add_objective_arguments(ap)
     ap.add_argument("--backend", choices=BACKENDS, default="process", help="how runs are spread over cores")
     ap.add_argument("--workers", type=positive_int, default=None, help="parallel runs (default: the CPU count)")
     ap.add_argument("--address", default=None, help="Ray cluster address (backend ray)")

@@ -20,6 +20,7 @@ import json
 from pathlib import Path
 from nao_cpg_env.paper import GAITS
 
+from . import _args
 from ._types import key_value
 
 NAME = "rhythm"
@@ -29,7 +30,7 @@ HELP = "staged runs with the cycle objective and whether their fit holds when le
 
 def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--out", type=Path, required=True)
-    ap.add_argument("--objective", choices=("window", "cycle"), default="cycle")
+    _args.add_objective_arguments(ap, default="cycle")
     ap.add_argument("--gaits", nargs="+", default=list(GAITS), choices=GAITS)
     ap.add_argument("--optimizers", nargs="+", default=["ga", "cmaes"])
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
@@ -40,9 +41,6 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--retime", action="store_true",
                     help="also report each run's genome with its time constants scaled to the reference period "
                          "(the orbit's shape kept, its period exact; docs/fit.md)")
-    ap.add_argument("--period-fit", choices=("term", "retime"), default="term",
-                    help="cycle objective: term (the orbit as it runs, plus the period term) or retime (each genome "
-                         "scored retimed to the reference period, each stage's best retimed; docs/fit.md)")
     ap.add_argument("--speed", type=int, default=None, metavar="GENERATIONS", help="time the protocols instead")
 
 

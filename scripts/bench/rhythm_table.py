@@ -22,6 +22,7 @@ import numpy as np
 
 from nao_cpg_env import fit, paper
 from nao_cpg_env.networks import paper_network
+from optimizers.rhythm import run_label
 
 DT = 0.01
 
@@ -48,7 +49,7 @@ def stage_orbit_errors(net, genome, reference) -> tuple[list[float], dict]:
 def rows_of(path: Path) -> list[dict]:
     summary = json.loads(path.read_text())
     period_fit = summary.get("period_fit", "term")
-    label = summary["objective"] if period_fit == "term" else f"{summary['objective']}_{period_fit}"
+    label = run_label(summary["objective"], period_fit)
     objective = summary["objective"] if period_fit == "term" else f"{summary['objective']} ({period_fit})"
     rows = []
     for run in summary["runs"]:

@@ -657,9 +657,9 @@ _TARGET_SCALES: dict[str, float] = {
 TARGET_COST_CAP: float = 10.0
 
 
-def gait_quality_cost(figures: dict[str, Any], gait: str, n_cycles: int | None = None) -> float:
-    """How far a walk's figures lie outside the gait's :data:`WALKER_TARGETS` bands: the sum over the
-    targets of ``min(distance outside the band / scale, TARGET_COST_CAP)``; 0 when every target is met.
+def target_distances(figures: dict[str, Any], gait: str, n_cycles: int | None = None) -> dict[str, float]:
+    """Per walker target of the gait (:data:`WALKER_TARGETS`), how far the walk's figure lies outside
+    its band over the band's scale, capped at :data:`TARGET_COST_CAP` (0 where the target is met).
 
     ``figures``: ``NaoCPG-v0``'s ``info`` or a robustness run's ``figures`` (``forward_per_cycle`` and
     ``path_per_cycle`` are derived from ``forward_distance`` / ``path_distance`` over ``n_cycles``
@@ -671,7 +671,7 @@ def gait_quality_cost(figures: dict[str, Any], gait: str, n_cycles: int | None =
     if n_cycles:
         values.setdefault("forward_per_cycle", values.get("forward_distance", 0.0) / n_cycles)
         values.setdefault("path_per_cycle", values.get("path_distance", 0.0) / n_cycles)
-    cost = 0.0
+    out: dict[str, float] = {}
     for k, (lo, hi) in WALKER_TARGETS[gait].items():
         if k not in values:
             raise ValueError(f"the figures have no {k!r} (a gait-quality figure of the walking metrics)")
@@ -679,8 +679,18 @@ def gait_quality_cost(figures: dict[str, Any], gait: str, n_cycles: int | None =
         outside = (lo - v) if v < lo else (v - hi) if v > hi else 0.0
         if not math.isfinite(v):
             outside = math.inf
-        cost += min(outside / _TARGET_SCALES[k], TARGET_COST_CAP)
-    return float(cost)
+        out[k] = min(outside / _TARGET_SCALES[k], TARGET_COST_CAP)
+    return out
+
+
+def gait_quality_cost(figures: dict[str, Any], gait: str, n_cycles: int | None = None) -> float:
+    """How far a walk's figures lie outside the gait's :data:`WALKER_TARGETS` bands: the sum of
+    :func:`target_distances`; 0 when every target is met."""
+    return float(sum(target_distances(figures, gait, n_cycles).values()))
+
+
+#: The condition on which the walker targets are checked (its medians; the success is over the set).
+TARGET_CONDITION: str = "nominal"
 
 
 def check_walker_targets(payload: dict[str, Any]) -> dict[str, Any]:
@@ -688,9 +698,9 @@ def check_walker_targets(payload: dict[str, Any]) -> dict[str, Any]:
     (the figures from the ``nominal`` condition, which must be in the payload), plus ``success`` and ``nominal_walked``."""
     gait = payload["settings"]["gait"]
     by_name = {c["condition"]: c for c in payload["conditions"]}
-    if "nominal" not in by_name:
-        raise ValueError("the walker targets are checked on the 'nominal' condition; run it too")
-    nominal = by_name["nominal"]
+    if TARGET_CONDITION not in by_name:
+        raise ValueError(f"the walker targets are checked on the {TARGET_CONDITION!r} condition; run it too")
+    nominal = by_name[TARGET_CONDITION]
     out: dict[str, Any] = {}
     for k, (lo, hi) in WALKER_TARGETS[gait].items():
         v = nominal["figures"][k]
@@ -739,12 +749,18 @@ def progress_shortfall(figures: dict[str, Any], gait: str) -> float:
     return float(np.mean(out))
 
 
-def search_cost(payload: dict[str, Any], n_cycles: int | None = None) -> float:
-    """One walker's cost on a (search) payload of :func:`run_population`: the mean over its runs of the
-    run's :func:`gait_quality_cost`, plus the progress constraint (:func:`progress_shortfall` times the
-    most the targets can cost), plus :data:`FALL_COST` for a fall and ``FALL_COST`` times the share
-    of the walk it missed. A diverged run costs the most a run can (every target capped, no progress,
-    fallen at the start)."""
+#: The search term beside the walker targets' (:func:`search_terms`): progress and falls.
+WALK_TERM: str = "walk"
+
+
+def search_terms(payload: dict[str, Any], n_cycles: int | None = None,
+                 conditions: Sequence[str] | None = None) -> dict[str, float]:
+    """One walker's cost on a (search) payload of :func:`run_population`, term by term: per walker
+    target, the mean over the runs of its :func:`target_distances`; and :data:`WALK_TERM`, the mean of
+    the progress constraint (:func:`progress_shortfall` times the most the targets can cost) plus
+    :data:`FALL_COST` for a fall and ``FALL_COST`` times the share of the walk it missed. A diverged
+    run costs the most a run can (every target capped, no progress, fallen at the start).
+    ``conditions``: only the runs of these conditions (default all)."""
     from nao_cpg_env.envs.evaluation import TRANSITION_TIME
     from nao_cpg_env.paper import GAIT_PERIOD
 
@@ -752,17 +768,56 @@ def search_cost(payload: dict[str, Any], n_cycles: int | None = None) -> float:
     gait, cycles = s["gait"], int(n_cycles or s["n_cycles"])
     walk_time = TRANSITION_TIME + cycles * GAIT_PERIOD
     most = len(WALKER_TARGETS[gait]) * TARGET_COST_CAP
-    worst = 2 * most + 2 * FALL_COST
-    costs = []
-    for r in payload["runs"]:
+    diverged = {**{k: TARGET_COST_CAP for k in WALKER_TARGETS[gait]}, WALK_TERM: most + 2 * FALL_COST}
+    runs = payload["runs"]
+    if conditions is not None:
+        runs = [r for r in runs if r["condition"] in set(conditions)]
+        if not runs:
+            raise ValueError(f"the payload has no run of the condition(s) {', '.join(conditions)}")
+    rows = []
+    for r in runs:
         if r["outcome"] == "diverged":
-            costs.append(worst)
+            rows.append(diverged)
             continue
         f = r["figures"]
         missed = 1.0 - min(max(f["time_walked"] / walk_time, 0.0), 1.0)
-        costs.append(gait_quality_cost(f, gait) + most * progress_shortfall(f, gait)
-                     + FALL_COST * (r["outcome"] == "fell") + FALL_COST * missed)
-    return float(np.mean(costs)) if costs else worst
+        rows.append({**target_distances(f, gait), WALK_TERM: most * progress_shortfall(f, gait)
+                     + FALL_COST * (r["outcome"] == "fell") + FALL_COST * missed})
+    rows = rows or [diverged]
+    return {k: float(np.mean([row[k] for row in rows])) for k in diverged}
+
+
+def search_cost(payload: dict[str, Any], n_cycles: int | None = None) -> float:
+    """One walker's cost on a (search) payload: the sum of its :func:`search_terms` (the mean over its
+    runs of the run's :func:`gait_quality_cost`, the progress constraint and the fall cost)."""
+    return float(sum(search_terms(payload, n_cycles).values()))
+
+
+def worst_search_cost(gait: str) -> float:
+    """The most :func:`search_cost` can be: a diverged run's (every target capped, no progress, fallen)."""
+    return float(2 * len(WALKER_TARGETS[gait]) * TARGET_COST_CAP + 2 * FALL_COST)
+
+
+def improving_cost(terms: dict[str, float], reference: dict[str, float], tolerance: float = 0.0,
+                   cost: float | None = None, ceiling: float | None = None) -> float:
+    """The cost of a search that may only improve on a reference walker, term by term (e.g. the
+    :func:`search_terms` of both): ``cost`` (default the sum of ``terms``) where no term exceeds the
+    reference's by more than ``tolerance`` (in the targets' scale units, e.g. 0.05 = 0.75 mm of
+    clearance or 0.1 mm/cycle of slip); otherwise ``ceiling`` plus the total excess beyond the
+    tolerance. ``ceiling``, the most a candidate within the tolerance can cost, defaults to the
+    reference's sum plus the tolerance per term. So a candidate behind the reference on any term
+    ranks behind every candidate that is not, and among those the less behind ranks first (the
+    feasibility rule of constrained evolutionary search, Deb 2000)."""
+    if set(terms) != set(reference):
+        raise ValueError(f"the reference's terms {sorted(reference)} are not the candidate's {sorted(terms)}")
+    if not (math.isfinite(tolerance) and tolerance >= 0.0):
+        raise ValueError(f"the tolerance must be a finite number >= 0, got {tolerance}")
+    excess = sum(max(terms[k] - reference[k] - tolerance, 0.0) for k in terms)
+    if ceiling is None:
+        ceiling = sum(reference.values()) + tolerance * len(terms)
+    if excess > 0.0 or not math.isfinite(excess):
+        return float(ceiling + excess)
+    return float(sum(terms.values()) if cost is None else cost)
 
 
 # ---------------------------------------------------------------- reports

@@ -36,8 +36,13 @@ PHASES: tuple[str, ...] = ("fixed", "free")
 FITNESSES: tuple[str, ...] = ("fit", "walk", "fit+walk")
 #: What the physics stage walks: "nominal", the evaluator's nominal walk of WALK_CYCLES cycles
 #: (:class:`WalkObjective`); "robust", the robustness benchmark's seeded search subset
-#: (:class:`RobustWalkObjective`, nao_cpg_env.robustness.SEARCH_CONDITIONS).
-WALK_OBJECTIVES: tuple[str, ...] = ("nominal", "robust")
+#: (:class:`RobustWalkObjective`, nao_cpg_env.robustness.SEARCH_CONDITIONS); "improve", the same subset
+#: with no target allowed worse than a reference walker's (:class:`ImprovingWalkObjective`).
+WALK_OBJECTIVES: tuple[str, ...] = ("nominal", "robust", "improve")
+#: The straight genome whose inhibition genes a circular fit freezes by default (``--straight-genome``):
+#: the straight fit shipped as the walker until the improving walker search replaced it, kept so
+#: that every documented circular fit stays reproducible (docs/robustness.md).
+CIRCULAR_INHIBITION_GENOME: str = "straight_v1.json"
 
 
 @dataclass
@@ -59,7 +64,7 @@ class RunConfig:
     objective: str = "window"
     #: CPG Heun substeps per dt: "auto" (the accurate default, nao_cpg_env.cpg.substeps_for) or an int.
     substeps: str | int = "auto"
-    #: Circular gait: the genome whose inhibition genes stay frozen (default: the shipped straight genome).
+    #: Circular gait: the genome whose inhibition genes stay frozen (default: CIRCULAR_INHIBITION_GENOME).
     straight_genome: str | None = None
     #: The optimizer's settings (any registered optimizer's settings type; default the paper's GA).
     settings: Any = field(default_factory=GASettings)
@@ -124,7 +129,7 @@ def base_genome(cfg: RunConfig, net) -> tuple[NDArray[np.float64], NDArray[np.in
     source = cfg.straight_genome
     if source is None:
         try:
-            source = str(asset_path("genomes", "straight.json"))
+            source = str(asset_path("genomes", CIRCULAR_INHIBITION_GENOME))
         except FileNotFoundError:
             source = None
     straight_net = paper_network("straight")
@@ -393,23 +398,31 @@ class RobustWalkObjective:
 
     def payloads(self, values) -> list[dict[str, Any]]:
         """The search subset's payload of each genome (:func:`nao_cpg_env.robustness.run_population`)."""
-        from nao_cpg_env.robustness import run_population
-
         genomes = np.tile(self.base_genome, (np.shape(values)[0], 1))
         genomes[:, self.genes] = values
-        return run_population(genomes, self.gait, conditions=self.conditions, seeds=self.seeds, base_seed=self.base_seed,
-                              n_cycles=self.n_cycles, workers=self.workers, min_seeds=1)
+        return self.walk(genomes)
+
+    def walk(self, genomes) -> list[dict[str, Any]]:
+        """The search subset's payload of each whole genome."""
+        from nao_cpg_env.robustness import run_population
+
+        return run_population(np.asarray(genomes, dtype=float), self.gait, conditions=self.conditions, seeds=self.seeds,
+                              base_seed=self.base_seed, n_cycles=self.n_cycles, workers=self.workers, min_seeds=1)
 
     def fit_errors(self, values) -> NDArray[np.float64]:
         """The capped window fit error of each genome (``NaoCPG-v0``'s ``fit_error``)."""
+        genomes = np.tile(self.base_genome, (np.shape(values)[0], 1))
+        genomes[:, self.genes] = values
+        return self.genome_fit_errors(genomes)
+
+    def genome_fit_errors(self, genomes) -> NDArray[np.float64]:
+        """:meth:`fit_errors` of whole genomes."""
         from nao_cpg_env.envs.evaluation import CPG_DT, FIT_ERROR_CAP
         from nao_cpg_env.fit import FitScorer, load_periodic_reference
 
         if self._scorer is None:
             self._scorer = FitScorer(self.net, load_periodic_reference(self.gait), CPG_DT, paper.FIT_WINDOW)
-        genomes = np.tile(self.base_genome, (np.shape(values)[0], 1))
-        genomes[:, self.genes] = values
-        y, _ = self.net.simulate(genomes, self._scorer.duration, dt=CPG_DT, return_status=True)
+        y, _ = self.net.simulate(np.asarray(genomes, dtype=float), self._scorer.duration, dt=CPG_DT, return_status=True)
         err = np.asarray(self._scorer.scores(y).error("window"), dtype=float)
         return np.minimum(np.where(np.isfinite(err), err, np.inf), FIT_ERROR_CAP)
 
@@ -422,12 +435,104 @@ class RobustWalkObjective:
         return cost
 
 
-def walk_objective(objective: str, net, gait: str, genes, base_genome, fit_weight: float, workers: int = 1):
-    """The physics stage's objective named ``objective`` (one of :data:`WALK_OBJECTIVES`)."""
+class ImprovingWalkObjective(RobustWalkObjective):
+    """The search subset of :class:`RobustWalkObjective`, where a candidate may not be behind a
+    ``reference`` walker (a whole genome; default the start genome) by more than ``tolerance`` on
+    any constrained term: each walker target on the subset's
+    :data:`~nao_cpg_env.robustness.TARGET_CONDITION` runs (where the targets are checked), falls and
+    progress over all its runs (:data:`~nao_cpg_env.robustness.WALK_TERM`), and with ``fit_weight``
+    the weighted fit error (:func:`nao_cpg_env.robustness.search_terms`). Within that, the cost is
+    :class:`RobustWalkObjective`'s; behind on any term, the most that cost can be plus the excess
+    (:func:`nao_cpg_env.robustness.improving_cost`). A plain sum of the targets lets a search trade
+    one target for another (a lower drift paid for with the swing clearance); this one can only
+    improve on all of them at once."""
+
+    FIT_TERM = "fit"
+
+    def __init__(self, net, gait: str, genes, base_genome, fit_weight: float, reference=None, tolerance: float = 0.0,
+                 **kwargs):
+        from nao_cpg_env.robustness import TARGET_CONDITION
+
+        super().__init__(net, gait, genes, base_genome, fit_weight, **kwargs)
+        if TARGET_CONDITION not in self.conditions:
+            raise ValueError(f"the improving search checks the walker targets on {TARGET_CONDITION!r}: "
+                             f"add it to the conditions {list(self.conditions)}")
+        if not (np.isfinite(tolerance) and tolerance >= 0):
+            raise ValueError(f"the improving search's tolerance must be a finite number >= 0, got {tolerance}")
+        self.tolerance = float(tolerance)
+        self.reference = self.base_genome.copy() if reference is None else np.asarray(reference, dtype=float)
+        if self.reference.shape != self.base_genome.shape:
+            raise ValueError(f"the reference walker has {self.reference.size} genes, the {gait} network "
+                             f"{self.base_genome.size}")
+        self._reference: tuple[dict[str, float], float] | None = None
+
+    def scored(self, genomes) -> list[tuple[dict[str, float], float]]:
+        """``(constrained terms, cost)`` of each whole genome."""
+        from nao_cpg_env.robustness import TARGET_CONDITION, WALK_TERM, search_cost, search_terms
+
+        genomes = np.asarray(genomes, dtype=float)
+        out = []
+        for p in self.walk(genomes):
+            terms = {k: v for k, v in search_terms(p, conditions=(TARGET_CONDITION,)).items() if k != WALK_TERM}
+            terms[WALK_TERM] = search_terms(p)[WALK_TERM]
+            out.append((terms, search_cost(p)))
+        if self.fit_weight:
+            fit = self.fit_weight * self.genome_fit_errors(genomes)
+            out = [({**t, self.FIT_TERM: float(f)}, c + float(f)) for (t, c), f in zip(out, fit)]
+        return out
+
+    def terms(self, genomes) -> list[dict[str, float]]:
+        """The constrained terms of each whole genome."""
+        return [t for t, _ in self.scored(genomes)]
+
+    @property
+    def reference_terms(self) -> dict[str, float]:
+        """The reference walker's constrained terms (walked once)."""
+        if self._reference is None:
+            self._reference = self.scored(self.reference[None, :])[0]
+        return self._reference[0]
+
+    @property
+    def ceiling(self) -> float:
+        """The most a candidate within the tolerance can cost (every run diverged; the fit error capped)."""
+        from nao_cpg_env.envs.evaluation import FIT_ERROR_CAP
+        from nao_cpg_env.robustness import worst_search_cost
+
+        return worst_search_cost(self.gait) + self.fit_weight * FIT_ERROR_CAP
+
+    def __call__(self, values) -> NDArray[np.float64]:
+        from nao_cpg_env.robustness import improving_cost
+
+        genomes = np.tile(self.base_genome, (np.shape(values)[0], 1))
+        genomes[:, self.genes] = values
+        ref = self.reference_terms
+        return np.array([improving_cost(t, ref, self.tolerance, cost=c, ceiling=self.ceiling)
+                         for t, c in self.scored(genomes)], dtype=float)
+
+
+def improvement_record(objective: ImprovingWalkObjective, genome) -> dict[str, Any]:
+    """Where ``genome`` stands against the walker the search had to improve on: both walkers' terms
+    and the terms on which it is behind the reference at all (the tolerance not counted)."""
+    best = objective.terms(np.asarray(genome, dtype=float)[None, :])[0]
+    ref = objective.reference_terms
+    return {"reference_terms": ref, "best_terms": best, "tolerance": objective.tolerance,
+            "behind_reference_on": sorted(k for k in best if best[k] > ref[k])}
+
+
+def walk_objective(objective: str, net, gait: str, genes, base_genome, fit_weight: float, workers: int = 1,
+                   reference=None, tolerance: float = 0.0):
+    """The physics stage's objective named ``objective`` (one of :data:`WALK_OBJECTIVES`); ``reference``
+    and ``tolerance``: the walker the ``improve`` objective may not fall behind (default the start
+    genome) and by how much a term may (:class:`ImprovingWalkObjective`)."""
+    if (reference is not None or tolerance) and objective != "improve":
+        raise ValueError(f"a reference walker and its tolerance are for the 'improve' walk objective, not {objective!r}")
     if objective == "nominal":
         return WalkObjective(net, gait, genes, base_genome, fit_weight=fit_weight, workers=workers)
     if objective == "robust":
         return RobustWalkObjective(net, gait, genes, base_genome, fit_weight=fit_weight, workers=workers)
+    if objective == "improve":
+        return ImprovingWalkObjective(net, gait, genes, base_genome, fit_weight=fit_weight, workers=workers,
+                                      reference=reference, tolerance=tolerance)
     raise ValueError(f"walk objective must be one of {WALK_OBJECTIVES}, got {objective!r}")
 
 
@@ -454,7 +559,7 @@ def walk_settings(cfg: RunConfig, optimizer: str = WALK_OPTIMIZER):
 
 def optimize_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, address, progress: bool,
                   checkpoint_path: Path | None = None, resume: bool = False, optimizer: str = WALK_OPTIMIZER,
-                  objective: str = "nominal", settings=None):
+                  objective: str = "nominal", settings=None, reference=None, tolerance: float = 0.0):
     """The optional physics stage after the five fit stages: a small search by the registered
     ``optimizer`` (default the GA, :func:`walk_settings`) over every free gene, started around the
     fit optimum, minimising the ``objective`` (:func:`walk_objective`: :class:`WalkObjective` or
@@ -465,7 +570,8 @@ def optimize_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, ad
     genes = np.array([g for g in range(net.n_genes) if g not in set(frozen.tolist())], dtype=np.intp)
     objective_name = objective
     objective = walk_objective(objective_name, net, cfg.gait, genes, genome,
-                               fit_weight=1.0 if cfg.fitness == "fit+walk" else 0.0, workers=workers or 1)
+                               fit_weight=1.0 if cfg.fitness == "fit+walk" else 0.0, workers=workers or 1,
+                               reference=reference, tolerance=tolerance)
     settings = walk_settings(cfg, optimizer) if settings is None else settings
     rng = np.random.Generator(np.random.PCG64([cfg.seed, 6]))
     identity = {"fit_genome_sha": array_digest(genome), "optimizer": optimizer, "settings": settings.to_dict(),
@@ -473,6 +579,8 @@ def optimize_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, ad
     if objective_name != "nominal":
         identity.update(objective=objective_name, conditions=list(objective.conditions), seeds=objective.seeds,
                         base_seed=objective.base_seed)
+    if objective_name == "improve":
+        identity.update(reference_genome_sha=array_digest(objective.reference), tolerance=objective.tolerance)
     identity = as_data(identity)
     state, spent = None, 0.0
     if resume and checkpoint_path is not None and Path(checkpoint_path).is_file():
@@ -497,7 +605,10 @@ def optimize_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, ad
         values, evaluations, history = optimizer(objective, rng, state, on_step)
     new = genome.copy()
     new[genes] = values
-    return new, {"fitness": cfg.fitness, "objective": objective_name, "optimizer": optimizer_name,
+    terms = {}
+    if objective_name == "improve":  # where the result stands against the walker it had to improve on
+        terms = improvement_record(objective, new)
+    return new, {"fitness": cfg.fitness, "objective": objective_name, "optimizer": optimizer_name, **terms,
                  "settings": settings.to_dict(),
                  "population": getattr(settings, "population", None), "generations": getattr(settings, "generations", None),
                  "n_cycles": objective.n_cycles, "cost_of_fit_optimum": start_cost, "best_cost": float(min(history)),

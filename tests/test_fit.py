@@ -16,7 +16,8 @@ from nao_cpg_env.paths import asset_path
 @pytest.fixture(scope="module")
 def straight():
     net = paper_network("straight")
-    genome = read_genome(asset_path("genomes", "straight.json"), net)
+    # the straight walker shipped first: its time constants leave room to scale both ways
+    genome = read_genome(asset_path("genomes", "straight_v1.json"), net)
     return net, genome, fit.load_periodic_reference("straight")
 
 
@@ -181,7 +182,7 @@ def test_scaling_the_time_constants_scales_time_and_nothing_else():
     from nao_cpg_env.fit import time_constant_genes, time_scaled
 
     net = paper_network("straight")
-    g = default_genome("straight")
+    g = read_genome(asset_path("genomes", "straight_v1.json"), net)  # room to scale both ways
     k = 0.9 * float(np.min(net.upper[time_constant_genes(net)] / g[time_constant_genes(net)]))
     k = min(k, 1.5)
     y, _ = net.simulate(g[None], 20.0, dt=0.01, return_status=True, substeps=8)
@@ -196,7 +197,7 @@ def test_retime_pins_the_period_and_keeps_the_shape():
 
     net = paper_network("straight")
     ref = fit.load_periodic_reference("straight")
-    g = default_genome("straight")
+    g = read_genome(asset_path("genomes", "straight_v1.json"), net)  # room to scale both ways
     slow = g.copy()
     slow[fit.time_constant_genes(net)] *= 0.97  # a period about 3 % short
     retimed, record = retime(net, slow, ref)

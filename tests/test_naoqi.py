@@ -32,6 +32,12 @@ def genome(gait: str = "straight") -> np.ndarray:
     return read_genome(ROOT / "assets" / "genomes" / f"{gait}.json", gait)
 
 
+def saturating_genome() -> np.ndarray:
+    """The straight walker shipped first (straight_v1.json): it holds its hip rolls at their torque
+    limit for part of every cycle, so a zero saturation bound refuses it."""
+    return read_genome(ROOT / "assets" / "genomes" / "straight_v1.json", "straight")
+
+
 @pytest.fixture(scope="module")
 def one_cycle_verdict():
     return sim_first(command_stream(genome(), ONE_CYCLE), ONE_CYCLE)
@@ -132,7 +138,7 @@ def test_sim_first_accepts_the_shipped_walker_and_refuses_a_fall_and_saturation(
     fall = sim_first(CommandStream(0.01 * np.arange(300), throw, throw), ONE_CYCLE)
     assert not fall.accepted and fall.fell and "falls" in fall.reasons[0]
     strict = DeployConfig(n_cycles=1, max_saturated_fraction=0.0)
-    sat = sim_first(command_stream(genome(), strict), strict)
+    sat = sim_first(command_stream(saturating_genome(), strict), strict)
     assert not sat.accepted and not sat.fell and any("saturated" in r for r in sat.reasons)
 
 
@@ -233,7 +239,7 @@ def test_stream_from_the_measured_pose_is_simulated_again_before_it_is_sent(one_
     """The first check passed (given); the exact stream from where the fake stands fails a strict bound."""
     fake = FakeSession()
     strict = DeployConfig(n_cycles=1, max_saturated_fraction=0.0)
-    report = deploy(fake, genome(), strict, verdict=one_cycle_verdict)
+    report = deploy(fake, saturating_genome(), strict, verdict=one_cycle_verdict)
     assert report.stop_reason == "sim first" and report.ticks_sent == 0
     assert not fake.calls_to("setAngles")
     _assert_crouched_and_limp(fake)
@@ -250,7 +256,7 @@ def test_refused_stream_sends_nothing():
     fake = FakeSession()
     strict = DeployConfig(n_cycles=1, max_saturated_fraction=0.0)
     with pytest.raises(ValueError, match="refused"):
-        deploy(fake, genome(), strict)
+        deploy(fake, saturating_genome(), strict)
     assert fake.calls == []
 
 

@@ -15,7 +15,8 @@ from nao_cpg_env.controllers import OpenLoopCPG, Sensors
 from nao_cpg_env.envs.closed_loop import evaluate_controllers
 from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
 from nao_cpg_env.envs.residual import CONTROL_DT, NaoCPGResidualEnv
-from nao_cpg_env.genomes import default_genome
+from nao_cpg_env.genomes import default_genome, read_genome
+from nao_cpg_env.paths import asset_path
 from nao_cpg_env.residual_controller import ResidualCPG, ResidualSpec
 
 
@@ -127,7 +128,9 @@ def test_the_robustness_command_walks_the_shipped_residual_policy(tmp_path):
     from optimizers.rl import load_policy, shipped_residual_model
 
     policy = load_policy(shipped_residual_model("straight"))
-    assert np.array_equal(policy.genome, default_genome("straight"))  # trained on the genome shipped now
+    # trained on the straight walker shipped first, which it records and walks (not today's default)
+    v1 = read_genome(asset_path("genomes", "straight_v1.json"), "straight")
+    assert np.array_equal(policy.genome, v1) and not np.array_equal(policy.genome, default_genome("straight"))
     out = tmp_path / "rb"
     args = ["robustness", "--residual", "shipped", "--out", str(out), "--conditions", "nominal", "--seeds", "4",
             "--cycles", "1", "--quiet"]

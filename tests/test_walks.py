@@ -488,6 +488,95 @@ def test_search_cost_is_the_mean_gait_quality_cost_plus_the_fall_cost():
     assert not search & set(range(rb.BASE_SEED, rb.BASE_SEED + rb.seeds_to_separate()))
 
 
+def test_improving_cost_ranks_any_candidate_worse_on_a_term_behind_every_candidate_that_is_not():
+    ref = {"clearance_min_mm_left": 0.5, "lateral_drift_per_metre": 5.0, rb.WALK_TERM: 1.0}
+    better = {"clearance_min_mm_left": 0.4, "lateral_drift_per_metre": 4.0, rb.WALK_TERM: 1.0}
+    # a far lower plain sum, bought with a little clearance: ranked behind the reference itself
+    trade = {"clearance_min_mm_left": 0.6, "lateral_drift_per_metre": 0.0, rb.WALK_TERM: 0.0}
+    assert rb.improving_cost(better, ref) == pytest.approx(5.4)
+    assert rb.improving_cost(ref, ref) == pytest.approx(6.5)
+    assert rb.improving_cost(trade, ref) == pytest.approx(6.5 + 0.1)
+    assert rb.improving_cost(better, ref) < rb.improving_cost(ref, ref) < rb.improving_cost(trade, ref)
+    assert sum(trade.values()) < sum(better.values())  # what the plain search cost would have chosen
+    worse_twice = {**trade, rb.WALK_TERM: 1.5}
+    assert rb.improving_cost(worse_twice, ref) > rb.improving_cost(trade, ref)
+    # a tolerance (in the targets' scale units) forgives that much on each term, and no more
+    assert rb.improving_cost(trade, ref, tolerance=0.1) == pytest.approx(sum(trade.values()))
+    assert rb.improving_cost(trade, ref, tolerance=0.05) == pytest.approx(6.5 + 3 * 0.05 + 0.05)
+    assert rb.improving_cost(trade, ref, tolerance=0.05) > max(sum(t.values()) for t in (trade, better, ref))
+    with pytest.raises(ValueError, match="terms"):
+        rb.improving_cost({"walk": 0.0}, ref)
+    with pytest.raises(ValueError, match="tolerance"):
+        rb.improving_cost(ref, ref, tolerance=-0.1)
+    # the cost within the constraints may be another figure; behind on a term, the ceiling plus the excess
+    assert rb.improving_cost(better, ref, cost=3.0, ceiling=100.0) == 3.0
+    assert rb.improving_cost(trade, ref, cost=3.0, ceiling=100.0) == pytest.approx(100.1)
+    # the terms add up to the search cost, one per walker target and one for progress and falls
+    runs = [{"outcome": "diverged", "condition": "kp_-20%"}]
+    terms = rb.search_terms(_search_payload("straight", runs))
+    assert set(terms) == set(rb.WALKER_TARGETS["straight"]) | {rb.WALK_TERM}
+    assert sum(terms.values()) == pytest.approx(rb.search_cost(_search_payload("straight", runs)))
+    assert sum(terms.values()) == rb.worst_search_cost("straight")
+    with pytest.raises(ValueError, match="no run of the condition"):
+        rb.search_terms(_search_payload("straight", runs), conditions=[rb.TARGET_CONDITION])
+
+
+def test_improving_walk_objective_holds_the_reference_walker_and_the_command_records_where_it_stands(
+        monkeypatch, tmp_path, capsys):
+    monkeypatch.chdir(tmp_path)
+    from nao_cpg_env.networks import paper_network
+    from optimizers.protocol import ImprovingWalkObjective, walk_objective
+
+    net = paper_network("straight")
+    _, genome = rb.load_controller(asset_path("genomes", "straight.json"))
+    genes = np.arange(net.n_genes)
+    conds = ["nominal"]
+    plain = walk_objective("robust", net, "straight", genes, genome, 0.0)
+    plain.conditions, plain.n_cycles = tuple(conds), 1
+    walk = ImprovingWalkObjective(net, "straight", genes, genome, fit_weight=0.0, n_cycles=1, conditions=conds)
+    costs = walk(np.stack([genome, _blow_up(genome)]))
+    # the start genome is its own reference: its plain search cost; a diverging one is behind on every term
+    assert costs[0] == pytest.approx(plain(genome[None])[0])
+    assert costs[1] > costs[0]
+    against = ImprovingWalkObjective(net, "straight", genes, genome, fit_weight=0.0, n_cycles=1, conditions=conds,
+                                     reference=_blow_up(genome))
+    assert against(genome[None])[0] == pytest.approx(costs[0])  # ahead of a diverging reference on every term
+    # fit+walk: the fit error is a term too, the reference's its own (not the start genome's)
+    fitted = ImprovingWalkObjective(net, "straight", genes, genome, fit_weight=1.0, n_cycles=1, conditions=conds,
+                                    reference=_blow_up(genome))
+    assert fitted.reference_terms["fit"] == 10.0 and fitted.terms(genome[None])[0]["fit"] < 1.0
+    # the targets are held on the nominal runs: a subset without them is refused
+    with pytest.raises(ValueError, match="checks the walker targets on 'nominal'"):
+        ImprovingWalkObjective(net, "straight", genes, genome, fit_weight=0.0, conditions=["kp_-20%"])
+    with pytest.raises(ValueError, match="reference walker has 3 genes"):
+        ImprovingWalkObjective(net, "straight", genes, genome, fit_weight=0.0, reference=[1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match="for the 'improve' walk objective"):
+        walk_objective("robust", net, "straight", genes, genome, 0.0, reference=genome)
+    with pytest.raises(ValueError, match="tolerance must be"):
+        walk_objective("improve", net, "straight", genes, genome, 0.0, tolerance=float("nan"))
+
+    monkeypatch.setattr(rb, "SEARCH_CYCLES", 1)
+    monkeypatch.setattr(rb, "SEARCH_CONDITIONS", ("nominal",))
+    from optimizers.commands import main
+
+    args = ["walk-search", "--gait", "straight", "--evaluations", "2", "--optimizer", "random", "--set", "batch=2",
+            "--set", "spread=0.2", "--gene-kinds", "external", "--objective", "improve", "--out", str(tmp_path / "wi"),
+            "--no-progress"]
+    assert main(args) == 0
+    stage = json.loads((tmp_path / "wi" / "result.json").read_text())["walk_stage"]
+    assert stage["objective"] == "improve" and stage["against"] == "shipped straight"
+    assert set(stage["reference_terms"]) == set(stage["best_terms"]) == set(rb.WALKER_TARGETS["straight"]) | {"walk"}
+    assert stage["behind_reference_on"] == sorted(k for k, v in stage["best_terms"].items()
+                                                  if v > stage["reference_terms"][k])
+    assert main(args + ["--finish"]) == 0
+    capsys.readouterr()
+    assert main(args + ["--finish", "--tolerance", "0.1"]) == 2  # the checkpoint was made without it
+    assert "another reference walker" in capsys.readouterr().err
+    assert main(args[:-3] + ["--objective", "robust", "--against", str(asset_path("genomes", "straight.json")),
+                             "--out", str(tmp_path / "wr")]) == 2
+    assert "--against" in capsys.readouterr().err
+
+
 def test_robust_walk_objective_scores_the_search_subset_and_adds_the_env_fit_error(monkeypatch, tmp_path):
     monkeypatch.chdir(tmp_path)
     from nao_cpg_env.networks import paper_network

@@ -47,7 +47,7 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
     """The arguments of every fit (reference, seed, staging, backend, resume)."""
     from nao_cpg_env.paper import GAITS
     from optimizers.backends import BACKENDS
-    from optimizers.protocol import FITNESSES, PHASES
+    from optimizers.protocol import FITNESSES, PHASES, WALK_OBJECTIVES
 
     ap.add_argument("--gait", choices=GAITS, default="straight")
     ap.add_argument("--reference", default=None, help="reference CSV (e.g. a NAO log) or shipped gait name; default: the gait's own")
@@ -60,9 +60,10 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
                     help="free: best global time shift of the reference, chosen in stage 1 and kept; fixed: none")
     ap.add_argument("--fitness", choices=FITNESSES, default="fit",
                     help="fit: trajectory fit only (the paper); walk / fit+walk: add a MuJoCo walking stage")
-    ap.add_argument("--walk-objective", choices=("nominal", "robust"), default="nominal",
-                    help="what the walking stage scores: nominal (one nominal walk) or robust (the robustness "
-                         "benchmark's seeded search subset, docs/robustness.md)")
+    ap.add_argument("--walk-objective", choices=WALK_OBJECTIVES, default="nominal",
+                    help="what the walking stage scores: nominal (one nominal walk), robust (the robustness "
+                         "benchmark's seeded search subset) or improve (that subset, no walker target worse "
+                         "than the fit genome's; docs/robustness.md)")
     ap.add_argument("--fit-window", type=finite_float(0.0), nargs=2, metavar=("START", "END"), default=None,
                     help="seconds of CPG simulation the fitness (and every reported error) covers; default 10 15 (Fig. 5)")
     add_objective_arguments(ap)
@@ -72,7 +73,7 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
     ap.add_argument("--substeps", default="auto",
                     help="CPG Heun steps per 10 ms output step: auto (the accurate default, docs/cpg.md) or an int (1: the paper's)")
     ap.add_argument("--straight-genome", default=None,
-                    help="circular gait: result.json or genome JSON whose inhibition genes stay frozen (default: assets/genomes/straight.json)")
+                    help="circular gait: result.json or genome JSON whose inhibition genes stay frozen (default: assets/genomes/straight_v1.json)")
     ap.add_argument("--workers", type=positive_int, default=None)
     ap.add_argument("--backend", choices=BACKENDS, default="serial")
     ap.add_argument("--address", default=None, help="Ray cluster address (backend ray)")

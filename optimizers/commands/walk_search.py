@@ -9,8 +9,11 @@ for its settings, ``--evaluations`` its budget) moves every free gene (the circu
 inhibition genes stay those of its genome, as the paper stages them) to minimise
 ``--objective``: ``robust`` walks each candidate under the robustness benchmark's seeded search
 subset (``nao_cpg_env.robustness.SEARCH_CONDITIONS``, seeds away from the benchmark's) and
-scores the gait-quality cost against the walker targets plus falls; ``nominal`` is the fit
-command's walking stage (one nominal walk). ``--fitness fit+walk`` adds the trajectory-fit
+scores the gait-quality cost against the walker targets plus falls; ``improve`` walks the same
+subset but ranks any candidate worse than a reference walker on any target (or on falls and
+progress) behind every candidate that is not (``--against FILE``, default the start genome), so
+the search cannot trade one target for another; ``nominal`` is the fit command's walking stage
+(one nominal walk). ``--fitness fit+walk`` adds the trajectory-fit
 error. The result is the search's best genome, or the start genome where the search found
 nothing better. Writes DIR/result.json (a genome file, with the stage's history and its command) and
 DIR/walk_checkpoint.npz after every generation (``--resume`` continues it). Check the result
@@ -24,7 +27,7 @@ import argparse
 from pathlib import Path
 
 from optimizers.commands import UserError, _args
-from optimizers.commands._types import positive_int, seed
+from optimizers.commands._types import finite_float, positive_int, seed
 
 NAME = "walk-search"
 ORDER = 58
@@ -34,6 +37,7 @@ HELP = "search for a better walker from a genome, scored in MuJoCo (nominal walk
 def configure(ap: argparse.ArgumentParser) -> None:
     from nao_cpg_env.paper import GAITS
     from optimizers import registry
+    from optimizers.protocol import WALK_OBJECTIVES
 
     ap.add_argument("--gait", choices=GAITS, default="straight")
     ap.add_argument("--genome", type=Path, default=None, help="start genome file (default: the gait's shipped genome)")
@@ -41,7 +45,13 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--evaluations", type=positive_int, required=True, help="budget of the search (genomes walked)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="one setting of the optimizer, e.g. sigma0=0.03 or population=12 (repeatable)")
-    ap.add_argument("--objective", choices=("robust", "nominal"), default="robust")
+    ap.add_argument("--objective", choices=WALK_OBJECTIVES, default="robust")
+    ap.add_argument("--against", type=Path, default=None, metavar="FILE",
+                    help="--objective improve: the walker no target may fall behind (a genome file of the gait; "
+                         "default the start genome)")
+    ap.add_argument("--tolerance", type=finite_float(0.0), default=0.0,
+                    help="--objective improve: how much worse than --against a term may be, in the targets' scale "
+                         "units (0.05: 0.75 mm of clearance, 0.1 mm/cycle of slip; default 0)")
     ap.add_argument("--fitness", choices=("walk", "fit+walk"), default="walk",
                     help="fit+walk: add the trajectory-fit error to the walking cost")
     ap.add_argument("--gene-kinds", default=None, metavar="KIND,...",
@@ -67,6 +77,9 @@ def run(args: argparse.Namespace) -> int:
 
     net = network_for(args.gait)
     genome = np.clip(resolve_genome(args.genome, args.gait), net.lower, net.upper)
+    if (args.against is not None or args.tolerance) and args.objective != "improve":
+        raise UserError(f"--against and --tolerance are for --objective improve, not {args.objective!r}")
+    args.reference = None if args.against is None else np.clip(resolve_genome(args.against, args.gait), net.lower, net.upper)
     frozen = {i for i, k in enumerate(net.gene_kinds) if k == "inhibition"} if args.gait == "circular" else set()
     if args.gene_kinds is not None:
         kinds = {k.strip() for k in args.gene_kinds.split(",") if k.strip()}
@@ -101,7 +114,8 @@ def _search(args, net, genome, frozen, settings, cfg, command):
     try:
         best, stage = optimize_walk(cfg, net, genome, frozen, "serial", args.workers, None, not args.no_progress,
                                     checkpoint_path=args.out / WALK_CHECKPOINT_NAME, resume=args.resume,
-                                    optimizer=args.optimizer, objective=args.objective, settings=settings)
+                                    optimizer=args.optimizer, objective=args.objective, settings=settings,
+                                    reference=args.reference, tolerance=args.tolerance)
     except Interrupted as exc:
         import signal
         import sys
@@ -119,7 +133,7 @@ def _best_so_far(args, net, genome, frozen, settings):
     from optimizers import registry
     from optimizers.backends import make_backend
     from optimizers.checkpoint import as_data, load_checkpoint
-    from optimizers.protocol import WALK_CHECKPOINT_NAME, walk_objective
+    from optimizers.protocol import WALK_CHECKPOINT_NAME, array_digest, improvement_record, walk_objective
 
     path = args.out / WALK_CHECKPOINT_NAME
     if not path.is_file():
@@ -131,16 +145,21 @@ def _best_so_far(args, net, genome, frozen, settings):
     state = ck["state"]
     genes = np.array([g for g in range(net.n_genes) if g not in set(frozen.tolist())], dtype=np.intp)
     objective = walk_objective(args.objective, net, args.gait, genes, genome,
-                               fit_weight=1.0 if args.fitness == "fit+walk" else 0.0, workers=args.workers)
+                               fit_weight=1.0 if args.fitness == "fit+walk" else 0.0, workers=args.workers,
+                               reference=args.reference, tolerance=args.tolerance)
     optimizer = registry.create(args.optimizer, settings, make_backend("serial"), progress=False)
     optimizer.bind(objective)
     if len(optimizer.best(state)) != genes.size:
         raise UserError(f"{path} was made with other --gene-kinds or another gait")
     best = genome.copy()
     best[genes] = optimizer.best(state)
+    if args.objective == "improve" and (made.get("reference_genome_sha"), made.get("tolerance")) != (
+            array_digest(objective.reference), objective.tolerance):
+        raise UserError(f"{path} was made against another reference walker (--against); give the same arguments")
     history = [float(h) for h in state.history]
     start_cost = float(objective(genome[genes][None, :])[0])
-    return best, {"fitness": args.fitness, "objective": args.objective, "optimizer": args.optimizer,
+    terms = improvement_record(objective, best) if args.objective == "improve" else {}
+    return best, {"fitness": args.fitness, "objective": args.objective, "optimizer": args.optimizer, **terms,
                   "settings": settings.to_dict(), "n_cycles": objective.n_cycles, "cost_of_fit_optimum": start_cost,
                   "best_cost": float(min(history)), "history": history, "evaluations": int(state.evaluations),
                   "seconds": float(ck["seconds"]), "stopped_early": True}
@@ -153,6 +172,8 @@ def _write(args, net, genome, best, stage, command) -> None:
     stage["improved"] = bool(stage["best_cost"] < stage["cost_of_fit_optimum"])
     if not stage["improved"]:
         best = genome
+    if args.objective == "improve":
+        stage["against"] = str(args.against or args.genome or f"shipped {args.gait}")
     record = genome_record(net, best, gait=args.gait, seed=args.seed, command=command, fitness=args.fitness,
                            start_genome=str(args.genome or f"shipped {args.gait}"), walk_stage=stage)
     path = write_genome(args.out / "result.json", record)

@@ -126,8 +126,7 @@ def test_sigkill_at_random_generations_then_resume_gives_the_uninterrupted_resul
             break
         wanted, seen, last = rng.randint(1, 6), 0, None
         while proc.poll() is None and seen < wanted:  # count checkpoint writes, then kill
-            files = list(out.glob("checkpoint.*"))
-            stamp = max((f.stat().st_mtime_ns for f in files), default=None) if files else None
+            stamp = _newest_mtime(out.glob("checkpoint.*"))
             if stamp is not None and stamp != last:
                 seen, last = seen + (last is not None or not resume), stamp
             time.sleep(0.01)
@@ -139,6 +138,18 @@ def test_sigkill_at_random_generations_then_resume_gives_the_uninterrupted_resul
         kills += 1
     assert kills >= 5
     assert _result_core(out / "result.json") == _result_core(tmp_path / "ref" / "result.json")
+
+
+def _newest_mtime(paths) -> int | None:
+    """Newest modification time of ``paths``, skipping a file renamed away meanwhile (an atomic
+    write's temporary file); None when there is none."""
+    stamps = []
+    for f in paths:
+        try:
+            stamps.append(f.stat().st_mtime_ns)
+        except FileNotFoundError:
+            continue
+    return max(stamps, default=None)
 
 
 _FIT_CLI = textwrap.dedent("""

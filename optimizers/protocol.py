@@ -468,14 +468,15 @@ class ImprovingWalkObjective(RobustWalkObjective):
 
     def scored(self, genomes) -> list[tuple[dict[str, float], float]]:
         """``(constrained terms, cost)`` of each whole genome."""
-        from nao_cpg_env.robustness import TARGET_CONDITION, WALK_TERM, search_cost, search_terms
+        from nao_cpg_env.robustness import TARGET_CONDITION, WALK_TERM, search_terms
 
         genomes = np.asarray(genomes, dtype=float)
         out = []
         for p in self.walk(genomes):
+            every_run = search_terms(p)  # its sum is the search cost
             terms = {k: v for k, v in search_terms(p, conditions=(TARGET_CONDITION,)).items() if k != WALK_TERM}
-            terms[WALK_TERM] = search_terms(p)[WALK_TERM]
-            out.append((terms, search_cost(p)))
+            terms[WALK_TERM] = every_run[WALK_TERM]
+            out.append((terms, float(sum(every_run.values()))))
         if self.fit_weight:
             fit = self.fit_weight * self.genome_fit_errors(genomes)
             out = [({**t, self.FIT_TERM: float(f)}, c + float(f)) for (t, c), f in zip(out, fit)]

@@ -678,6 +678,8 @@ def test_fit_command_selects_the_walk_objective_and_refuses_an_unknown_one():
 
     args = build_parser().parse_args(["fit", "--fitness", "walk", "--walk-objective", "robust", "--out", "x"])
     assert _args.run_config(args, RunConfig().settings).walk_objective == "robust"
+    args = build_parser().parse_args(["fit", "--fitness", "walk", "--walk-objective", "improve", "--out", "x"])
+    assert _args.run_config(args, RunConfig().settings).walk_objective == "improve"
     assert RunConfig().walk_objective == "nominal"  # the physics stage as before unless asked
     with pytest.raises(ValueError, match="walk objective must be one of"):
         RunConfig(walk_objective="sideways")

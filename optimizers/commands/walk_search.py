@@ -10,9 +10,9 @@ inhibition genes stay those of its genome, as the paper stages them) to minimise
 ``--objective``: ``robust`` walks each candidate under the robustness benchmark's seeded search
 subset (``nao_cpg_env.robustness.SEARCH_CONDITIONS``, seeds away from the benchmark's) and
 scores the gait-quality cost against the walker targets plus falls; ``improve`` walks the same
-subset but ranks any candidate worse than a reference walker on any target (or on falls and
-progress) behind every candidate that is not (``--against FILE``, default the start genome), so
-the search cannot trade one target for another; ``nominal`` is the fit command's walking stage
+subset but ranks any candidate behind a reference walker on any walker target of its nominal
+runs (or on falls and progress) behind every candidate that is not (``--against FILE``, default
+the start genome; ``--tolerance``), so the search cannot trade one target for another; ``nominal`` is the fit command's walking stage
 (one nominal walk). ``--fitness fit+walk`` adds the trajectory-fit
 error. The result is the search's best genome, or the start genome where the search found
 nothing better. Writes DIR/result.json (a genome file, with the stage's history and its command) and

@@ -344,3 +344,25 @@ def test_a_retimed_cycle_fit_retimes_stage_one_and_resumes_bit_identically(tmp_p
     assert resumed["genome"] == whole["genome"]
     strip = lambda stages: [{k: v for k, v in s.items() if k != "seconds"} for s in stages]  # noqa: E731
     assert strip(resumed["stages"]) == strip(whole["stages"])
+
+
+def test_rhythm_table_reports_a_run_whose_whole_network_diverges_instead_of_crashing(tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    summary = {"objective": "cycle", "period_fit": "retime", "runs": [
+        {"gait": "circular", "optimizer": "cmaes", "seed": 4, "seconds": 1.0, "genome": [0.0] * 10,
+         "stages": [{"stage": k, "error": 0.1 * k} for k in range(1, 6)],
+         "left_running": {"late_window": [100.0, 120.0], "diverged": True}}]}
+    path = tmp_path / "rhythm_cycle_retime.json"
+    path.write_text(json.dumps(summary))
+    out = tmp_path / "table.json"
+    done = subprocess.run([sys.executable, str(root / "scripts" / "bench" / "rhythm_table.py"), str(path), "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "diverges" in done.stdout and "10.0 / 20.0 / 30.0 / 40.0 / 50.0" in done.stdout
+    (row,) = json.loads(out.read_text())["rows"]
+    assert "diverges" in row["error"]

@@ -65,8 +65,14 @@ def rows_of(path: Path) -> list[dict]:
                              run["retimed"]["left_running"]))
         elif "retimed" in run:
             rows.append({"file": str(path), "gait": run["gait"], "optimizer": run["optimizer"], "seed": run["seed"],
-                         "objective": objective, "variant": "retimed", "error": run["retimed"]["error"]})
+                         "objective": objective, "variant": "retimed", "error": f"not retimed: {run['retimed']['error']}"})
         for name, g, lr in variants:
+            if lr.get("diverged"):  # the whole network, integrated at its default substeps, blows up
+                rows.append({"file": str(path), "gait": run["gait"], "optimizer": run["optimizer"], "seed": run["seed"],
+                             "objective": objective, "variant": name, "stage_errors_fitted": [s["error"] for s in run["stages"]],
+                             "run_seconds": run.get("seconds"),
+                             "error": "the whole network's CPG diverges at its default substeps"})
+                continue
             stages, record = stage_orbit_errors(net, g, reference)
             rows.append({"file": str(path), "gait": run["gait"], "optimizer": run["optimizer"], "seed": run["seed"],
                          "objective": objective, "variant": name,
@@ -88,8 +94,9 @@ def markdown(rows: list[dict]) -> str:
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "error" in r:
+            fitted = " / ".join(f"{100 * e:.1f}" for e in r.get("stage_errors_fitted", []))
             lines.append(f"| {r['gait']} | {r['optimizer']} | {r['objective']} | {r['seed']} | {r['variant']} | "
-                         f"not retimed: {r['error']} | | | | | | |")
+                         f"{fitted} | {r['error']} | | | | | no |")
             continue
         fitted = " / ".join(f"{100 * e:.1f}" for e in r["stage_errors_fitted"])
         orbit = " / ".join(f"{100 * e:.1f}" for e in r["stage_orbit_errors"])

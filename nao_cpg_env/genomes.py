@@ -73,13 +73,31 @@ def resolve_genome(genome: str | Path | ArrayLike | None, gait: str) -> NDArray[
     return paper_network(gait).validate(g, check_bounds=True)[0]
 
 
-def integration_record(net: CPGNetwork, genome: ArrayLike, dt: float = DEFAULT_DT, substeps: Any = "auto") -> dict[str, Any]:
-    """How the genome's CPG is integrated (to reproduce it elsewhere, e.g. on the robot)."""
-    from nao_cpg_env.cpg import MAX_STEP, MAX_STEP_PER_TAU
+#: An integration whose outputs differ from the converged one by more than this (or that diverges
+#: where the converged one does not, or the other way round) is flagged in the genome's record.
+INTEGRATION_TOLERANCE: float = 0.01
 
-    n_sub = int(net.substeps(np.asarray(genome, dtype=float)[None, :], dt, substeps, check_bounds=False)[0])
+
+def integration_record(net: CPGNetwork, genome: ArrayLike, dt: float = DEFAULT_DT, substeps: Any = "auto") -> dict[str, Any]:
+    """How the genome's CPG is integrated (to reproduce it elsewhere, e.g. on the robot), and how far
+    that integration is from the converged one (:mod:`nao_cpg_env.cpg.accuracy`: largest per-joint
+    relative error over 10-60 s; ``None`` where either diverges). ``trusted`` is False where the
+    error exceeds :data:`INTEGRATION_TOLERANCE` or only one of the two diverges: an optimizer can
+    find a genome whose rhythm is an integration error (docs/fit.md)."""
+    from nao_cpg_env.cpg import MAX_STEP, MAX_STEP_PER_TAU, accuracy
+
+    g = np.asarray(genome, dtype=float)[None, :]
+    n_sub = int(net.substeps(g, dt, substeps, check_bounds=False)[0])
+    times = net.times(accuracy.DURATION, dt)
+    y, div = net.simulate(g, accuracy.DURATION, dt=dt, substeps=n_sub, return_status=True, check_bounds=False)
+    y_ref, div_ref = net.simulate(g, accuracy.DURATION, dt=dt, substeps=max(accuracy.REFERENCE_SUBSTEPS, n_sub),
+                                  return_status=True, check_bounds=False)
+    error = None if (div[0] or div_ref[0]) else float(accuracy.output_error(y, y_ref, times)[0])
+    trusted = bool(div[0] == div_ref[0] and (error is None or error <= INTEGRATION_TOLERANCE))
     return {"method": "Heun", "output_dt": float(dt), "substeps": n_sub, "step": float(dt) / n_sub,
-            "rule": str(substeps), "max_step": MAX_STEP, "max_step_per_tau": MAX_STEP_PER_TAU}
+            "rule": str(substeps), "max_step": MAX_STEP, "max_step_per_tau": MAX_STEP_PER_TAU,
+            "error_vs_converged": error, "diverges": bool(div[0]), "diverges_converged": bool(div_ref[0]),
+            "trusted": trusted}
 
 
 def genome_record(net: CPGNetwork, genome: ArrayLike, **extra: Any) -> dict[str, Any]:

@@ -172,6 +172,7 @@ def test_a_tiny_cycle_fit_records_both_objectives_and_its_integration(tmp_path):
     assert result["stages"][0]["objective"] == "cycle" and result["stages"][0]["period_term"] >= 0
     assert set(result["fit"]) >= {"window_error", "orbit_error", "period", "settled"}
     assert result["integration"]["method"] == "Heun" and result["integration"]["substeps"] >= 16
+    assert set(result["integration"]) >= {"error_vs_converged", "diverges", "diverges_converged", "trusted"}
     assert "orbit error" in (out / "table.md").read_text()
     assert main(["fit", "--substeps", "zero", "--out", str(tmp_path / "bad")]) == 2  # a one-line error
 
@@ -366,3 +367,25 @@ def test_rhythm_table_reports_a_run_whose_whole_network_diverges_instead_of_cras
     assert "diverges" in done.stdout and "10.0 / 20.0 / 30.0 / 40.0 / 50.0" in done.stdout
     (row,) = json.loads(out.read_text())["rows"]
     assert "diverges" in row["error"]
+
+
+def test_a_genome_record_says_whether_its_integration_is_the_converged_one(capsys):
+    """The shipped genomes integrate to within 1 % of a 1e-4 s Heun integration (docs/cpg.md); a genome
+    whose knee excites itself diverges under both, and a fit returning it says so on stderr."""
+    from pathlib import Path
+
+    from nao_cpg_env.genomes import INTEGRATION_TOLERANCE, integration_record
+    from optimizers.commands._args import warn_untrusted_integration
+
+    net = paper_network("straight")
+    genome = read_genome(asset_path("genomes", "straight.json"), net)
+    good = integration_record(net, genome)
+    assert good["trusted"] and not good["diverges"] and 0 <= good["error_vs_converged"] <= INTEGRATION_TOLERANCE
+    wild = np.where(np.array(net.gene_kinds) == "inhibition", -12.0, genome)  # strong mutual excitation
+    wild[net.gene_index("lkp.tau1")] = 0.05
+    bad = integration_record(net, wild)
+    assert bad["diverges"] and bad["diverges_converged"] and bad["error_vs_converged"] is None
+    warn_untrusted_integration(bad, Path("run/result.json"))
+    assert "diverges when the whole network is integrated" in capsys.readouterr().err
+    warn_untrusted_integration(good, Path("run/result.json"))
+    assert capsys.readouterr().err == ""

@@ -141,15 +141,28 @@ def run_protocol_cli(cfg, args: argparse.Namespace, command: str,
     from optimizers.protocol import run_protocol
 
     try:
-        return run_protocol(cfg, args.out, resume=args.resume, backend=args.backend, workers=args.workers,
-                            address=args.address, progress=not args.no_progress, figures=not args.no_figures,
-                            command=command, optimizer=optimizer, overwrite=args.overwrite)
+        result = run_protocol(cfg, args.out, resume=args.resume, backend=args.backend, workers=args.workers,
+                              address=args.address, progress=not args.no_progress, figures=not args.no_figures,
+                              command=command, optimizer=optimizer, overwrite=args.overwrite)
+        warn_untrusted_integration(result.get("integration", {}), args.out / "result.json")
+        return result
     except Interrupted as exc:
         import signal
 
         print(f"\nstopped by {signal.Signals(exc.signum).name} after a checkpoint; resume with: {resume_command(command)}",
               file=sys.stderr)
         return 128 + exc.signum
+
+
+def warn_untrusted_integration(integration: dict, path: Path) -> None:
+    """A line on stderr where the result's genome diverges when its whole network is integrated, or
+    where its default integration is not the converged one (``nao_cpg_env.genomes.integration_record``)."""
+    if integration.get("diverges"):
+        print(f"warning: {path}: the genome's CPG diverges when the whole network is integrated at its "
+              f"{integration['substeps']} substeps (a stage fitted an integration error; docs/fit.md)", file=sys.stderr)
+    elif integration.get("trusted") is False:
+        print(f"warning: {path}: the genome's default integration ({integration['substeps']} substeps) is "
+              f"{integration['error_vs_converged']} from the converged one (docs/fit.md)", file=sys.stderr)
 
 
 def resume_command(command: str) -> str:

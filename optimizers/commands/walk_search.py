@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     genome = np.clip(resolve_genome(args.genome, args.gait), net.lower, net.upper)
     if (args.against is not None or args.tolerance) and args.objective != "improve":
         raise UserError(f"--against and --tolerance are for --objective improve, not {args.objective!r}")
-    args.reference = None if args.against is None else np.clip(resolve_genome(args.against, args.gait), net.lower, net.upper)
+    reference = None if args.against is None else np.clip(resolve_genome(args.against, args.gait), net.lower, net.upper)
     frozen = {i for i, k in enumerate(net.gene_kinds) if k == "inhibition"} if args.gait == "circular" else set()
     if args.gene_kinds is not None:
         kinds = {k.strip() for k in args.gene_kinds.split(",") if k.strip()}
@@ -96,17 +96,17 @@ def run(args: argparse.Namespace) -> int:
     command = _args.recorded_command(args)
     with RunLock(args.out):
         if args.finish:
-            best, stage = _best_so_far(args, net, genome, frozen, settings)
+            best, stage = _best_so_far(args, net, genome, frozen, settings, reference)
         else:
             check_fresh(args.out, resume=args.resume, overwrite=args.overwrite, names=("result.json", WALK_CHECKPOINT_NAME))
-            best, stage = _search(args, net, genome, frozen, settings, cfg, command)
+            best, stage = _search(args, net, genome, frozen, settings, cfg, command, reference)
             if stage is None:
                 return best
         _write(args, net, genome, best, stage, command)
     return 0
 
 
-def _search(args, net, genome, frozen, settings, cfg, command):
+def _search(args, net, genome, frozen, settings, cfg, command, reference):
     """The search; ``(exit status, None)`` when a signal stopped it (after its checkpoint)."""
     from optimizers.checkpoint import Interrupted
     from optimizers.protocol import WALK_CHECKPOINT_NAME, optimize_walk
@@ -115,7 +115,7 @@ def _search(args, net, genome, frozen, settings, cfg, command):
         best, stage = optimize_walk(cfg, net, genome, frozen, "serial", args.workers, None, not args.no_progress,
                                     checkpoint_path=args.out / WALK_CHECKPOINT_NAME, resume=args.resume,
                                     optimizer=args.optimizer, objective=args.objective, settings=settings,
-                                    reference=args.reference, tolerance=args.tolerance)
+                                    reference=reference, tolerance=args.tolerance)
     except Interrupted as exc:
         import signal
         import sys
@@ -126,7 +126,7 @@ def _search(args, net, genome, frozen, settings, cfg, command):
     return best, stage
 
 
-def _best_so_far(args, net, genome, frozen, settings):
+def _best_so_far(args, net, genome, frozen, settings, reference):
     """The best genome of the checkpoint in DIR and a stage record saying where the search stopped."""
     import numpy as np
 
@@ -146,7 +146,7 @@ def _best_so_far(args, net, genome, frozen, settings):
     genes = np.array([g for g in range(net.n_genes) if g not in set(frozen.tolist())], dtype=np.intp)
     objective = walk_objective(args.objective, net, args.gait, genes, genome,
                                fit_weight=1.0 if args.fitness == "fit+walk" else 0.0, workers=args.workers,
-                               reference=args.reference, tolerance=args.tolerance)
+                               reference=reference, tolerance=args.tolerance)
     optimizer = registry.create(args.optimizer, settings, make_backend("serial"), progress=False)
     optimizer.bind(objective)
     if len(optimizer.best(state)) != genes.size:

@@ -60,23 +60,21 @@ def rows_of(path: Path) -> list[dict]:
             result = path.parent / label / f"{run['gait']}_{run['optimizer']}_s{run['seed']}" / "result.json"
             genome = json.loads(result.read_text())["genome"]
         variants = [("as fitted", genome, run["left_running"])]
+        head = {"file": str(path), "gait": run["gait"], "optimizer": run["optimizer"], "seed": run["seed"],
+                "objective": objective}
+        fitted = [s["error"] for s in run["stages"]]
         if "retimed" in run and "error" not in run["retimed"]:
             variants.append((f"retimed x{run['retimed']['retime']['factor']:.4f}", run["retimed"]["genome"],
                              run["retimed"]["left_running"]))
         elif "retimed" in run:
-            rows.append({"file": str(path), "gait": run["gait"], "optimizer": run["optimizer"], "seed": run["seed"],
-                         "objective": objective, "variant": "retimed", "error": f"not retimed: {run['retimed']['error']}"})
+            rows.append({**head, "variant": "retimed", "error": f"not retimed: {run['retimed']['error']}"})
         for name, g, lr in variants:
             if lr.get("diverged"):  # the whole network, integrated at its default substeps, blows up
-                rows.append({"file": str(path), "gait": run["gait"], "optimizer": run["optimizer"], "seed": run["seed"],
-                             "objective": objective, "variant": name, "stage_errors_fitted": [s["error"] for s in run["stages"]],
-                             "run_seconds": run.get("seconds"),
+                rows.append({**head, "variant": name, "stage_errors_fitted": fitted, "run_seconds": run.get("seconds"),
                              "error": "the whole network's CPG diverges at its default substeps"})
                 continue
             stages, record = stage_orbit_errors(net, g, reference)
-            rows.append({"file": str(path), "gait": run["gait"], "optimizer": run["optimizer"], "seed": run["seed"],
-                         "objective": objective, "variant": name,
-                         "stage_errors_fitted": [s["error"] for s in run["stages"]], "stage_orbit_errors": stages,
+            rows.append({**head, "variant": name, "stage_errors_fitted": fitted, "stage_orbit_errors": stages,
                          "window_error": record["window_error"], "orbit_error": record["orbit_error"],
                          "orbit_shape_error": record["orbit_shape_error"], "settled": record["settled"],
                          "period_late": lr.get("period"), "period_error_late": lr.get("period_error"),

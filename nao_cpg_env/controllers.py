@@ -198,6 +198,7 @@ class OpenLoopCPG:
         #: CPG steps per control tick when the period is a whole multiple of ``cpg_dt`` (no interpolation), else None.
         self.steps_per_tick: int | None = int(round(ratio)) if abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1 else None
         self._warm = None
+        self._fresh = False
         self.reset()
 
     def reset(self) -> None:
@@ -211,8 +212,11 @@ class OpenLoopCPG:
             self._advance_to(self.warmup_steps)
             self._forget_before(self.warmup_steps - 1)
             self._warm = copy.deepcopy((self._state, self._phase, self._samples, self._k, self._diverged))
+        elif self._fresh:  # nothing stepped since the last reset: already at tick 0
+            return
         self._state, self._phase, self._samples, self._k, self._diverged = copy.deepcopy(self._warm)
         self.tick = 0
+        self._fresh = True
 
     @property
     def diverged(self) -> NDArray[np.bool_]:
@@ -223,6 +227,7 @@ class OpenLoopCPG:
         """Integrate the CPG until sample ``k`` exists (``extra_input (P, n_neurons)`` added to every
         step's tonic input); the target rule is applied once to all the new samples (it works sample
         by sample, so this equals one sample at a time)."""
+        self._fresh = False
         n = k - self._k
         if n <= 0:
             return
@@ -294,6 +299,7 @@ class OpenLoopCPG:
         """Leg targets ``(P, 12)`` of the next tick (:meth:`feedback_reset` first, then the CPG steps it
         integrates get :meth:`feedback_input`)."""
         n = self.tick
+        self._fresh = False
         self.feedback_reset(sensors)
         extra = self.feedback_input(sensors)
         if self.steps_per_tick is not None:

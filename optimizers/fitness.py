@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from nao_cpg_env.genomes import INTEGRATION_TOLERANCE
 from nao_cpg_env.joints import CPG_JOINTS
 from nao_cpg_env.metrics import overall
 
@@ -27,6 +28,13 @@ from nao_cpg_env.fit import (RETIME_ITERATIONS, RETIME_SEARCH_RANGE, RHYTHM_JOIN
 
 
 _SIMULATORS: dict[str, Any] = {}
+#: Stage simulators at a fixed (finer) substep count, per objective key and count: the integration check.
+_FINE_SIMULATORS: dict[tuple[str, int], Any] = {}
+#: The integration check's bound on the largest per-joint relative difference between a genome's default
+#: integration and one at twice its substeps, over the scored window. Heun is of order 2, so the default's
+#: own error against the converged integration is about 4/3 of that difference: 0.75 % keeps it within
+#: :data:`nao_cpg_env.genomes.INTEGRATION_TOLERANCE` (1 %).
+INTEGRATION_CHECK_TOLERANCE: float = 0.75 * INTEGRATION_TOLERANCE
 
 
 class CPGObjective:
@@ -45,14 +53,22 @@ class CPGObjective:
     scored as its time-scaled copy (every simulated time constant times ``P / T``, clipped to
     :data:`nao_cpg_env.fit.RETIME_SEARCH_RANGE` and the bounds), read off its own outputs by
     :func:`nao_cpg_env.fit.time_stretched`; :meth:`retime_values` makes a found genome's period exact.
+    ``check_integration`` (default on): the integration check. In every batch scored, the best
+    candidate is integrated again at twice its substeps; where the two integrations differ by more
+    than :data:`INTEGRATION_CHECK_TOLERANCE` (largest per-joint relative difference over the scored
+    window), or only one of them diverges, the candidate scores :data:`DIVERGED_ERROR` and the next
+    best is checked, until one passes. An optimizer's best-so-far is the best of the batch it was
+    scored in, so no genome it returns is a rhythm of the integration error (docs/fit.md); a batch
+    costs one or two more single-genome integrations.
     Picklable: workers rebuild the simulator once per objective.
     """
 
     def __init__(self, net, window: FitWindow, genes: ArrayLike, base_genome: ArrayLike, *,
                  stage: int | None = None, joints: ArrayLike | None = None,
                  shift: float = 0.0, search_shift: bool = False, objective: str = "window", substeps="auto",
-                 period_fit: str = "term"):
+                 period_fit: str = "term", check_integration: bool = True):
         self.net, self.window, self.stage = net, window, stage
+        self.check_integration = bool(check_integration)
         self.objective = check_objective(objective)
         self.period_fit = check_period_fit(period_fit)
         if period_fit == "retime" and self.objective != "cycle":
@@ -153,6 +169,66 @@ class CPGObjective:
             y, _ = sim(stage_vals, return_status=True)
         return np.asarray(y, dtype=float)
 
+    def _simulated_at(self, vals: NDArray[np.float64], substeps: int) -> NDArray[np.float64] | None:
+        """:meth:`_simulated` at ``substeps`` Heun steps per dt for every row (``None``: the hip pitches
+        feeding the stage diverge at that integration)."""
+        if self.stage is None:
+            y, _ = self.net.simulate(self.full_genomes(vals), self._duration, dt=self.window.dt,
+                                     return_status=True, substeps=int(substeps))
+        else:
+            key = (self.key, int(substeps))
+            sim = _FINE_SIMULATORS.get(key)
+            if sim is None:
+                if len(_FINE_SIMULATORS) >= 8:
+                    _FINE_SIMULATORS.clear()
+                try:
+                    sim = self.net.stage_simulator(self.stage, self.base_genome, self._duration, dt=self.window.dt,
+                                                   substeps=int(substeps))
+                except ValueError:  # the hip pitches feeding the stage diverge at this integration
+                    sim = None
+                _FINE_SIMULATORS[key] = sim
+            if sim is None:
+                return None
+            stage_vals = np.tile(self.base_genome[self._stage_genes], (vals.shape[0], 1))
+            stage_vals[:, self._free_in_stage] = vals
+            y, _ = sim(stage_vals, return_status=True)
+        return np.asarray(y, dtype=float)
+
+    def integration_difference(self, values: ArrayLike) -> NDArray[np.float64]:
+        """Largest per-joint relative difference ``(P,)`` of the simulated joints over the scored window
+        between each genome's integration and one at twice its substeps; ``inf`` where only one of the
+        two diverges, ``nan`` where both do (the check's measure)."""
+        vals = np.atleast_2d(np.asarray(values, dtype=float))
+        full = self.full_genomes(vals)
+        counts = self.net.substeps(full, self.window.dt, self.substeps, check_bounds=False)
+        y = self._simulated(vals)[:, self.window.rows]
+        out = np.empty(vals.shape[0])
+        for count in np.unique(counts):
+            rows = np.flatnonzero(counts == count)
+            fine = self._simulated_at(vals[rows], 2 * int(count))
+            a = y[rows]
+            b = np.full_like(a, np.nan) if fine is None else fine[:, self.window.rows]
+            bad_a, bad_b = ~np.all(np.isfinite(a), axis=(1, 2)), ~np.all(np.isfinite(b), axis=(1, 2))
+            with np.errstate(invalid="ignore", over="ignore"):
+                num = np.sqrt(np.sum((a - b) ** 2, axis=1))
+                den = np.maximum(np.sqrt(np.sum(b**2, axis=1)), 1e-12)
+                diff = np.max(num / den, axis=1)
+            out[rows] = np.where(bad_a & bad_b, np.nan, np.where(bad_a | bad_b, np.inf, diff))
+        return out
+
+    def _checked(self, vals: NDArray[np.float64], err: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``err`` with the integration check applied (see the class docstring)."""
+        if not self.check_integration:
+            return err
+        err = np.array(err, dtype=float)
+        for i in np.argsort(err, kind="stable"):
+            if not np.isfinite(err[i]):
+                break
+            if self.integration_difference(vals[i : i + 1])[0] <= INTEGRATION_CHECK_TOLERANCE:
+                break
+            err[i] = DIVERGED_ERROR
+        return err
+
     def _own_periods(self, y: NDArray[np.float64]) -> NDArray[np.float64]:
         """The hip pitch's period ``(P,)`` over the window of unretimed outputs ``y (P, N, n_simulated)``."""
         return measure_period(y[:, self.window.rows, self._rhythm_column], self.window.dt, self._level,
@@ -233,13 +309,15 @@ class CPGObjective:
         """(best shift ``(P,)``, its objective ``(P,)``) over the candidate shifts."""
         if not self.search_shift:
             raise ValueError("this objective was built without search_shift=True")
-        ys = self._window_outputs(values)
+        vals = np.atleast_2d(np.asarray(values, dtype=float))
+        ys = self._window_outputs(vals)
         best, per_joint = self._search.best(ys[:, :, self._columns])
-        return self.shifts[best], overall(per_joint) + self.period_terms(ys) + self.amplitude_terms(ys)
+        return self.shifts[best], self._checked(vals, overall(per_joint) + self.period_terms(ys) + self.amplitude_terms(ys))
 
     def __call__(self, values: ArrayLike) -> NDArray[np.float64]:
         if self.search_shift:
             return self.best_shifts(values)[1]
-        ys = self._window_outputs(values)
+        vals = np.atleast_2d(np.asarray(values, dtype=float))
+        ys = self._window_outputs(vals)
         err = overall(window_errors(ys[:, :, self._columns], self._target)) + self.period_terms(ys) + self.amplitude_terms(ys)
-        return np.asarray(err, dtype=float).reshape(-1)
+        return self._checked(vals, np.asarray(err, dtype=float).reshape(-1))

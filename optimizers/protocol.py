@@ -79,6 +79,9 @@ class RunConfig:
     #: or "retime" (each stage that runs the hip pitch searches on orbits retimed to the reference
     #: period and retimes its best genome: nao_cpg_env.fit.PERIOD_FITS, docs/fit.md).
     period_fit: str = "term"
+    #: The integration check (optimizers.fitness.CPGObjective): each batch's best candidate must integrate
+    #: the same at twice its substeps, or it scores as diverged (``--no-integration-check``: off).
+    integration_check: bool = True
 
     def __post_init__(self) -> None:
         if self.gait not in GAITS:
@@ -197,7 +200,7 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
             stage_optimizer = registry.create(registry.name_of(cfg.settings), cfg.settings, pool, progress=progress)
         run = StagedRun(net, window, genome0, plans, stage_optimizer, cfg.seed, out_dir / CHECKPOINT_NAME,
                         phase_search=cfg.phase == "free", config=identity, fit_objective=cfg.objective,
-                        substeps=cfg.substeps, period_fit=cfg.period_fit)
+                        substeps=cfg.substeps, period_fit=cfg.period_fit, integration_check=cfg.integration_check)
         genome, stage_results = run.run(resume=resume)
     retime_record = None
     shift = stage_results[0].shift if stage_results else 0.0

@@ -106,12 +106,15 @@ class StagedRun:
     #: The cycle objective's period: "term" (scored as it runs) or "retime" (the search scores each
     #: genome retimed to the reference period, and the stage's best is retimed; docs/fit.md).
     period_fit: str = "term"
+    #: The integration check of every stage's objective (:class:`optimizers.fitness.CPGObjective`).
+    integration_check: bool = True
 
     def objective(self, plan: StagePlan, genome: NDArray[np.float64], shift: float, search: bool,
                   period_fit: str | None = None) -> CPGObjective:
         return CPGObjective(self.net, self.window, plan.genes, genome, stage=plan.stage, joints=plan.joints,
                             shift=shift, search_shift=search, objective=self.fit_objective, substeps=self.substeps,
-                            period_fit=self.period_fit if period_fit is None else period_fit)
+                            period_fit=self.period_fit if period_fit is None else period_fit,
+                            check_integration=self.integration_check)
 
     def run(self, resume: bool = False) -> tuple[NDArray[np.float64], list[StageResult]]:
         """Optimize every stage; returns (final genome, stage results). With ``resume`` it

@@ -11,6 +11,7 @@ from nao_cpg_env import robot
 from nao_cpg_env.controllers import (
     ATTITUDE_GAIN_BOUNDS, ATTITUDE_GAIN_NAMES, AttitudeFeedbackCPG, OpenLoopCPG, Sensors,
 )
+from nao_cpg_env.envs import closed_loop
 from nao_cpg_env.envs.closed_loop import SensorModel, evaluate_controllers, evaluator_stepper, read_sensors, torso_angles
 from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
 from nao_cpg_env.genomes import default_genome
@@ -48,6 +49,24 @@ def test_open_loop_cpg_through_the_seam_is_the_evaluator_bit_for_bit(evaluator, 
     got, states = evaluate_controllers(evaluator, population, lambda g: OpenLoopCPG(g, **_kw(evaluator)), workers=2)
     _same(ref, got)
     assert np.array_equal(ref_states, states)
+
+
+@pytest.mark.parametrize("lookahead", [1, 73, 1000])
+def test_open_loop_stepped_ahead_in_blocks_is_the_same_walk(evaluator, population, monkeypatch, lookahead):
+    # one chunk at a time; 73 ticks (a chunk is 50): blocks that end inside chunks; the whole run at once
+    monkeypatch.setattr(closed_loop, "OPEN_LOOP_LOOKAHEAD_TICKS", lookahead)
+    ref, ref_states = evaluator.evaluate_with_states(population, workers=1)
+    got, states = evaluate_controllers(evaluator, population, lambda g: OpenLoopCPG(g, **_kw(evaluator)), workers=1)
+    _same(ref, got)
+    assert np.array_equal(ref_states, states)
+
+
+def test_a_reset_controller_is_not_warmed_up_again_and_a_stepped_one_is_restored(evaluator, population):
+    c = OpenLoopCPG(population, **_kw(evaluator))
+    first = c.step(None)
+    c.reset()
+    c.reset()  # nothing stepped in between: a no-op
+    assert c.tick == 0 and np.array_equal(c.step(None), first)
 
 
 def test_zero_gain_feedback_stepped_every_period_is_the_open_loop_bit_for_bit(evaluator, population):

@@ -8,6 +8,7 @@ import pytest
 from nao_cpg_env import fit
 from nao_cpg_env.networks import paper_network
 from nao_cpg_env.joints import CPG_JOINTS
+from optimizers import fitness
 from optimizers.fitness import CPGObjective
 from nao_cpg_env.genomes import default_genome, read_genome
 from nao_cpg_env.paths import asset_path
@@ -175,6 +176,28 @@ def test_a_tiny_cycle_fit_records_both_objectives_and_its_integration(tmp_path):
     assert set(result["integration"]) >= {"error_vs_converged", "diverges", "diverges_converged", "trusted"}
     assert "orbit error" in (out / "table.md").read_text()
     assert main(["fit", "--substeps", "zero", "--out", str(tmp_path / "bad")]) == 2  # a one-line error
+    assert result["settings"]["integration_check"] is True
+
+
+def test_the_integration_check_can_be_switched_off_and_each_stage_is_told(monkeypatch, tmp_path):
+    import json
+
+    from optimizers import staging
+    from optimizers.commands import main
+
+    seen = []
+    real = staging.CPGObjective
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs["check_integration"])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(staging, "CPGObjective", spy)
+    out = tmp_path / "off"
+    assert main(["fit", "--seed", "1", "--population", "8", "--generations", "1", "--no-progress", "--no-figures",
+                 "--no-integration-check", "--out", str(out)]) == 0
+    assert seen and not any(seen)
+    assert json.loads((out / "result.json").read_text())["settings"]["integration_check"] is False
 
 
 def test_scaling_the_time_constants_scales_time_and_nothing_else():
@@ -389,3 +412,68 @@ def test_a_genome_record_says_whether_its_integration_is_the_converged_one(capsy
     assert "diverges when the whole network is integrated" in capsys.readouterr().err
     warn_untrusted_integration(good, Path("run/result.json"))
     assert capsys.readouterr().err == ""
+
+
+def _coarse_batch(net, genome, n=6, smallest=0.8):
+    """``genome`` with every tau1 scaled by 1 ... ``smallest``: errors and integration differences in
+    different orders at one Heun step."""
+    tau1 = [i for i, name in enumerate(net.gene_names) if name.endswith("tau1")]
+    pop = np.tile(genome, (n, 1))
+    pop[:, tau1] = np.clip(genome[tau1] * np.linspace(1.0, smallest, n)[:, None], net.lower[tau1], net.upper[tau1])
+    return pop
+
+
+def test_the_integration_measure_sees_a_single_heun_step_at_the_smallest_time_constant(straight):
+    # the accuracy study (docs/cpg.md): at tau1 = 0.05 s one 10 ms Heun step is tens of percent off;
+    # the default substep rule is well inside the check's bound for the shipped walker
+    net, genome, ref = straight
+    window = fit.window_for("window", net, ref, 0.01)
+    every = np.arange(net.n_genes)
+    small = genome.copy()
+    tau1 = [i for i, name in enumerate(net.gene_names) if name.endswith("tau1")]
+    small[tau1] = net.lower[tau1]
+    coarse = CPGObjective(net, window, every, genome, substeps=1).integration_difference(small[None])[0]
+    assert not coarse <= 0.05  # > 5 %, or one of the two diverges (inf) / both (nan)
+    auto = CPGObjective(net, window, every, genome).integration_difference(default_genome("straight")[None])[0]
+    assert auto <= fitness.INTEGRATION_CHECK_TOLERANCE / 10
+
+
+def test_the_integration_check_scores_a_best_that_integrates_otherwise_as_diverged(straight, monkeypatch):
+    net, genome, ref = straight
+    window = fit.window_for("window", net, ref, 0.01)
+    every = np.arange(net.n_genes)
+    pop = _coarse_batch(net, genome)
+    plain = CPGObjective(net, window, every, genome, substeps=1, check_integration=False)(pop)
+    measure = CPGObjective(net, window, every, genome, substeps=1)
+    diff = measure.integration_difference(pop)
+    order = [i for i in np.argsort(plain, kind="stable") if np.isfinite(plain[i])]
+    assert len(order) >= 2
+    partial = False
+    for tol in (0.0, *sorted(d for d in diff[order] if np.isfinite(d)), np.inf):
+        monkeypatch.setattr(fitness, "INTEGRATION_CHECK_TOLERANCE", tol)
+        checked = measure(pop)
+        passing = [i for i in order if diff[i] <= tol]
+        flagged = order[: order.index(passing[0])] if passing else order
+        # the candidates better than the first that passes score as diverged; the rest keep their error
+        assert np.all(np.isinf(checked[flagged]))
+        keep = np.setdiff1d(np.arange(pop.shape[0]), flagged)
+        np.testing.assert_array_equal(checked[keep], plain[keep])
+        if passing:
+            assert int(np.argmin(checked)) == passing[0]
+        partial |= 0 < len(flagged) < len(order)
+    assert partial  # some tolerance flags the best but not all: the check walks down the batch
+
+
+def test_the_stage_integration_check_refines_the_hip_pitches_that_feed_the_stage(straight):
+    # a stage objective integrates its feed at the finer count too: at the default the difference is tiny,
+    # with one step and the stage's time constants at their lower bound it is not
+    net, genome, ref = straight
+    window = fit.window_for("cycle", net, ref, 0.01)
+    genes = np.asarray(net.stage_genes(2))
+    vals = genome[genes][None].copy()
+    auto = CPGObjective(net, window, genes, genome, stage=2, objective="cycle").integration_difference(vals)[0]
+    assert auto <= fitness.INTEGRATION_CHECK_TOLERANCE / 10
+    names = [net.gene_names[g] for g in genes]
+    vals[0, [j for j, n in enumerate(names) if n.endswith("tau1")]] = net.lower[[g for g in genes if net.gene_names[g].endswith("tau1")]]
+    coarse = CPGObjective(net, window, genes, genome, stage=2, objective="cycle", substeps=1).integration_difference(vals)[0]
+    assert not coarse <= 0.05

@@ -128,9 +128,11 @@ def test_the_robustness_command_walks_the_shipped_residual_policy(tmp_path):
     from optimizers.rl import load_policy, shipped_residual_model
 
     policy = load_policy(shipped_residual_model("straight"))
-    # trained on the straight walker shipped first, which it records and walks (not today's default)
-    v1 = read_genome(asset_path("genomes", "straight_v1.json"), "straight")
-    assert np.array_equal(policy.genome, v1) and not np.array_equal(policy.genome, default_genome("straight"))
+    # trained on the straight walker shipped now, which it records and walks
+    assert np.array_equal(policy.genome, default_genome("straight"))
+    # the policy shipped before it stays loadable beside it, with the walker it was trained on
+    v1_policy = load_policy(asset_path("policies", "straight_residual_ppo_v1", "model.zip"))
+    assert np.array_equal(v1_policy.genome, read_genome(asset_path("genomes", "straight_v1.json"), "straight"))
     out = tmp_path / "rb"
     args = ["robustness", "--residual", "shipped", "--out", str(out), "--conditions", "nominal", "--seeds", "4",
             "--cycles", "1", "--quiet"]

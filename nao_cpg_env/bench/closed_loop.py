@@ -6,14 +6,20 @@ In one run, interleaved (a load change hits all alike), on the same population:
 (b) the same genomes through the seam: :class:`~nao_cpg_env.controllers.OpenLoopCPG`
     stepped every control period inside the physics (:mod:`nao_cpg_env.envs.closed_loop`);
     its results must equal (a)'s bit for bit (checked, reported);
+(c0) closed loop with zero gains: :class:`~nao_cpg_env.controllers.AttitudeFeedbackCPG` reads
+    the sensors and steps every control period, but its walks are (a)'s, so the physics costs
+    the same and the difference is the closed-loop machinery alone;
 (c) closed loop: :class:`~nao_cpg_env.controllers.AttitudeFeedbackCPG` (reads the torso
     angles and gyrometer every period), ideal sensors;
 (d) as (c) with NAO-like sensors (noise and a one-cycle delay).
 
 Falls are switched off for the timing (every simulation runs every step, so all paths
 simulate the same number of steps; a rollout that fails, e.g. a diverging CPG, still stops
-early, and each path's count of failed rollouts is reported). Throughput = physics steps of
-the population per second.
+early, and each path's count of failed rollouts is reported). The walks of (c) and (d) differ
+from (a)'s, and a walk that has fallen (lying on the floor, more contacts) costs more physics
+per step, so their ratios mix the controller's cost with the physics'. Throughput = physics
+steps of the population per second; each path's best round and the median over rounds of
+the same round's (a) time over its own are reported.
 Prints the figures and writes ``results/bench_closed_loop.json``.
 
     python scripts/bench/bench_closed_loop.py                     # default: 16 genomes, 2 threads, 3 rounds
@@ -83,6 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     kw = dict(control_period=timing.cpg_dt, cpg_dt=timing.cpg_dt, cpg_warmup=timing.cpg_warmup)
     open_loop = lambda rows: OpenLoopCPG(rows, gait, **kw)
     attitude = lambda rows: AttitudeFeedbackCPG(rows, BENCH_GAINS, gait, **kw)
+    zero = lambda rows: AttitudeFeedbackCPG(rows, np.zeros(len(BENCH_GAINS)), gait, **kw)
 
     # bit-identity, with the default fall thresholds and without
     checks = {}
@@ -98,30 +105,37 @@ def main(argv: list[str] | None = None) -> int:
     paths = {
         "evaluate (open loop, today)": lambda: timing.evaluate(pop, workers=args.workers),
         "seam, OpenLoopCPG": lambda: evaluate_controllers(timing, pop, open_loop, workers=args.workers),
+        "seam, AttitudeFeedbackCPG, zero gains": lambda: evaluate_controllers(timing, pop, zero, workers=args.workers),
         "seam, AttitudeFeedbackCPG, ideal sensors": lambda: evaluate_controllers(timing, pop, attitude, workers=args.workers),
         "seam, AttitudeFeedbackCPG, NAO-like sensors": lambda: evaluate_controllers(timing, pop, attitude, workers=args.workers, sensors=NAO_LIKE_SENSORS),
     }
     for fn in paths.values():  # compile and warm caches once
         fn()
     best = dict.fromkeys(paths, np.inf)
+    rounds = {name: [] for name in paths}
     failed = {}
     for _ in range(args.repeats):
         for name, fn in paths.items():
             t0 = time.perf_counter()
             out = fn()
-            best[name] = min(best[name], time.perf_counter() - t0)
+            rounds[name].append(time.perf_counter() - t0)
+            best[name] = min(best[name], rounds[name][-1])
             results = out[0] if isinstance(out, tuple) else out
             failed[name] = int(sum(r["failed"] for r in results))  # a failed rollout stops early: fewer steps
     steps = args.population * timing.n_steps
     base = best["evaluate (open loop, today)"]
+    # the same round's (a) over each path's time: a load change within the run hits both alike
+    ratio = {name: float(np.median(np.array(rounds["evaluate (open loop, today)"]) / np.array(t)))
+             for name, t in rounds.items()}
     rows = {name: {"seconds": t, "physics_steps_per_second": steps / t, "throughput_vs_evaluate": base / t,
+                   "median_round_ratio": ratio[name], "round_seconds": rounds[name],
                    "failed_rollouts": failed[name]} for name, t in best.items()}
 
     print(f"{args.population} genomes x {timing.n_steps} physics steps ({args.n_cycles} cycles), {args.workers} threads, "
           f"best of {args.repeats} (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
     for name, r in rows.items():
         print(f"  {name:45s} {r['seconds']:7.2f} s  {r['physics_steps_per_second']:9.0f} steps/s  x{r['throughput_vs_evaluate']:.3f}"
-              f"  ({r['failed_rollouts']} failed rollouts)")
+              f"  (median of rounds x{r['median_round_ratio']:.3f}; {r['failed_rollouts']} failed rollouts)")
     for name, c in checks.items():
         print(f"  seam open loop == evaluate ({name}, {c['falls']} falls): results {c['results_identical']}, "
               f"final states {c['final_states_identical']}")

@@ -134,7 +134,7 @@ class CPGNetwork:
         conns = self._layout.connections
         self._conn_target, self._conn_source = conns[:, 0], conns[:, 1]
         self._csr_cache: dict[tuple, tuple[NDArray[np.intp], ...]] = {}
-        self._step_args_cache: list[tuple[CPGParams, dict]] = []  # most recent first, see _step_args
+        self._step_args_cache: list[tuple[CPGParams, dict, dict]] = []  # most recent first, see _step_args
         assert len(set(self.gene_names)) == self.n_genes
         for a in (self.lower, self.upper):
             a.setflags(write=False)
@@ -291,16 +291,27 @@ class CPGNetwork:
         last few objects are kept (identity, not equality), so an episode stepping one
         ``params`` builds the arrays once.
         """
-        for i, (cached, args) in enumerate(self._step_args_cache):
+        return self._step_cache(params)[0]
+
+    def _step_substeps(self, params: CPGParams, dt: float) -> NDArray[np.intp]:
+        """``substeps="auto"`` of ``params`` at ``dt`` (:func:`substeps_for`), cached as :meth:`_step_args`."""
+        per_dt = self._step_cache(params)[1]
+        if dt not in per_dt:
+            per_dt[dt] = _resolve_substeps("auto", params, dt)
+        return per_dt[dt]
+
+    def _step_cache(self, params: CPGParams) -> tuple[dict, dict]:
+        for i, (cached, args, per_dt) in enumerate(self._step_args_cache):
             if cached is params:
                 if i:
                     self._step_args_cache.insert(0, self._step_args_cache.pop(i))
-                return args
+                return args, per_dt
         every = np.arange(len(self.neuron_names), dtype=np.intp)
         args = self._kernel_args(params, every, np.arange(len(self.oscillator_names), dtype=np.intp))
-        self._step_args_cache.insert(0, (params, args))
+        per_dt: dict = {}
+        self._step_args_cache.insert(0, (params, args, per_dt))
         del self._step_args_cache[_STEP_ARGS_CACHE_SIZE:]
-        return args
+        return args, per_dt
 
     # ------------------------------------------------------------- simulate
     def initial_state(self, n_population: int = 1, noise: float = 0.0, seed: int | None = None) -> CPGState:
@@ -394,7 +405,8 @@ class CPGNetwork:
         args = self._step_args(params)
         if extra_input is not None:
             args = {**args, "r": params.r + extra}  # = (r + extra)[:, every neuron]
-        n_sub = _resolve_substeps(substeps, params, dt)
+        n_sub = self._step_substeps(params, dt) if isinstance(substeps, str) and substeps == "auto" else \
+            _resolve_substeps(substeps, params, dt)
         out, x, v, diverged, _ = kernel.integrate(
             state.x, state.v, drive=np.zeros((1, 2, 0)), dt=dt, n_steps=1, bound=DIVERGENCE_BOUND, parallel=False,
             substeps=n_sub, **args

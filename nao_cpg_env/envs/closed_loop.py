@@ -121,6 +121,9 @@ def read_sensors(model: mujoco.MjModel, data: mujoco.MjData, time: float = 0.0) 
     return Sensors(j, f, g, a, time, joint_velocities=v, torso_quaternion=q)
 
 
+#: Ticks an open-loop controller is stepped ahead at once (at least; its commands are kept until read):
+#: few CPG integrations per rollout, a bounded store (10 s at 10 ms).
+OPEN_LOOP_LOOKAHEAD_TICKS: int = 1000
 #: ``make_controller(genomes (n, n_genes))`` -> a controller of ``n`` rows.
 ControllerFactory = Callable[[NDArray[np.float64]], Controller]
 
@@ -316,13 +319,15 @@ class ControllerStepper:
             self.reset()
             if batch.nsim != self.n_sims:
                 raise ValueError(f"the batch holds {batch.nsim} simulations, the controller {self.n_sims}")
-            sd, qpos = batch.bind("sensordata"), batch.bind("qpos")
-            batch.forward()  # the sensors of the start state (the state itself is not changed)
-            self._prev_qpos = np.array(qpos, dtype=float)
-            self._reading = tuple(np.array(a) for a in self.layout.read(np.array(sd, dtype=float), self._prev_qpos))
+            if self.reads_sensors:
+                sd, qpos = batch.bind("sensordata"), batch.bind("qpos")
+                batch.forward()  # the sensors of the start state (the state itself is not changed)
+                self._prev_qpos = np.array(qpos, dtype=float)
+                self._reading = tuple(np.array(a) for a in self.layout.read(np.array(sd, dtype=float), self._prev_qpos))
         elif start != self._next_start:
             raise ValueError(f"physics steps {start}..{stop} asked for out of order (expected {self._next_start})")
-        rec = tuple(dict.fromkeys(tuple(record) + ("qpos", "sensordata")))
+        # an open-loop controller needs no readings: only what the caller records
+        rec = tuple(dict.fromkeys(tuple(record) + (("qpos", "sensordata") if self.reads_sensors else ())))
         raised = np.zeros(ids.size, dtype=bool)
         live = np.arange(ids.size)
         k = start
@@ -331,10 +336,11 @@ class ControllerStepper:
                 while self.first_tick_step + self.next_tick * self.n_sub <= k:
                     self._tick(self._reading)
                 seg_stop = min(stop, self.first_tick_step + self.next_tick * self.n_sub)
-            else:  # an open-loop controller is stepped ahead for the whole chunk: one rollout
+            else:  # an open-loop controller is stepped ahead (one rollout per chunk, few CPG integrations)
                 n_ticks = -(-(stop - self.first_tick_step) // self.n_sub) - self.next_tick  # ticks at steps < stop
                 if n_ticks > 0:
-                    self._ticks_ahead(n_ticks)
+                    left = -(-(self.blend.size - self.first_tick_step) // self.n_sub) - self.next_tick
+                    self._ticks_ahead(min(max(n_ticks, OPEN_LOOP_LOOKAHEAD_TICKS), left))
                 seg_stop = stop
             sim_ids = ids[live]
             ctrl = self._ctrl(sim_ids, k, seg_stop)
@@ -352,7 +358,8 @@ class ControllerStepper:
                     self.errors[int(i)] = batch.error(int(i))
             for name in record:
                 out[name][live, k - start : seg_stop - start] = part[name]
-            self._remember(sim_ids, part, seg_stop - k)
+            if self.reads_sensors:
+                self._remember(sim_ids, part, seg_stop - k)
             raised[live[failed_now]] = True
             live = live[~failed_now]
             k = seg_stop

@@ -318,6 +318,7 @@ def simulate(
                 arr[active, start:stop] = value
         warnings_now = batch.warning[:, :, 1].sum(axis=1)
         finite = np.all(np.isfinite(qpos), axis=(1, 2))
+        tilt = quat_tilt(qpos[:, :, adr + 3 : adr + 7])  # elementwise: the same as one simulation at a time
         still = np.ones(active.size, dtype=bool)
         for j, i in enumerate(active):
             if raised[j] or warnings_now[i] > warnings_before[i] or not finite[j]:
@@ -326,7 +327,7 @@ def simulate(
                 still[j] = False
                 continue
             if fall_step[i] < 0:
-                k = fall_index(qpos[j, :, adr + 2], quat_tilt(qpos[j, :, adr + 3 : adr + 7]), min_height=min_height, max_tilt=max_tilt)
+                k = fall_index(qpos[j, :, adr + 2], tilt[j], min_height=min_height, max_tilt=max_tilt)
                 if k >= 0:
                     fall_step[i] = start + k
                     if stop_on_fall:

@@ -72,6 +72,9 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
                          "reference's (the orbit's shape kept; docs/fit.md)")
     ap.add_argument("--substeps", default="auto",
                     help="CPG Heun steps per 10 ms output step: auto (the accurate default, docs/cpg.md) or an int (1: the paper's)")
+    ap.add_argument("--no-integration-check", action="store_true",
+                    help="score each batch's best genome without checking it at twice its substeps (the check "
+                         "keeps a rhythm of the integration error out of the results; docs/fit.md)")
     ap.add_argument("--straight-genome", default=None,
                     help="circular gait: result.json or genome JSON whose inhibition genes stay frozen (default: assets/genomes/straight_v1.json)")
     ap.add_argument("--workers", type=positive_int, default=None)
@@ -130,7 +133,8 @@ def run_config(args: argparse.Namespace, settings):
                      settings=settings, allow_out_of_range=args.allow_out_of_range,
                      objective=getattr(args, "objective", "window"), substeps=substeps,
                      walk_objective=getattr(args, "walk_objective", "nominal"), retime=getattr(args, "retime", False),
-                     period_fit=getattr(args, "period_fit", "term"))
+                     period_fit=getattr(args, "period_fit", "term"),
+                     integration_check=not getattr(args, "no_integration_check", False))
 
 
 def run_protocol_cli(cfg, args: argparse.Namespace, command: str,

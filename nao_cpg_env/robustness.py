@@ -367,7 +367,9 @@ class GenomeControls:
         padded = np.stack([np.vstack([stand, self._ctrl[r.member]]) for r in runs])
 
         def controls(ids, start, stop):
-            return np.stack([padded[i, top - delays[i] + start : top - delays[i] + stop] for i in ids])
+            ids = np.asarray(ids, dtype=np.intp)
+            steps = (top - delays[ids])[:, None] + np.arange(start, stop)[None, :]
+            return padded[ids[:, None], steps]
 
         return controls
 

@@ -11,7 +11,8 @@ code), ``per-gene`` / ``per-chromosome`` / ``per-bit`` (the mutation reading) or
 over its settings fields (``pressure`` means ``selective_pressure``); ``cmaes`` / ``cmaes-ipop``
 are pycma's defaults without / with IPOP restarts. A budget a variant does not set is the
 default GA's evaluations per stage. Each stage starts from
-the run's genome and reference shift (stage 1 searches its shift afresh). Prints per stage and
+the run's genome and reference shift (stage 1 searches its shift afresh), with the run's objective,
+integration and period fit (a cycle run's stages score its settled orbit). Prints per stage and
 variant the error of every seed and how many are at or below the paper's figure, and writes
 them as JSON with the best after steps 0, 50, 100, 200, ... (generations of the GA).
 """
@@ -126,6 +127,11 @@ def stage_spread(result: Path, stages: list[int], seeds: list[int], variants: li
     genome = read_genome(result, net)
     shift = float(run["stages"][0]["shift"])
     window = result_window(net, run)  # the run's own
+    objective, settings = run.get("objective", "window"), run["settings"]
+    if objective != "window":  # the run's objective scores its own window (the settled orbit's)
+        from optimizers.fitness import window_for
+
+        window = window_for(objective, net, window.reference, settings["dt"], tuple(settings["window"]))
     report = {"result": str(result), "seeds": list(seeds), "stages": {}}
     plans = stage_plans(net)
     with make_backend("serial") as pool:
@@ -139,7 +145,9 @@ def stage_spread(result: Path, stages: list[int], seeds: list[int], variants: li
                 errors, histories, t0 = [], [], time.perf_counter()
                 for seed in seeds:
                     staged = StagedRun(net, window, genome, [plan], optimizer, seed, None,
-                                       phase_search=stage == 1, shift=shift)
+                                       phase_search=stage == 1, shift=shift, fit_objective=objective,
+                                       substeps=settings.get("substeps", "auto"),
+                                       period_fit=settings.get("period_fit", "term"))
                     try:
                         _, res = staged.run()
                     except ValueError as exc:  # e.g. a variant whose best genome diverges: a failed run, not a lost sweep

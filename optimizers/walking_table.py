@@ -290,10 +290,12 @@ def walking_table(entries: Mapping[str, WalkEntry], *, episodes: int = 5, seed: 
     "conditions": {condition: summary}, "overall"}}, "differences": ...}, "env": {"rows": {name:
     {"no_push": summary, "push": summary}}}}``.
 
-    Genome entries run on the benchmark (``conditions`` x ``seeds`` from ``base_seed``, default the
-    benchmark's first seed, ``n_cycles`` cycles); entries with a policy, and the genome under
-    each as ``"<name>: pure CPG"``, run in ``NaoCPGResidual-v0`` (``episodes`` walks from ``seed``
-    without and with ``push_magnitude`` pushes)."""
+    Every entry runs on the benchmark (``conditions`` x ``seeds`` from ``base_seed``, default the
+    benchmark's first seed, ``n_cycles`` cycles): genomes batched open loop, a trained residual policy
+    (:func:`residual_entry`) stepped closed loop through the controller seam, and the genome under
+    each policy as ``"<name>: pure CPG"``, all on the same seeds. Entries with a policy, and the genome
+    under each, also run in ``NaoCPGResidual-v0`` (``episodes`` walks from ``seed`` without and with
+    ``push_magnitude`` pushes)."""
     from nao_cpg_env import robustness as rb
 
     if not entries:
@@ -302,6 +304,10 @@ def walking_table(entries: Mapping[str, WalkEntry], *, episodes: int = 5, seed: 
     first = rb.BASE_SEED if base_seed is None else int(base_seed)
     genomes = {n: e for n, e in entries.items() if e.policy is None}
     policies = {n: e for n, e in entries.items() if e.policy is not None}
+    for name, entry in policies.items():  # the CPG under each policy, on the same seeds
+        genomes.setdefault(f"{name}: pure CPG", WalkEntry(genome=entry.genome, source=entry.source))
+    # a trained policy (its config.json known) walks the benchmark too, stepped inside the batched physics
+    seam = {n: e for n, e in policies.items() if getattr(e.policy, "config", None) is not None}
     table: dict[str, Any] = {"settings": {
         "gait": gait, "n_cycles": n_cycles, "benchmark": {"version": rb.ROBUSTNESS_VERSION, "conditions": [c.name for c in names],
                                                           "seeds": int(seeds), "base_seed": first,
@@ -318,6 +324,16 @@ def walking_table(entries: Mapping[str, WalkEntry], *, episodes: int = 5, seed: 
         for (name, entry), p in zip(genomes.items(), payloads):
             rows[name] = {"source": entry.source, "cannot_walk": p["cannot_walk"],
                           "conditions": {c["condition"]: c for c in p["conditions"]}, "overall": p["overall"]}
+        for name, entry in seam.items():
+            from optimizers.rl import residual_spec
+
+            if progress:
+                progress(f"benchmark: {name} (residual policy, closed loop) x {len(names)} conditions x {seeds} seeds")
+            p = rb.run_controller(residual_spec(entry.policy), conditions=names, seeds=int(seeds), base_seed=first,
+                                  n_cycles=int(n_cycles), workers=int(workers), progress=progress)
+            rows[name] = {"source": entry.source, "cannot_walk": False,
+                          "conditions": {c["condition"]: c for c in p["conditions"]}, "overall": p["overall"]}
+        rows = {name: rows[name] for name in [*entries, *(n for n in rows if n not in entries)]}  # entries' order
         table["benchmark"] = {"rows": rows, "differences": differences(rows, [c.name for c in names])}
     if policies:
         env_rows: dict[str, Any] = {}
@@ -399,7 +415,7 @@ def table_markdown(table: Mapping[str, Any]) -> str:
         fmt = {"forward_distance": "{:.3f}", "survival_time": "{:.1f}", "energy": "{:.0f}", "lateral_drift": "{:.3f}"}
         if lines:
             lines.append("")
-        lines += [f"Residual policies (not on the batched benchmark yet) and the CPG under each, in NaoCPGResidual-v0, "
+        lines += [f"Residual policies and the CPG under each, also in NaoCPGResidual-v0, "
                   f"{s['gait']} gait, {s['n_cycles']} cycles, {e['episodes']} episodes (seeds {e['seed']}.."
                   f"{e['seed'] + e['episodes'] - 1}); pushes: {e['push_magnitude']:g} N for {e['push_duration']:g} s every "
                   f"{e['push_interval']:g} s, random direction. Falls with Wilson 95 % intervals; the rest mean ± sd.", "",

@@ -596,3 +596,26 @@ def test_stage_spread_reruns_several_stages_and_counts_runs_at_or_below_the_pape
         assert len(v["errors"]) == 2 and v["settings"]["population"] == 12
         assert v["at_or_below_paper"] == sum(e <= STAGE_ERRORS[int(stage) - 1] for e in v["errors"])
         assert v["min"] == min(v["errors"]) and all(0 < e < 10 for e in v["errors"])
+
+
+def test_stage_spread_of_a_cycle_run_scores_its_stages_on_the_settled_orbit(tmp_path, monkeypatch):
+    from optimizers import staging
+    from optimizers.commands import stage_spread as module
+
+    run_ga_cli = _fit_command()
+    assert run_ga_cli.main(["--population", "12", "--generations", "1", "--objective", "cycle", "--out",
+                            str(tmp_path / "run"), "--no-progress", "--no-figures"]) == 0
+    seen = []
+    real = staging.StagedRun.objective
+
+    def spy(self, *args, **kwargs):
+        obj = real(self, *args, **kwargs)
+        seen.append((obj.objective, float(obj.window.times[0])))
+        return obj
+
+    monkeypatch.setattr(staging.StagedRun, "objective", spy)
+    report = module.main(["--result", str(tmp_path / "run" / "result.json"), "--stage", "2", "--seeds", "0",
+                          "--variant", "population=8,generations=1"])
+    assert np.isfinite(report["stages"]["2"]["variants"]["population=8,generations=1"]["errors"][0])
+    # the run's cycle objective on its orbit window (which starts at the settled time, not at 10 s)
+    assert seen and all(objective == "cycle" and start > 15.0 for objective, start in seen)

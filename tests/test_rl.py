@@ -233,16 +233,21 @@ def test_walking_table_has_every_entry_and_condition(ppo_run, tmp_path):
     genome_file.write_text(json.dumps({"gene_names": list(paper_network("straight").gene_names), "genome": policy_genome}))
     entries = {"GA": wt.genome_entry(genome_file), "CPG + residual": wt.residual_entry(out / "model.zip")}
     table = wt.walking_table(entries, episodes=1, n_cycles=1, seed=11, conditions=["nominal"], seeds=4)
-    assert set(table["benchmark"]["rows"]) == {"GA"}  # the genome on the benchmark
-    assert table["benchmark"]["rows"]["GA"]["conditions"]["nominal"]["runs"] == 4
-    # the residual policy (not on the batched benchmark yet) and the CPG under it in the env
+    # every entry on the benchmark, the policy closed loop and the CPG under it open loop, same seeds
+    assert list(table["benchmark"]["rows"]) == ["GA", "CPG + residual", "CPG + residual: pure CPG"]
+    for row in table["benchmark"]["rows"].values():
+        assert row["conditions"]["nominal"]["runs"] == 4
+    # the policy's pure CPG is the GA genome's file: the same walks
+    rows = table["benchmark"]["rows"]
+    assert rows["GA"]["conditions"]["nominal"]["walked"] == rows["CPG + residual: pure CPG"]["conditions"]["nominal"]["walked"]
+    # and both in the env
     assert set(table["env"]["rows"]) == {"CPG + residual", "CPG + residual: pure CPG"}
     for row in table["env"]["rows"].values():
         for condition in wt.CONDITIONS:
             assert row[condition]["n_episodes"] == 1 and row[condition]["episodes"][0]["seed"] == 11
             assert len(row[condition]["falls_interval"]) == 2
     md = wt.table_markdown(table)
-    assert md.count("| GA |") == 1 and md.count("| CPG + residual |") == 2
+    assert md.count("| GA |") == 1 and md.count("| CPG + residual |") == 3
     with pytest.raises(ValueError, match="at least one entry"):
         wt.walking_table({})
 

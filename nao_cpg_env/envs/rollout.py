@@ -29,7 +29,7 @@ from mujoco.batch import Batch, SimulationError
 from numpy.typing import NDArray
 
 from nao_cpg_env import robot
-from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT, ActuatorTally, fall_index, quat_tilt, quat_yaw
+from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT, ActuatorTally, fall_indices, quat_tilt, quat_yaw
 from nao_cpg_env.targets import velocity_limits
 
 #: Physics steps simulated between two fall checks.
@@ -318,7 +318,9 @@ def simulate(
                 arr[active, start:stop] = value
         warnings_now = batch.warning[:, :, 1].sum(axis=1)
         finite = np.all(np.isfinite(qpos), axis=(1, 2))
-        tilt = quat_tilt(qpos[:, :, adr + 3 : adr + 7])  # elementwise: the same as one simulation at a time
+        # elementwise: the same as one simulation at a time
+        falls_at = fall_indices(qpos[:, :, adr + 2], quat_tilt(qpos[:, :, adr + 3 : adr + 7]),
+                                min_height=min_height, max_tilt=max_tilt)
         still = np.ones(active.size, dtype=bool)
         for j, i in enumerate(active):
             if raised[j] or warnings_now[i] > warnings_before[i] or not finite[j]:
@@ -327,7 +329,7 @@ def simulate(
                 still[j] = False
                 continue
             if fall_step[i] < 0:
-                k = fall_index(qpos[j, :, adr + 2], tilt[j], min_height=min_height, max_tilt=max_tilt)
+                k = int(falls_at[j])
                 if k >= 0:
                     fall_step[i] = start + k
                     if stop_on_fall:

@@ -11,6 +11,8 @@ above), so NAO's right turn of the circular gait is a negative yaw.
 
 from __future__ import annotations
 
+import bisect
+
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -61,11 +63,19 @@ def fall_index(
     max_tilt: float = MAX_TORSO_TILT,
 ) -> int:
     """Index of the first sample with the torso too low, too tilted or non-finite; ``-1`` if none."""
+    return int(fall_indices(np.ravel(height)[None], np.ravel(tilt)[None], min_height=min_height, max_tilt=max_tilt)[0])
+
+
+def fall_indices(height: ArrayLike, tilt: ArrayLike, *, min_height: float = MIN_TORSO_HEIGHT,
+                 max_tilt: float = MAX_TORSO_TILT) -> NDArray[np.intp]:
+    """:func:`fall_index` of each row of ``height``, ``tilt`` ``(n, T)``, ``(n,)``."""
     h = np.asarray(height, dtype=float)
     t = np.asarray(tilt, dtype=float)
-    bad = ~(np.isfinite(h) & np.isfinite(t)) | (h < min_height) | (t > max_tilt)
-    hits = np.flatnonzero(bad)
-    return int(hits[0]) if hits.size else -1
+    with np.errstate(invalid="ignore"):
+        bad = ~(np.isfinite(h) & np.isfinite(t)) | (h < min_height) | (t > max_tilt)
+    if bad.shape[-1] == 0:
+        return np.full(bad.shape[:-1], -1, dtype=np.intp)
+    return np.where(bad.any(axis=-1), np.argmax(bad, axis=-1), -1).astype(np.intp)
 
 
 @dataclass(frozen=True)
@@ -315,8 +325,9 @@ def gait_figures(
         pivot.append(float(np.mean([abs(np.sum(turn[a : max(b - 1, a)])) for a, b in cycles])))
         steps = []
         all_runs = _runs(unloaded)
+        ends = [s1 for _, s1 in all_runs]  # increasing
         for a, b in cycles:
-            runs = [(s0, s1) for s0, s1 in all_runs if a < s1 <= b]  # swings that land in this cycle
+            runs = all_runs[bisect.bisect_right(ends, a) : bisect.bisect_right(ends, b)]  # swings that land in this cycle
             if runs:
                 land = max(runs, key=lambda r: r[1] - r[0])[1]
                 c, s = np.cos(mean_heading[land]), np.sin(mean_heading[land])

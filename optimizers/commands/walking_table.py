@@ -10,9 +10,10 @@ Entries: the best run (lowest final error) of each optimizer in ``--compare`` (a
 ``--genome-rl`` results (highest reward) and each ``--residual`` model. Genome entries walk
 the benchmark conditions ``--conditions`` (default: nominal and 15 N pushes along and across
 the heading) with ``--seeds`` seeds each for ``--n-cycles`` cycles, all in one batched run; a
-difference in success is reported only where the intervals are disjoint. Residual policies are
-not on the batched benchmark yet: they and the CPG under each walk ``--episodes`` times in
-NaoCPGResidual-v0 with and without ``--push-magnitude`` pushes. Writes
+difference in success is reported only where the intervals are disjoint. Residual policies walk
+the same conditions and seeds closed loop (beside the CPG under each, as ``NAME: pure CPG``), and
+both also walk ``--episodes`` times in NaoCPGResidual-v0 with and without ``--push-magnitude``
+pushes. Writes
 ``DIR/walking_table.json`` and ``DIR/walking_table.md`` and prints the table.
 """
 

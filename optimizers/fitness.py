@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from nao_cpg_env.cpg import accuracy
 from nao_cpg_env.genomes import INTEGRATION_TOLERANCE
 from nao_cpg_env.joints import CPG_JOINTS
 from nao_cpg_env.metrics import overall
@@ -31,10 +32,10 @@ _SIMULATORS: dict[str, Any] = {}
 #: Stage simulators at a fixed (finer) substep count, per objective key and count: the integration check.
 _FINE_SIMULATORS: dict[tuple[str, int], Any] = {}
 #: The integration check's bound on the largest per-joint relative difference between a genome's default
-#: integration and one at twice its substeps, over the scored window. Heun is of order 2, so the default's
-#: own error against the converged integration is about 4/3 of that difference: 0.75 % keeps it within
-#: :data:`nao_cpg_env.genomes.INTEGRATION_TOLERANCE` (1 %).
-INTEGRATION_CHECK_TOLERANCE: float = 0.75 * INTEGRATION_TOLERANCE
+#: integration and the converged one, over the scored window: the genome records' own tolerance.
+INTEGRATION_CHECK_TOLERANCE: float = INTEGRATION_TOLERANCE
+#: The converged integration the check compares with: Heun substeps per dt (at least twice the genome's).
+INTEGRATION_CHECK_SUBSTEPS: int = accuracy.REFERENCE_SUBSTEPS
 
 
 class CPGObjective:
@@ -54,8 +55,9 @@ class CPGObjective:
     :data:`nao_cpg_env.fit.RETIME_SEARCH_RANGE` and the bounds), read off its own outputs by
     :func:`nao_cpg_env.fit.time_stretched`; :meth:`retime_values` makes a found genome's period exact.
     ``check_integration`` (default on): the integration check. In every batch scored, the best
-    candidate is integrated again at twice its substeps; where the two integrations differ by more
-    than :data:`INTEGRATION_CHECK_TOLERANCE` (largest per-joint relative difference over the scored
+    candidate is integrated again at the converged step (:data:`INTEGRATION_CHECK_SUBSTEPS` Heun
+    steps per dt, at least twice its own); where the two integrations differ by more than
+    :data:`INTEGRATION_CHECK_TOLERANCE` (largest per-joint relative difference over the scored
     window), or only one of them diverges, the candidate scores :data:`DIVERGED_ERROR` and the next
     best is checked, until one passes. An optimizer's best-so-far is the best of the batch it was
     scored in, so no genome it returns is a rhythm of the integration error (docs/fit.md); a batch
@@ -196,8 +198,9 @@ class CPGObjective:
 
     def integration_difference(self, values: ArrayLike) -> NDArray[np.float64]:
         """Largest per-joint relative difference ``(P,)`` of the simulated joints over the scored window
-        between each genome's integration and one at twice its substeps; ``inf`` where only one of the
-        two diverges, ``nan`` where both do (the check's measure)."""
+        between each genome's integration and the converged one (:data:`INTEGRATION_CHECK_SUBSTEPS`
+        substeps, at least twice its own); ``inf`` where only one of the two diverges, ``nan`` where both
+        do (the check's measure)."""
         vals = np.atleast_2d(np.asarray(values, dtype=float))
         full = self.full_genomes(vals)
         counts = self.net.substeps(full, self.window.dt, self.substeps, check_bounds=False)
@@ -205,7 +208,7 @@ class CPGObjective:
         out = np.empty(vals.shape[0])
         for count in np.unique(counts):
             rows = np.flatnonzero(counts == count)
-            fine = self._simulated_at(vals[rows], 2 * int(count))
+            fine = self._simulated_at(vals[rows], max(INTEGRATION_CHECK_SUBSTEPS, 2 * int(count)))
             a = y[rows]
             b = np.full_like(a, np.nan) if fine is None else fine[:, self.window.rows]
             bad_a, bad_b = ~np.all(np.isfinite(a), axis=(1, 2)), ~np.all(np.isfinite(b), axis=(1, 2))

@@ -477,3 +477,21 @@ def test_the_stage_integration_check_refines_the_hip_pitches_that_feed_the_stage
     vals[0, [j for j, n in enumerate(names) if n.endswith("tau1")]] = net.lower[[g for g in genes if net.gene_names[g].endswith("tau1")]]
     coarse = CPGObjective(net, window, genes, genome, stage=2, objective="cycle", substeps=1).integration_difference(vals)[0]
     assert not coarse <= 0.05
+
+
+def test_the_check_flags_a_stage_whose_stability_is_an_integration_error():
+    # a genome a circular CMA-ES fit kept after stage 2 (tests/data): its knee-ankle loop is bounded at its
+    # own 16 substeps and at twice that, and explodes at the converged step (the independent truth here)
+    from pathlib import Path
+
+    net = paper_network("circular")
+    genome = read_genome(Path(__file__).parent / "data" / "circular_stage2_integration_trap.json", net)
+    assert int(net.substeps(genome[None])[0]) == 16
+    for substeps, diverges in ((16, False), (32, False), (100, True)):
+        assert net.simulate(genome[None], 10.0, substeps=substeps, return_status=True, check_bounds=False)[1][0] == diverges
+    window = fit.window_for("cycle", net, fit.load_periodic_reference("circular"), 0.01)
+    genes = np.asarray(net.stage_genes(2))
+    values = genome[genes][None]
+    plain = CPGObjective(net, window, genes, genome, stage=2, objective="cycle", check_integration=False)(values)
+    checked = CPGObjective(net, window, genes, genome, stage=2, objective="cycle")(values)
+    assert np.isfinite(plain[0]) and np.isinf(checked[0])

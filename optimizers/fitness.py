@@ -155,45 +155,38 @@ class CPGObjective:
         out[:, self.genes] = vals
         return out
 
-    def _simulated(self, vals: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Simulated-joint outputs from t = dt ``(P, N, n_simulated)``; NaN rows where the CPG diverged."""
+    def _simulated(self, vals: NDArray[np.float64], substeps: int | None = None) -> NDArray[np.float64] | None:
+        """Simulated-joint outputs from t = dt ``(P, N, n_simulated)``; NaN rows where the CPG diverged.
+        ``substeps``: every row at that many Heun steps per dt instead of the objective's integration
+        (the integration check; ``None`` is returned where the hip pitches feeding the stage diverge
+        at it)."""
+        count = self.substeps if substeps is None else int(substeps)
         if self.stage is None:
             y, _ = self.net.simulate(self.full_genomes(vals), self._duration, dt=self.window.dt,
-                                     return_status=True, substeps=self.substeps)
-        else:
+                                     return_status=True, substeps=count)
+            return np.asarray(y, dtype=float)
+        if substeps is None:  # the objective's own simulator: one kept, a diverging feed is an error
             sim = _SIMULATORS.get(self.key)
             if sim is None:
                 _SIMULATORS.clear()
                 sim = _SIMULATORS[self.key] = self.net.stage_simulator(self.stage, self.base_genome, self._duration,
-                                                                       dt=self.window.dt, substeps=self.substeps)
-            stage_vals = np.tile(self.base_genome[self._stage_genes], (vals.shape[0], 1))
-            stage_vals[:, self._free_in_stage] = vals
-            y, _ = sim(stage_vals, return_status=True)
-        return np.asarray(y, dtype=float)
-
-    def _simulated_at(self, vals: NDArray[np.float64], substeps: int) -> NDArray[np.float64] | None:
-        """:meth:`_simulated` at ``substeps`` Heun steps per dt for every row (``None``: the hip pitches
-        feeding the stage diverge at that integration)."""
-        if self.stage is None:
-            y, _ = self.net.simulate(self.full_genomes(vals), self._duration, dt=self.window.dt,
-                                     return_status=True, substeps=int(substeps))
+                                                                       dt=self.window.dt, substeps=count)
         else:
-            key = (self.key, int(substeps))
-            sim = _FINE_SIMULATORS.get(key)
-            if sim is None:
+            key = (self.key, count)
+            if key not in _FINE_SIMULATORS:
                 if len(_FINE_SIMULATORS) >= 8:
                     _FINE_SIMULATORS.clear()
                 try:
-                    sim = self.net.stage_simulator(self.stage, self.base_genome, self._duration, dt=self.window.dt,
-                                                   substeps=int(substeps))
+                    _FINE_SIMULATORS[key] = self.net.stage_simulator(self.stage, self.base_genome, self._duration,
+                                                                     dt=self.window.dt, substeps=count)
                 except ValueError:  # the hip pitches feeding the stage diverge at this integration
-                    sim = None
-                _FINE_SIMULATORS[key] = sim
+                    _FINE_SIMULATORS[key] = None
+            sim = _FINE_SIMULATORS[key]
             if sim is None:
                 return None
-            stage_vals = np.tile(self.base_genome[self._stage_genes], (vals.shape[0], 1))
-            stage_vals[:, self._free_in_stage] = vals
-            y, _ = sim(stage_vals, return_status=True)
+        stage_vals = np.tile(self.base_genome[self._stage_genes], (vals.shape[0], 1))
+        stage_vals[:, self._free_in_stage] = vals
+        y, _ = sim(stage_vals, return_status=True)
         return np.asarray(y, dtype=float)
 
     def integration_difference(self, values: ArrayLike) -> NDArray[np.float64]:
@@ -208,7 +201,7 @@ class CPGObjective:
         out = np.empty(vals.shape[0])
         for count in np.unique(counts):
             rows = np.flatnonzero(counts == count)
-            fine = self._simulated_at(vals[rows], max(INTEGRATION_CHECK_SUBSTEPS, 2 * int(count)))
+            fine = self._simulated(vals[rows], max(INTEGRATION_CHECK_SUBSTEPS, 2 * int(count)))
             a = y[rows]
             b = np.full_like(a, np.nan) if fine is None else fine[:, self.window.rows]
             bad_a, bad_b = ~np.all(np.isfinite(a), axis=(1, 2)), ~np.all(np.isfinite(b), axis=(1, 2))

@@ -282,6 +282,10 @@ class ControllerStepper:
             self.next_tick += 1
         self.ticks_run += n
 
+    def _ticks_before(self, step: int) -> int:
+        """How many commands are computed at physics steps before ``step``."""
+        return -(-(step - self.first_tick_step) // self.n_sub)
+
     def _ctrl(self, ids: NDArray[np.intp], start: int, stop: int) -> NDArray[np.float64]:
         """ctrl of simulations ``ids`` for physics steps ``start..stop-1`` (their commands already computed)."""
         a = self.blend[start:stop]
@@ -337,9 +341,9 @@ class ControllerStepper:
                     self._tick(self._reading)
                 seg_stop = min(stop, self.first_tick_step + self.next_tick * self.n_sub)
             else:  # an open-loop controller is stepped ahead (one rollout per chunk, few CPG integrations)
-                n_ticks = -(-(stop - self.first_tick_step) // self.n_sub) - self.next_tick  # ticks at steps < stop
+                n_ticks = self._ticks_before(stop) - self.next_tick
                 if n_ticks > 0:
-                    left = -(-(self.blend.size - self.first_tick_step) // self.n_sub) - self.next_tick
+                    left = self._ticks_before(self.blend.size) - self.next_tick
                     self._ticks_ahead(min(max(n_ticks, OPEN_LOOP_LOOKAHEAD_TICKS), left))
                 seg_stop = stop
             sim_ids = ids[live]

@@ -82,7 +82,7 @@ def execute(args: argparse.Namespace) -> dict:
         anchor = resolve_genome(None if args.anchor == "shipped" else args.anchor, args.gait)
     result = rl.train(args.algo, rl.GENOME_ENV, hp, args.out, timesteps=args.timesteps, seed=args.seed,
                       n_envs=args.n_envs, tensorboard=not args.no_tensorboard, callbacks=[best], record_genome=True,
-                      extra_config={"hyperparams_file": str(config), "command": command, "anchor": args.anchor},
+                      extra_config={"hyperparams_file": str(args.config or f"configs/{args.algo}.yaml"), "command": command, "anchor": args.anchor},
                       anchor_genome=anchor)
     if best.best_genome is None:
         raise RuntimeError("training evaluated no genome (timesteps too small?)")

@@ -92,7 +92,7 @@ def execute(args: argparse.Namespace) -> dict:
                       checkpoint_freq=args.checkpoint_freq, tensorboard=not args.no_tensorboard,
                       progress_bar=args.progress,
                       extra_config={"push": bool(args.push), "push_fraction": args.push_fraction if args.push else 0.0,
-                                    "hyperparams_file": str(config),
+                                    "hyperparams_file": str(args.config or f"configs/{args.algo}.yaml"),
                                     "genome_source": str(args.genome) if args.genome else "shipped default",
                                     "command": _args.recorded_command(args)})
     summary = {

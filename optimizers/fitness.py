@@ -205,10 +205,9 @@ class CPGObjective:
             a = y[rows]
             b = np.full_like(a, np.nan) if fine is None else fine[:, self.window.rows]
             bad_a, bad_b = ~np.all(np.isfinite(a), axis=(1, 2)), ~np.all(np.isfinite(b), axis=(1, 2))
+            t = self.window.times
             with np.errstate(invalid="ignore", over="ignore"):
-                num = np.sqrt(np.sum((a - b) ** 2, axis=1))
-                den = np.maximum(np.sqrt(np.sum(b**2, axis=1)), 1e-12)
-                diff = np.max(num / den, axis=1)
+                diff = accuracy.output_error(a, b, t, (float(t[0]), float(t[-1])))  # the genome records' measure
             out[rows] = np.where(bad_a & bad_b, np.nan, np.where(bad_a | bad_b, np.inf, diff))
         return out
 

@@ -153,27 +153,43 @@ def read_controller(path: str | Path, gait: str | None = None) -> ControllerSpec
         raise ValueError(f"{source}: not a {gait!r} genome ({exc})") from None
     if not is_controller:
         return ControllerSpec(gait, genome)
-    fb = data.get("feedback") or {}
-    kinds = tuple(fb.get("kinds") or ())
-    if not isinstance(fb, dict) or not kinds:
-        raise ValueError(f"{path}: 'feedback' needs a list of 'kinds' and their 'gains' by name")
+    kinds, gains = read_feedback(data.get("feedback") or {}, str(path))
     try:
-        names, _ = gain_layout(kinds)
-    except ValueError as exc:
-        raise ValueError(f"{path}: {exc}") from None
-    given = fb.get("gains")
-    if not isinstance(given, dict):
-        raise ValueError(f"{path}: feedback 'gains' must map each gain's name to its value")
-    missing, unknown = [n for n in names if n not in given], sorted(set(given) - set(names))
-    if missing or unknown:
-        raise ValueError(f"{path}: {len(given)} gains for the kinds {list(kinds)}, which take {len(names)} "
-                         f"({', '.join(names)}); missing {missing}, unknown {unknown}")
-    try:
-        return ControllerSpec(gait, genome, kinds, np.array([float(given[n]) for n in names]),
+        return ControllerSpec(gait, genome, kinds, gains,
                               float(data.get("control_period", CONTROL_PERIOD_V5)), genome_file, sha,
                               dict(data.get("provenance") or {}))
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{path}: {exc}") from None
+
+
+def read_feedback(feedback: Any, where: str) -> tuple[tuple[str, ...], NDArray[np.float64]]:
+    """The kinds and gains (in :func:`~nao_cpg_env.controllers.gain_layout` order) of a controller file's
+    ``feedback`` block, ``{"kinds": [...], "gains": {name: value}}``; ``ValueError`` starting with ``where``
+    and naming a missing, unknown or bad gain."""
+    kinds = tuple(feedback.get("kinds") or ()) if isinstance(feedback, dict) else ()
+    if not kinds:
+        raise ValueError(f"{where}: 'feedback' needs a list of 'kinds' and their 'gains' by name")
+    try:
+        names, bounds = gain_layout(kinds)
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+    given = feedback.get("gains")
+    if not isinstance(given, dict):
+        raise ValueError(f"{where}: feedback 'gains' must map each gain's name to its value")
+    missing, unknown = [n for n in names if n not in given], sorted(set(given) - set(names))
+    if missing or unknown:
+        raise ValueError(f"{where}: {len(given)} gains for the kinds {list(kinds)}, which take {len(names)} "
+                         f"({', '.join(names)}); missing {missing}, unknown {unknown}")
+    try:
+        gains = check_gains(np.array([float(given[n]) for n in names]), 1, names, bounds)[0]
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{where}: {exc}") from None
+    return check_kinds(kinds), gains
+
+
+def feedback_block(spec: "ControllerSpec") -> dict[str, Any]:
+    """A controller's ``feedback`` block (the inverse of :func:`read_feedback`)."""
+    return {"kinds": list(spec.kinds), "gains": dict(zip(spec.gain_names, map(float, spec.gains)))}
 
 
 def controller_record(spec: ControllerSpec, genome_file: str | Path | None = None, relative_to: str | Path | None = None
@@ -198,7 +214,7 @@ def controller_record(spec: ControllerSpec, genome_file: str | Path | None = Non
     else:
         net = paper_network(spec.gait)
         out["gene_names"], out["genome"] = list(net.gene_names), [float(v) for v in spec.genome]
-    out["feedback"] = {"kinds": list(spec.kinds), "gains": dict(zip(spec.gain_names, map(float, spec.gains)))}
+    out["feedback"] = feedback_block(spec)
     out["control_period"] = spec.control_period
     if spec.provenance:
         out["provenance"] = spec.provenance

@@ -206,15 +206,16 @@ class OpenLoopCPG:
         if getattr(self, "_warm", None) is None:
             self._state = self.net.initial_state(self.n_population)
             self._phase = PhaseTracker(self.n_population, self.cpg_dt, self.rule.hip_crossing_phase)
-            self._samples: dict[int, NDArray[np.float64]] = {}  # CPG sample k (time k * cpg_dt) -> targets (P, 12)
+            # CPG sample k (time k * cpg_dt) -> its outputs (P, 8), gait phase (P,) and diverged rows (P,)
+            self._outputs: dict[int, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]] = {}
             self._k = 0
             self._diverged = np.zeros(self.n_population, dtype=bool)
             self._advance_to(self.warmup_steps)
             self._forget_before(self.warmup_steps - 1)
-            self._warm = copy.deepcopy((self._state, self._phase, self._samples, self._k, self._diverged))
+            self._warm = copy.deepcopy((self._state, self._phase, self._outputs, self._k, self._diverged))
         elif self._fresh:  # nothing stepped since the last reset: already at tick 0
             return
-        self._state, self._phase, self._samples, self._k, self._diverged = copy.deepcopy(self._warm)
+        self._state, self._phase, self._outputs, self._k, self._diverged = copy.deepcopy(self._warm)
         self.tick = 0
         self._fresh = True
 
@@ -225,8 +226,8 @@ class OpenLoopCPG:
 
     def _advance_to(self, k: int, extra_input: NDArray[np.float64] | None = None) -> None:
         """Integrate the CPG until sample ``k`` exists (``extra_input (P, n_neurons)`` added to every
-        step's tonic input); the target rule is applied once to all the new samples (it works sample
-        by sample, so this equals one sample at a time)."""
+        step's tonic input), keeping each new sample's outputs and phase (the target rule is applied
+        to the samples a tick reads, :meth:`_targets`)."""
         self._fresh = False
         n = k - self._k
         if n <= 0:
@@ -236,13 +237,13 @@ class OpenLoopCPG:
         dead = np.empty((self.n_population, n), dtype=bool)
         if extra_input is None and n > 1 and not self._diverged.any():
             # open loop: the block in one integration (the same steps as one at a time)
-            out, div, state = self.net.simulate(self.genomes, duration=n * self.cpg_dt, dt=self.cpg_dt, return_status=True,
-                                                check_bounds=False, initial_state=self._state, return_state=True)
-            if out.shape[1] == n and not div.any():
+            state, out, div = self.net.steps(self._state, self.params, n, self.cpg_dt, return_status=True)
+            if not div.any():
                 for i in range(n):
                     phases[:, i] = self._phase.update(out[:, i, _LEFT_HIP])
                 self._state = state
-                self._store_samples(self.rule(out, phases), n)
+                dead[:] = False
+                self._store_samples(n, out, phases, dead)
                 return
         for i in range(n):
             state, y, div = self.net.step(self._state, self.params, self.cpg_dt, extra_input=extra_input, return_status=True)
@@ -256,18 +257,42 @@ class OpenLoopCPG:
                 state = type(state)(np.where(self._diverged[:, None], fresh.x, state.x),
                                     np.where(self._diverged[:, None], fresh.v, state.v))
             self._state = state
-        targets = self.rule(ys, phases)
-        targets[dead] = np.nan
-        self._store_samples(targets, n)
+        self._store_samples(n, ys, phases, dead)
 
-    def _store_samples(self, targets: NDArray[np.float64], n: int) -> None:
+    def _store_samples(self, n: int, outputs: NDArray[np.float64], phases: NDArray[np.float64],
+                       dead: NDArray[np.bool_]) -> None:
         for i in range(n):
-            self._samples[self._k + 1 + i] = targets[:, i]
+            self._outputs[self._k + 1 + i] = (outputs[:, i], phases[:, i], dead[:, i])
         self._k += n
 
+    def _targets(self, ks: Sequence[int]) -> NDArray[np.float64]:
+        """Leg targets ``(P, len(ks), 12)`` of samples ``ks`` (the rule works sample by sample, so a block
+        equals one sample at a time); NaN for rows diverged by then."""
+        y = np.stack([self._outputs[k][0] for k in ks], axis=1)
+        phase = np.stack([self._outputs[k][1] for k in ks], axis=1)
+        dead = np.stack([self._outputs[k][2] for k in ks], axis=1)
+        targets = self.rule(y, phase)
+        targets[dead] = np.nan
+        return targets
+
     def _forget_before(self, k: int) -> None:
-        for key in [key for key in self._samples if key < k]:
-            del self._samples[key]
+        # samples are kept one control tick longer than the targets need (a residual policy observes the last tick's)
+        keep = k - (self.steps_per_tick or 1)
+        for key in [key for key in self._outputs if key < keep]:
+            del self._outputs[key]
+
+    def output(self, k: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """CPG sample ``k``'s raw outputs ``(P, 8)`` (``CPG_JOINTS`` order; 0 for diverged rows) and the gait
+        phase the target rule gave it ``(P,)``; samples from the last tick's on are kept."""
+        if k not in self._outputs:
+            raise ValueError(f"CPG sample {k} is not kept (kept: {min(self._outputs, default=None)}..{self._k})")
+        return self._outputs[k][:2]
+
+    def sample_of_tick(self, tick: int) -> int:
+        """The CPG sample whose targets tick ``tick`` gives (a whole number of CPG steps per tick only)."""
+        if self.steps_per_tick is None:
+            raise ValueError(f"control_period {self.control_period} s is not a whole number of CPG steps of {self.cpg_dt} s")
+        return self.warmup_steps + tick * self.steps_per_tick
 
     def steps_ahead(self, n: int) -> NDArray[np.float64]:
         """The targets of the next ``n`` ticks at once, ``(P, n, 12)`` (equal to ``n`` calls of :meth:`step`
@@ -278,7 +303,7 @@ class OpenLoopCPG:
             return np.stack([self.step(None) for _ in range(n)], axis=1)
         ks = self.warmup_steps + (self.tick + np.arange(n)) * self.steps_per_tick
         self._advance_to(int(ks[-1]))
-        out = np.stack([self._samples[int(k)] for k in ks], axis=1)
+        out = self._targets([int(k) for k in ks])
         self._forget_before(int(ks[-1]) - 1)
         self.tick += n
         return out
@@ -298,25 +323,30 @@ class OpenLoopCPG:
     def step(self, sensors: Sensors | None = None) -> NDArray[np.float64]:
         """Leg targets ``(P, 12)`` of the next tick (:meth:`feedback_reset` first, then the CPG steps it
         integrates get :meth:`feedback_input`)."""
+        out = self.advance_tick(sensors)
+        return out if out is not None else self._targets([self.sample_of_tick(self.tick - 1)])[:, 0]
+
+    def advance_tick(self, sensors: Sensors | None = None) -> NDArray[np.float64] | None:
+        """Integrate the CPG through the next tick (:meth:`feedback_reset`, :meth:`feedback_input`), the
+        targets left to the caller: ``None`` where the tick is a CPG sample (:meth:`sample_of_tick`,
+        :meth:`output`), else the tick's targets interpolated between two samples."""
         n = self.tick
         self._fresh = False
         self.feedback_reset(sensors)
         extra = self.feedback_input(sensors)
+        self.tick = n + 1
         if self.steps_per_tick is not None:
             k = self.warmup_steps + n * self.steps_per_tick
             self._advance_to(k, extra)
-            out = self._samples[k].copy()
             self._forget_before(k - 1)
-        else:
-            pos = (self.warmup_steps * self.cpg_dt + n * self.control_period) / self.cpg_dt
-            k0 = int(np.floor(pos + 1e-9))
-            w = max(pos - k0, 0.0)
-            self._advance_to(k0 + 1, extra)
-            a = self._samples[k0] if k0 in self._samples else self._samples[k0 + 1]
-            out = (1.0 - w) * a + w * self._samples[k0 + 1]
-            self._forget_before(k0)
-        self.tick = n + 1
-        return out
+            return None
+        pos = (self.warmup_steps * self.cpg_dt + n * self.control_period) / self.cpg_dt
+        k0 = int(np.floor(pos + 1e-9))
+        w = max(pos - k0, 0.0)
+        self._advance_to(k0 + 1, extra)
+        a, b = self._targets([k0 if k0 in self._outputs else k0 + 1, k0 + 1]).transpose(1, 0, 2)
+        self._forget_before(k0)
+        return (1.0 - w) * a + w * b
 
 
 class StartBlend:

@@ -7,54 +7,59 @@ robustness benchmark's batched path (:class:`ResidualSpec`). The policy is any c
 ``obs (n, 49) -> actions (n, 8)`` in [-1, 1] (``optimizers.rl.load_policy`` gives one from a
 ``model.zip``), so this module needs neither torch nor SB3.
 
-Timing against the env: tick ``j`` is computed one control period before command ``j`` is
-reached (:mod:`nao_cpg_env.envs.closed_loop`), from the sensors and CPG sample of that time,
-as the env's step at that time; its residual is added to the CPG sample at the period's end,
-so that with a zero residual the targets are :class:`~nao_cpg_env.controllers.OpenLoopCPG`'s
-at the same period exactly. The env holds each command over its period; the seam ramps
-to it (NAO's timed commands), so the residual reaches the joints half a period later on
-average than in training.
+Timing: tick ``j`` is computed one control period before command ``j`` is reached
+(:mod:`nao_cpg_env.envs.closed_loop`), from the sensors and CPG sample of that time; its
+residual is added to the CPG sample at the period's end, so that with a zero residual the
+targets are :class:`~nao_cpg_env.controllers.OpenLoopCPG`'s at the same period exactly.
+``NaoCPGResidual-v0`` steps this same controller through the same
+:class:`~nao_cpg_env.envs.closed_loop.ControllerStepper` (one simulation, the agent's action
+as the policy), so a policy sees in training the observations, command ramps and rate limit
+it meets on the benchmark.
 """
 
 from __future__ import annotations
 
-import copy
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from nao_cpg_env.controllers import PhaseTracker, Sensors
+from nao_cpg_env.controllers import FeedbackCPG, OpenLoopCPG, Sensors, check_gains, check_kinds, gain_layout
 from nao_cpg_env.envs.evaluation import CPG_DT, CPG_WARMUP
-from nao_cpg_env.envs.residual import CONTROL_DT, OBSERVATION_SIZE, RESIDUAL_SCALE, whole_steps
+from nao_cpg_env._checks import whole_steps
 from nao_cpg_env.joints import CPG_JOINTS
-from nao_cpg_env.networks import paper_network
 from nao_cpg_env.paper import GAITS
-from nao_cpg_env.targets import rule_for_gait
 
+#: Control period of the residual policy (one ``NaoCPGResidual-v0`` step), seconds.
+CONTROL_DT: float = 0.02
+#: Bound of the residual added to each CPG joint target, radians.
+RESIDUAL_SCALE: float = 0.15
+#: Length of the policy's observation (the table in ``NaoCPGResidual-v0``'s docstring).
+OBSERVATION_SIZE: int = 49
 #: ``policy(obs (n, 49)) -> actions (n, 8)`` in [-1, 1] (values outside are clipped, as the env clips them).
 ResidualPolicy = Callable[[NDArray[np.float64]], NDArray]
 
-_LEFT_HIP = CPG_JOINTS.index("LHipPitch")
-
 
 class ResidualCPG:
-    """The open-loop CPG of ``genomes`` (``(n_genes,)`` or ``(P, n_genes)``) with ``policy``'s residuals
+    """The CPG of ``genomes`` (``(n_genes,)`` or ``(P, n_genes)``) with ``policy``'s residuals
     (``residual_scale * a`` rad on the 8 CPG outputs), one policy call per control period for the
     whole population.
 
-    A row whose sensors are missing or not finite this tick (a dropout) gets no residual that tick
-    (the open-loop CPG's target: the documented fallback); :attr:`fallbacks` counts the row-ticks.
-    A row whose CPG diverges gets NaN targets (the simulator records a failed run). The last
-    observation is kept in :attr:`last_observation`.
+    The CPG under the policy is :class:`~nao_cpg_env.controllers.OpenLoopCPG`, or with feedback
+    ``kinds`` and their ``gains`` a :class:`~nao_cpg_env.controllers.FeedbackCPG` stepped on the
+    same sensors at the same period (:attr:`base`). A row whose sensors are missing or not finite
+    this tick (a dropout) gets no residual that tick (the CPG's own target: the documented
+    fallback); :attr:`fallbacks` counts the row-ticks. A row whose CPG diverges gets NaN targets
+    (the simulator records a failed run). The last observation is kept in :attr:`last_observation`.
     """
 
     reads_sensors: bool = True
 
     def __init__(self, genomes: ArrayLike, gait: str, policy: ResidualPolicy, *, residual_scale: float = RESIDUAL_SCALE,
-                 control_period: float = CONTROL_DT, cpg_dt: float = CPG_DT, cpg_warmup: float = CPG_WARMUP):
+                 control_period: float = CONTROL_DT, cpg_dt: float = CPG_DT, cpg_warmup: float = CPG_WARMUP,
+                 kinds: Sequence[str] = (), gains: ArrayLike | None = None):
         if gait not in GAITS:
             raise ValueError(f"unknown gait {gait!r} (known: {', '.join(GAITS)})")
         if not callable(policy):
@@ -65,57 +70,66 @@ class ResidualCPG:
         warmup_steps = whole_steps(cpg_warmup, cpg_dt, "cpg_warmup", "cpg_dt", allow_zero=True)
         if warmup_steps < self.steps_per_tick:
             raise ValueError(f"cpg_warmup ({cpg_warmup} s) must be at least one control period ({control_period} s)")
+        timing = dict(control_period=control_period, cpg_dt=cpg_dt, cpg_warmup=cpg_warmup)
+        if kinds:
+            if gains is None:
+                raise ValueError(f"feedback kinds {list(kinds)} need their gains")
+            self.base: OpenLoopCPG = FeedbackCPG(genomes, gains, gait, kinds=kinds, **timing)
+        else:
+            self.base = OpenLoopCPG(genomes, gait, **timing)
         self.gait, self.policy = gait, policy
-        self.net = paper_network(gait)
-        self.rule = rule_for_gait(gait)
-        self.genomes = self.net.validate(genomes, check_bounds=True)
-        self.params = self.net.decode(self.genomes)
-        self.n_population = int(self.genomes.shape[0])
+        self.kinds = tuple(getattr(self.base, "kinds", ()))
+        self.rule = self.base.rule
+        self.genomes = self.base.genomes
+        self.n_population = self.base.n_population
         self.residual_scale = float(residual_scale)
         self.control_period, self.cpg_dt, self.cpg_warmup = float(control_period), float(cpg_dt), float(cpg_warmup)
-        self._start_steps = warmup_steps - self.steps_per_tick  # tick 0 is computed one period before the walk
-        self._warm = None
         self.reset()
 
     def reset(self) -> None:
-        """Back to tick 0: the CPG at ``cpg_warmup - control_period`` s (integrated once, then restored)."""
-        if self._warm is None:
-            self._state = self.net.initial_state(self.n_population)
-            self._tracker = PhaseTracker(self.n_population, self.cpg_dt, self.rule.hip_crossing_phase)
-            self._y = np.zeros((self.n_population, len(CPG_JOINTS)))
-            self._phase = np.full(self.n_population, self._tracker.initial_phase)
-            self._diverged = np.zeros(self.n_population, dtype=bool)
-            self._advance(self._start_steps)
-            self._warm = copy.deepcopy((self._state, self._tracker, self._y, self._phase, self._diverged))
-        self._state, self._tracker, self._y, self._phase, self._diverged = copy.deepcopy(self._warm)
-        self.tick = 0
+        """Back to tick 0 (the CPG warmed up once, then restored)."""
+        self.base.reset()
+        self._observed: tuple[Sensors, int, NDArray[np.float64]] | None = None
         self.fallbacks = 0
         self.last_observation: NDArray[np.float64] | None = None
 
-    def _advance(self, n: int) -> None:
-        for _ in range(n):
-            state, y, div = self.net.step(self._state, self.params, self.cpg_dt, return_status=True)
-            self._diverged |= div
-            if div.any():  # a diverged row cannot be stepped on: restart its state (its targets stay NaN)
-                fresh = self.net.initial_state(self.n_population)
-                state = type(state)(np.where(self._diverged[:, None], fresh.x, state.x),
-                                    np.where(self._diverged[:, None], fresh.v, state.v))
-            self._state = state
-            self._y = np.where(self._diverged[:, None], 0.0, y)
-            self._phase = self._tracker.update(self._y[:, _LEFT_HIP])
+    @property
+    def tick(self) -> int:
+        return self.base.tick
+
+    @property
+    def diverged(self) -> NDArray[np.bool_]:
+        """Rows whose CPG has diverged (their targets are NaN)."""
+        return self.base.diverged
+
+    def _last_sample(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The CPG outputs and phase of the last tick's sample (the one the robot is moving to)."""
+        return self.base.output(self.base.sample_of_tick(self.tick - 1))
+
+    @property
+    def phase(self) -> NDArray[np.float64]:
+        """The gait phase each row's target rule is at, in [0, 1)."""
+        return self._last_sample()[1].copy()
 
     def observation(self, sensors: Sensors) -> NDArray[np.float64]:
-        """``NaoCPGResidual-v0``'s observation ``(P, 49)`` of this tick's sensors and CPG sample."""
+        """``NaoCPGResidual-v0``'s observation ``(P, 49)`` of this tick's sensors and CPG sample (built once
+        per tick and sensors object: the env and the tick read the same)."""
+        cached = self._observed
+        if cached is not None and cached[0] is sensors and cached[1] == self.tick:
+            return cached[2]
         missing = [n for n in ("joint_velocities", "torso_quaternion") if getattr(sensors, n) is None]
         if missing:
             raise ValueError(f"a residual policy observes {' and '.join(missing)}: the sensors do not carry them "
                              "(the simulator's ControllerStepper does; NAOqi readings do not)")
         if sensors.n_population != self.n_population:
             raise ValueError(f"sensors for {sensors.n_population} rows, the controller has {self.n_population}")
+        y, phase = self._last_sample()
         quat = np.where(sensors.torso_quaternion[:, :1] < 0, -sensors.torso_quaternion, sensors.torso_quaternion)
-        angle = 2.0 * np.pi * self._phase
-        return np.concatenate([sensors.joint_angles, sensors.joint_velocities, quat, sensors.gyro, sensors.fsr,
-                               np.sin(angle)[:, None], np.cos(angle)[:, None], self._y], axis=1)
+        angle = 2.0 * np.pi * phase
+        obs = np.concatenate([sensors.joint_angles, sensors.joint_velocities, quat, sensors.gyro, sensors.fsr,
+                              np.sin(angle)[:, None], np.cos(angle)[:, None], y], axis=1)
+        self._observed = (sensors, self.tick, obs)
+        return obs
 
     def step(self, sensors: Sensors | None) -> NDArray[np.float64]:
         """Leg targets ``(P, 12)`` of the next tick: the CPG one period on, plus the policy's residual."""
@@ -123,7 +137,7 @@ class ResidualCPG:
         if sensors is not None:
             obs = self.observation(sensors)
             self.last_observation = obs
-            ok = np.all(np.isfinite(obs), axis=1) & ~self._diverged
+            ok = np.all(np.isfinite(obs), axis=1) & ~self.base.diverged
             self.fallbacks += int(self.n_population - ok.sum())
             if ok.any():
                 a = np.asarray(self.policy(obs[ok]), dtype=float)
@@ -135,17 +149,19 @@ class ResidualCPG:
                 residual[ok] = self.residual_scale * np.clip(a, -1.0, 1.0)
         else:
             self.fallbacks += self.n_population
-        self._advance(self.steps_per_tick)
-        targets = self.rule(self._y + residual, self._phase)
-        targets[self._diverged] = np.nan
-        self.tick += 1
+        tick = self.tick
+        self.base.advance_tick(sensors)  # the CPG one period on (with its feedback, if any)
+        y, phase = self.base.output(self.base.sample_of_tick(tick))
+        targets = self.rule(y + residual, phase)
+        targets[self.base.diverged] = np.nan
         return targets
 
 
 @dataclass(frozen=True)
 class ResidualSpec:
     """A residual policy and the genome it corrects, as the robustness benchmark takes a controller
-    (:func:`nao_cpg_env.robustness.run_controller`): closed loop, no feedback gains."""
+    (:func:`nao_cpg_env.robustness.run_controller`): closed loop; with feedback ``kinds`` and ``gains``
+    the CPG under the policy is that feedback CPG (``gain_names`` follow from the kinds)."""
 
     gait: str
     genome: NDArray[np.float64]
@@ -158,9 +174,19 @@ class ResidualSpec:
     gain_names: tuple[str, ...] = ()
     closed_loop: bool = True
 
+    def __post_init__(self) -> None:
+        kinds = check_kinds(self.kinds) if self.kinds else ()
+        object.__setattr__(self, "kinds", kinds)
+        names, bounds = gain_layout(kinds) if kinds else ((), ())
+        object.__setattr__(self, "gains", check_gains(self.gains, 1, names, bounds)[0] if kinds else np.zeros(0))
+        object.__setattr__(self, "gain_names", names)
+
     def make(self, genomes: ArrayLike | None = None, gains: ArrayLike | None = None, **kwargs) -> ResidualCPG:
-        """The :class:`ResidualCPG` of ``genomes`` (default the spec's); ``kwargs``: ``cpg_dt``, ``cpg_warmup``."""
+        """The :class:`ResidualCPG` of ``genomes`` (default the spec's) over the spec's feedback CPG (``gains``
+        rows, default the spec's) or open-loop CPG; ``kwargs``: ``cpg_dt``, ``cpg_warmup``."""
         kwargs.setdefault("control_period", self.control_period)
+        if self.kinds:
+            kwargs.update(kinds=self.kinds, gains=self.gains if gains is None else gains)
         return ResidualCPG(self.genome if genomes is None else genomes, self.gait, self.policy,
                            residual_scale=self.residual_scale, **kwargs)
 

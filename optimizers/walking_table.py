@@ -107,13 +107,14 @@ def make_walk_env(genome: ArrayLike | None, settings: WalkSettings, render_mode:
     import gymnasium
 
     import nao_cpg_env  # noqa: F401  (registers the ids)
-    from nao_cpg_env.envs.evaluation import SETTLE_TIME, TRANSITION_TIME
-    from nao_cpg_env.envs.residual import CONTROL_DT
+    from nao_cpg_env.envs.evaluation import TRANSITION_TIME
+    from nao_cpg_env.residual_controller import CONTROL_DT
 
     kwargs = {**settings.env_kwargs(), **env_kwargs}
-    seconds = kwargs.get("settle_time", SETTLE_TIME) + kwargs.get("transition_time", TRANSITION_TIME) \
-        + settings.n_cycles * GAIT_PERIOD
-    n_steps = int(round(seconds / kwargs.get("control_dt", CONTROL_DT)))
+    control_dt = kwargs.get("control_dt", CONTROL_DT)
+    # the episode starts one step before settling ends (the env's first command is made then)
+    seconds = control_dt + kwargs.get("transition_time", TRANSITION_TIME) + settings.n_cycles * GAIT_PERIOD
+    n_steps = int(round(seconds / control_dt))
     return gymnasium.make("NaoCPGResidual-v0", genome=genome, max_episode_steps=n_steps, render_mode=render_mode, **kwargs)
 
 
@@ -137,7 +138,8 @@ def walk_episode(env, policy: Policy | None, seed: int, frames: list | None = No
     feet = [sample_feet(base.data)]
     act_f, act_v = [base.data.actuator_force.copy()], [base.data.actuator_velocity.copy()]
     zero = np.zeros(env.action_space.shape, dtype=np.float32)
-    obs, _ = env.reset(seed=int(seed))
+    obs, first = env.reset(seed=int(seed))
+    t_reset = float(first["time"])
     # the root free joint's qpos: torso position (3) and quaternion (4)
     root = int(base.model.jnt_qposadr[base.model.joint("root").id])
     pos, quat, power = [base.data.qpos[root : root + 3].copy()], [base.data.qpos[root + 3 : root + 7].copy()], [0.0]
@@ -161,7 +163,8 @@ def walk_episode(env, policy: Policy | None, seed: int, frames: list | None = No
         fell, failed = bool(info["fell"]), bool(info["failed"])
         if terminated or truncated:
             break
-    start = min(int(round(base.settle_time / base.control_dt)), len(pos) - 1)
+    # the walk's figures start where settling ends (the episode starts one step before it)
+    start = min(int(round((base.settle_time - t_reset) / base.control_dt)), len(pos) - 1)
     if failed:  # the last sample is not a valid state
         pos, quat, power, feet, act_f, act_v = pos[:-1], quat[:-1], power[:-1], feet[:-1], act_f[:-1], act_v[:-1]
         start = min(start, len(pos) - 1)

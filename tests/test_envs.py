@@ -23,6 +23,7 @@ from nao_cpg_env.envs import rollout, walking
 from nao_cpg_env.envs.evaluation import half_cosine_ramp
 from nao_cpg_env.fit import FitWindow, ShiftSearch, load_periodic_reference
 from nao_cpg_env.joints import CPG_JOINTS
+from nao_cpg_env.residual_controller import CONTROL_DT
 from nao_cpg_env.paper import GAIT_PERIOD
 
 SHORT = dict(n_cycles=1, settle_time=0.2, transition_time=0.4)
@@ -332,7 +333,7 @@ def test_render_rgb_array_headless():
 # ------------------------------------------------------------------ NaoCPGResidual-v0
 @pytest.fixture(scope="module")
 def residual_env():
-    env = gymnasium.make("NaoCPGResidual-v0", settle_time=0.0, transition_time=0.0)
+    env = gymnasium.make("NaoCPGResidual-v0", settle_time=CONTROL_DT, transition_time=0.0)
     yield env
     env.close()
 
@@ -352,12 +353,13 @@ def test_residual_observation_layout(residual_env):
 def test_residuals_shift_the_cpg_joint_targets_by_scale_times_action(residual_env):
     env = residual_env.unwrapped
     a = np.array([-1, -0.75, -0.5, -0.25, 0.25, 0.5, 0.75, 1.0], dtype=np.float32)  # exact in float32
-    residual_env.reset(seed=0)
-    residual_env.step(np.zeros(8, np.float32))
-    ctrl_zero = env.data.ctrl.copy()
-    residual_env.reset(seed=0)
-    residual_env.step(a)
-    ctrl_a = env.data.ctrl.copy()
+    commands = {}
+    for name, action in (("zero", np.zeros(8, np.float32)), ("a", a)):
+        residual_env.reset(seed=0)
+        for _ in range(3):
+            residual_env.step(action)
+        commands[name] = env.commands[max(env.commands)][0]  # the command this step moves to
+    ctrl_zero, ctrl_a = commands["zero"], commands["a"]
     for k, joint in enumerate(CPG_JOINTS):
         i = robot.ACTUATOR_NAMES.index(joint)
         assert ctrl_a[i] - ctrl_zero[i] == pytest.approx(0.15 * float(a[k]), abs=1e-12)
@@ -382,7 +384,7 @@ def test_residual_reset_is_deterministic_per_seed():
 
 
 def test_pushes_act_on_the_torso_at_the_given_interval():
-    kw = dict(settle_time=0.0, transition_time=0.0)
+    kw = dict(settle_time=CONTROL_DT, transition_time=0.0)
     pushed = gymnasium.make("NaoCPGResidual-v0", push_magnitude=5.0, push_interval=0.2, push_duration=0.04, **kw)
     calm = gymnasium.make("NaoCPGResidual-v0", **kw)
     pushed.reset(seed=0)
@@ -393,8 +395,8 @@ def test_pushes_act_on_the_torso_at_the_given_interval():
         _, _, _, _, info_c = calm.step(np.zeros(8, np.float32))
         flags.append(info_p["pushing"])
         assert not info_c["pushing"]
-    # 20 ms steps: the push is on during the first two of every ten steps
-    assert flags == ([True, True] + [False] * 8) * 2
+    # 20 ms steps from one step before the walk: the push is on during the first two of every ten steps of it
+    assert flags == ([False] + ([True, True] + [False] * 8) * 2)[:20]
     assert info_p["x_position"] != info_c["x_position"]
     pushed.close()
     calm.close()
@@ -463,7 +465,7 @@ def test_residual_physics_failure_terminates_with_a_flag(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # MuJoCo logs its warnings to MUJOCO_LOG.TXT in the working directory
     env = gymnasium.make("NaoCPGResidual-v0")
     env.reset(seed=0)
-    env.unwrapped.data.qpos[robot.LEG_QPOS_START] = np.nan
+    env.unwrapped.batch.bind("qpos")[0, robot.LEG_QPOS_START] = np.nan
     obs, reward, terminated, _, info = env.step(np.zeros(8, np.float32))
     assert terminated and info["failed"] and info["reward_alive"] == -2.0
     assert np.all(np.isfinite(obs)) and np.isfinite(reward)
@@ -520,3 +522,23 @@ def test_residual_genome_from_a_file(tmp_path):
     env.close()
     with pytest.raises(FileNotFoundError, match="no genome file"):
         gymnasium.make("NaoCPGResidual-v0", genome=str(tmp_path / "missing.json"))
+
+
+def test_residual_env_schedule_grows_past_its_first_horizon_without_changing_the_walk(monkeypatch):
+    from nao_cpg_env.envs import residual
+
+    long_env = gymnasium.make("NaoCPGResidual-v0").unwrapped
+    monkeypatch.setattr(residual, "_FIRST_HORIZON_STEPS", 600)  # 1.2 s: inside the blend
+    short_env = gymnasium.make("NaoCPGResidual-v0").unwrapped
+    first = short_env.stepper.n_steps
+    assert first == int(round((0.5 + 1.0) / short_env.dt)) + 1  # at least to the blend's end
+    a, _ = long_env.reset(seed=0)
+    b, _ = short_env.reset(seed=0)
+    action = np.full(8, 0.2, np.float32)
+    for _ in range(120):  # 2.4 s
+        a, *_ = long_env.step(action)
+        b, *_ = short_env.step(action)
+    np.testing.assert_array_equal(a, b)
+    assert first < 120 * short_env.frame_skip <= short_env.stepper.n_steps
+    long_env.close()
+    short_env.close()

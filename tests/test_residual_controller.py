@@ -11,13 +11,13 @@ import pytest
 
 from nao_cpg_env import robustness as rb
 from nao_cpg_env.controller_file import ControllerSpec
-from nao_cpg_env.controllers import OpenLoopCPG, Sensors
+from nao_cpg_env.controllers import OpenLoopCPG, Sensors, gain_layout
 from nao_cpg_env.envs.closed_loop import evaluate_controllers
 from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
-from nao_cpg_env.envs.residual import CONTROL_DT, NaoCPGResidualEnv
+from nao_cpg_env.envs.residual import NaoCPGResidualEnv
 from nao_cpg_env.genomes import default_genome, read_genome
 from nao_cpg_env.paths import asset_path
-from nao_cpg_env.residual_controller import ResidualCPG, ResidualSpec
+from nao_cpg_env.residual_controller import CONTROL_DT, OBSERVATION_SIZE, ResidualCPG, ResidualSpec
 
 
 def zero_policy(obs):
@@ -85,25 +85,29 @@ def test_bad_sensors_and_policies_are_named():
         ResidualCPG(g, "sideways", zero_policy)
 
 
-def test_the_seam_gives_the_policy_the_residual_envs_observation():
-    # before the walk both hold the stand pose, so the first observation the policy gets through the
-    # batched physics is the one NaoCPGResidual-v0 gives at the same time
+def test_the_residual_env_walks_as_the_benchmark_steps_its_policy():
+    # a policy that reacts to what it sees, walked by the benchmark's batched seam (the evaluator's
+    # schedule) and by NaoCPGResidual-v0 (its own): the same observations and walk, step for step
     ev = GenomeWalkEvaluator("straight", n_cycles=1)
     g = default_genome("straight")
+    weights = np.random.default_rng(0).normal(0.0, 0.005, (OBSERVATION_SIZE, 8))
+    policy = lambda obs: np.tanh(obs @ weights)
     seen = []
 
     def recording(obs):
         seen.append(obs.copy())
-        return np.zeros((obs.shape[0], 8))
+        return policy(obs)
 
     make = lambda rows: ResidualCPG(rows, "straight", recording, cpg_dt=ev.cpg_dt, cpg_warmup=ev.cpg_warmup)
-    evaluate_controllers(ev, g[None], make, workers=1)
+    (result,), _ = evaluate_controllers(ev, g[None], make, workers=1)
     env = NaoCPGResidualEnv("straight", genome=g)
-    obs, _ = env.reset(seed=0)
-    n_before = int(round((ev.settle_time - CONTROL_DT) / CONTROL_DT))  # tick 0 is computed one period before the walk
-    for _ in range(n_before):
-        obs, *_ = env.step(np.zeros(8))
-    np.testing.assert_allclose(seen[0][0], obs, rtol=0, atol=1e-9)
+    obs, info = env.reset(seed=0)
+    assert info["time"] == pytest.approx(ev.settle_time - CONTROL_DT)  # tick 0 is made one period before the walk
+    n = 150  # 3 s: settling, the blend and a cycle of walking
+    assert np.any(np.abs(policy(np.stack(seen[:n]))) > 0.5)  # the residuals are not small
+    for k in range(n):
+        np.testing.assert_allclose(obs, seen[k][0], rtol=0, atol=1e-9, err_msg=f"step {k}")
+        obs, *_ = env.step(policy(obs[None])[0])
     env.close()
 
 
@@ -141,3 +145,41 @@ def test_the_robustness_command_walks_the_shipped_residual_policy(tmp_path):
     assert payload["controller"] == "shipped" and payload["residual"]["algo"] == "ppo"
     assert payload["conditions"][0]["runs"] == 4
     assert main(args + ["--force", "--gait", "circular"]) == 2  # no circular policy is shipped: one line
+
+
+def test_a_residual_policy_over_a_feedback_cpg_adds_to_that_cpg():
+    # with a zero residual the benchmark walks the feedback CPG itself (at the policy's period); a feedback
+    # gain changes the walk under the same policy; the gains are the spec's, named
+    g = default_genome("straight")
+    names, _ = gain_layout(("attitude",))
+    gains = np.array([0.3, 0.05, 0.2, 0.02])
+    kw = dict(conditions=["push_25N_lateral"], seeds=1, min_seeds=1, n_cycles=1)
+    feedback = ControllerSpec("straight", g, ("attitude",), gains, control_period=CONTROL_DT)
+    ref = rb.run_population(rb.ControllerControls(feedback), "straight", members=1, **kw)[0]
+    zero = ResidualSpec("straight", g, zero_policy, kinds=("attitude",), gains=gains)
+    assert zero.gain_names == names
+    assert rb.run_population(rb.ControllerControls(zero), "straight", members=1, **kw)[0]["runs"] == ref["runs"]
+    open_zero = ResidualSpec("straight", g, zero_policy)
+    assert rb.run_population(rb.ControllerControls(open_zero), "straight", members=1, **kw)[0]["runs"] != ref["runs"]
+    with pytest.raises(ValueError, match="k_roll"):
+        ResidualSpec("straight", g, zero_policy, kinds=("attitude",), gains=np.array([99.0, 0, 0, 0]))
+    with pytest.raises(ValueError, match="need their gains"):
+        ResidualCPG(g, "straight", zero_policy, kinds=("attitude",))
+
+
+def test_the_residual_env_takes_a_feedback_block():
+    g = default_genome("straight")
+    block = {"kinds": ["attitude"], "gains": {"k_roll": 0.3, "k_roll_rate": 0.05, "k_pitch": 0.2, "k_pitch_rate": 0.02}}
+    env = NaoCPGResidualEnv("straight", genome=g, feedback=block, push_magnitude=25.0, push_interval=1.0)
+    plain = NaoCPGResidualEnv("straight", genome=g, push_magnitude=25.0, push_interval=1.0)
+    assert env.controller.kinds == ("attitude",)
+    a, _ = env.reset(seed=1)
+    b, _ = plain.reset(seed=1)
+    np.testing.assert_array_equal(a, b)  # standing: the same start
+    for _ in range(120):
+        a, *_ = env.step(np.zeros(8))
+        b, *_ = plain.step(np.zeros(8))
+    assert not np.array_equal(a[41:], b[41:])  # the feedback moved the CPG's outputs
+    with pytest.raises(ValueError, match="missing \\['k_pitch_rate'\\]"):
+        NaoCPGResidualEnv("straight", feedback={"kinds": ["attitude"], "gains": {k: 0.0 for k in list(block["gains"])[:3]}})
+

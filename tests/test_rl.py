@@ -22,8 +22,9 @@ from optimizers import walking_table as wt  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 METRIC_KEYS = ("forward_distance", "falls", "survival_time", "energy", "lateral_drift")
-#: One gait cycle of walking after stand + transition: 0.5 + 1.0 + 3.0 s at 20 ms.
-SHORT_STEPS = int(round((0.5 + 1.0 + 3.0) / 0.02))
+#: One gait cycle of walking after the transition, at 20 ms: the episode starts one step before the
+#: stand ends (the first command is made then), so one step + 1.0 + 3.0 s.
+SHORT_STEPS = int(round((0.02 + 1.0 + 3.0) / 0.02))
 
 
 def _command(name: str):
@@ -284,3 +285,26 @@ def test_a_changed_model_or_normalisation_file_is_refused_before_unpickling(ppo_
             rl.load_policy(copy / "model.zip")
         assert str(copy / name) in str(info.value)
         shutil.copy(out / name, copy / name)
+
+
+def test_train_residual_over_a_feedback_controller_records_it_for_the_benchmark(tmp_path):
+    from nao_cpg_env import robustness as rb
+    from nao_cpg_env.controller_file import ControllerSpec, write_controller
+    from nao_cpg_env.genomes import default_genome
+
+    gains = np.array([0.3, 0.05, 0.2, 0.02])
+    path = write_controller(tmp_path / "attitude.json", ControllerSpec("straight", default_genome("straight"), ("attitude",), gains))
+    out = tmp_path / "run"
+    with pytest.raises(ValueError, match="not both"):
+        _command("train_residual").main(["--out", str(out), "--controller", str(path), "--genome", str(path)])
+    _command("train_residual").main([
+        "--algo", "ppo", "--timesteps", "256", "--n-envs", "1", "--seed", "0", "--out", str(out), "--controller", str(path),
+        "--eval-freq", "0", "--checkpoint-freq", "0", "--no-tensorboard", "--hyperparams", "n_steps=128", "batch_size=64",
+        "n_epochs=1"])
+    config = json.loads((out / "config.json").read_text())
+    assert config["env_kwargs"]["feedback"]["kinds"] == ["attitude"]
+    spec = rl.residual_spec(rl.load_policy(out / "model.zip"))
+    assert spec.kinds == ("attitude",) and np.allclose(spec.gains, gains)
+    assert np.array_equal(spec.genome, default_genome("straight"))
+    payload = rb.run_controller(spec, conditions=["nominal"], seeds=rb.MIN_SEEDS, n_cycles=1)
+    assert payload["feedback"]["kinds"] == ["attitude"] and payload["feedback"]["gains"]["k_roll"] == pytest.approx(0.3)

@@ -82,7 +82,7 @@ def test_residual_env_targets_step_at_most_velocity_limit_times_control_period()
 
     import nao_cpg_env  # noqa: F401
 
-    env = gymnasium.make("NaoCPGResidual-v0", settle_time=0.0, transition_time=0.0)
+    env = gymnasium.make("NaoCPGResidual-v0", settle_time=0.02, transition_time=0.0)
     u = env.unwrapped
     env.reset(seed=0)
     max_step = _facts_velocity(robot.ACTUATOR_NAMES) * u.control_dt

@@ -391,6 +391,15 @@ class CPGNetwork:
         ``state`` is not modified. Divergence is reported as in :meth:`simulate`
         (``return_status=True`` returns ``(state, y, diverged)``).
         """
+        result = self.steps(state, params, 1, dt, extra_input, return_status, substeps)
+        return (result[0], result[1][:, 0], *result[2:])
+
+    def steps(self, state: CPGState, params: CPGParams, n_steps: int, dt: float = DEFAULT_DT,
+              extra_input: ArrayLike | None = None, return_status: bool = False, substeps="auto"):
+        """:meth:`step` ``n_steps`` times in one integration: ``(new state, y (P, n_steps, 8))`` (the same
+        outputs; ``extra_input`` held over all of them), with the kernel arrays of ``params`` cached."""
+        if int(n_steps) != n_steps or n_steps < 1:
+            raise ValueError(f"n_steps must be a positive integer, got {n_steps!r}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive finite number, got {dt!r}")
         if not isinstance(params, CPGParams):
@@ -408,10 +417,10 @@ class CPGNetwork:
         n_sub = self._step_substeps(params, dt) if isinstance(substeps, str) and substeps == "auto" else \
             _resolve_substeps(substeps, params, dt)
         out, x, v, diverged, _ = kernel.integrate(
-            state.x, state.v, drive=np.zeros((1, 2, 0)), dt=dt, n_steps=1, bound=DIVERGENCE_BOUND, parallel=False,
-            substeps=n_sub, **args
+            state.x, state.v, drive=np.zeros((int(n_steps), 2, 0)), dt=dt, n_steps=int(n_steps), bound=DIVERGENCE_BOUND,
+            parallel=False if n_steps == 1 else None, substeps=n_sub, **args
         )
-        y = out[:, 0, :]
+        y = out
         if diverged.any():
             x[diverged] = np.nan
             v[diverged] = np.nan

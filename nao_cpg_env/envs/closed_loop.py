@@ -201,10 +201,10 @@ class ControllerStepper:
         self.ctrl_delay_steps = delay.astype(int)
         n_steps = self.blend.size
         k = np.arange(n_steps)
+        #: The default schedule (linear within each period) can be grown past its end (:meth:`ensure_steps`).
+        self.growable = schedule is None
         if schedule is None:
-            u = (k - self.walk_start_step) / self.n_sub
-            lower = np.floor(u).astype(np.intp)
-            weight = u - lower
+            lower, weight = self._linear_schedule(k)
         else:
             lower, weight = (np.asarray(a) for a in schedule)
             if lower.shape != (n_steps,) or weight.shape != (n_steps,):
@@ -216,6 +216,29 @@ class ControllerStepper:
         if np.any(active & ((k < self.first_tick_step + self.n_sub * (self.lower + 1)) | (self.lower < 0))):
             raise ValueError("the schedule reads a command before it is computed")
         self.reset()
+
+    def _linear_schedule(self, k: NDArray[np.intp]) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+        u = (k - self.walk_start_step) / self.n_sub
+        lower = np.floor(u).astype(np.intp)
+        return lower, u - lower
+
+    @property
+    def n_steps(self) -> int:
+        """Physics steps the schedule covers."""
+        return int(self.blend.size)
+
+    def ensure_steps(self, n_steps: int) -> None:
+        """Grow the default schedule to at least ``n_steps`` physics steps (the blend held at its last
+        value, which must be 1: past the start); for an open-ended walk such as ``NaoCPGResidual-v0``'s."""
+        if n_steps <= self.n_steps:
+            return
+        if not self.growable or self.blend[-1] != 1.0:
+            raise ValueError(f"this schedule covers {self.n_steps} physics steps and cannot grow to {n_steps}")
+        n = max(int(n_steps), 2 * self.n_steps)
+        k = np.arange(self.n_steps, n)
+        lower, weight = self._linear_schedule(k)
+        self.blend = np.concatenate([self.blend, np.ones(k.size)])
+        self.lower, self.weight = np.concatenate([self.lower, lower]), np.concatenate([self.weight, weight])
 
     def reset(self) -> None:
         self.controller.reset()
@@ -230,7 +253,39 @@ class ControllerStepper:
         top = int(self.ctrl_delay_steps.max())
         self._delayed = np.tile(self.stand_ctrl, (self.n_sims, top, 1))  # each simulation's last `top` ctrl
         self.history: list[Sensors] = []
+        self._pending: tuple[int, Sensors] | None = None  # (tick, the sensors it reads), drawn once
         self.ticks_run = 0
+        self._begun = False
+
+    def begin(self, batch: Batch) -> None:
+        """Start at physics step 0 of ``batch`` (reset, its state as it is now): what :meth:`advance` does
+        itself when asked for steps from 0; callers that read :meth:`next_sensors` first call it."""
+        self.reset()
+        if batch.nsim != self.n_sims:
+            raise ValueError(f"the batch holds {batch.nsim} simulations, the controller {self.n_sims}")
+        if self.reads_sensors:
+            sd, qpos = batch.bind("sensordata"), batch.bind("qpos")
+            batch.forward()  # the sensors of the start state (the state itself is not changed)
+            self._prev_qpos = np.array(qpos, dtype=float)
+            self._reading = tuple(np.array(a) for a in self.layout.read(np.array(sd, dtype=float), self._prev_qpos))
+        self._begun = True
+
+    @property
+    def next_tick_step(self) -> int:
+        """The physics step at which the next command is computed."""
+        return self.first_tick_step + self.next_tick * self.n_sub
+
+    def next_sensors(self) -> Sensors:
+        """The sensors the next tick reads, as the controller will get them (noise and delay applied once;
+        the tick gets the same object). Only between chunks that end at a tick's step."""
+        if not self.reads_sensors or self._reading is None:
+            raise ValueError("no sensor reading yet: call begin() (or advance from step 0) first")
+        return self._sensors_for(self.next_tick)
+
+    def _sensors_for(self, tick: int) -> Sensors:
+        if self._pending is None or self._pending[0] != tick:
+            self._pending = (tick, self._sensors(self._reading, tick))
+        return self._pending[1]
 
     # ------------------------------------------------------------ sensors
     def _sensors(self, reading: tuple, tick: int) -> Sensors | None:
@@ -250,7 +305,7 @@ class ControllerStepper:
     def _tick(self, reading: tuple | None) -> None:
         """Step the controller once: command ``next_tick`` from ``reading`` (``None``: open loop)."""
         j = self.next_tick
-        self._store(np.asarray(self.controller.step(None if reading is None else self._sensors(reading, j)), dtype=float))
+        self._store(np.asarray(self.controller.step(None if reading is None else self._sensors_for(j)), dtype=float))
 
     def _store(self, targets: NDArray[np.float64]) -> None:
         """Keep ``targets (P, 12)`` as command ``next_tick``, in ctrl form."""
@@ -319,15 +374,8 @@ class ControllerStepper:
         recording ``record`` into ``out`` (``(len(ids), stop - start, ...)``). ``control``: the chunk's
         full ``control_spec`` inputs (e.g. pushes), whose first ``nu`` columns get the ctrl. Returns which
         of ``ids`` raised a MuJoCo error (they stop; the others go on)."""
-        if start == 0:
-            self.reset()
-            if batch.nsim != self.n_sims:
-                raise ValueError(f"the batch holds {batch.nsim} simulations, the controller {self.n_sims}")
-            if self.reads_sensors:
-                sd, qpos = batch.bind("sensordata"), batch.bind("qpos")
-                batch.forward()  # the sensors of the start state (the state itself is not changed)
-                self._prev_qpos = np.array(qpos, dtype=float)
-                self._reading = tuple(np.array(a) for a in self.layout.read(np.array(sd, dtype=float), self._prev_qpos))
+        if start == 0 and not self._begun:
+            self.begin(batch)
         elif start != self._next_start:
             raise ValueError(f"physics steps {start}..{stop} asked for out of order (expected {self._next_start})")
         # an open-loop controller needs no readings: only what the caller records
@@ -371,6 +419,8 @@ class ControllerStepper:
             for j in [j for j in self.commands if j < oldest]:
                 del self.commands[j]
         self._next_start = stop
+        if stop > start:
+            self._begun = False
         return raised
 
     def _remember(self, sim_ids: NDArray[np.intp], part: dict, n: int) -> None:

@@ -1,21 +1,30 @@
-"""``NaoCPGResidual-v0``: a fixed CPG walks NAO online; the policy adds bounded residuals to its 8 joint targets."""
+"""``NaoCPGResidual-v0``: a fixed CPG walks NAO online; the policy adds bounded residuals to its 8 joint targets.
+
+The env steps one simulation through the controller seam that the robustness benchmark
+uses (:class:`~nao_cpg_env.envs.closed_loop.ControllerStepper` on a
+:class:`mujoco.batch.Batch`, the controller a
+:class:`~nao_cpg_env.residual_controller.ResidualCPG` whose policy is the agent's action), so
+a policy trained here meets on the benchmark the same observation, command timing, ramp and
+rate limit.
+"""
 
 from __future__ import annotations
 
-import copy
-import json
 from pathlib import Path
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium
 import mujoco
 import numpy as np
 from gymnasium import spaces, utils
+from mujoco.batch import Batch
 from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env import robot
-from nao_cpg_env.paths import asset_path
-from nao_cpg_env.networks import paper_genome, paper_network
+from nao_cpg_env._checks import whole_steps
+from nao_cpg_env.controller_file import read_feedback
+from nao_cpg_env.envs.closed_loop import SENSOR_SETTINGS, ControllerStepper, SensorModel
 from nao_cpg_env.envs.evaluation import (
     ALIVE_REWARD,
     CPG_DT,
@@ -37,12 +46,11 @@ from nao_cpg_env.envs.nao_cpg import check_action, warn_no_render_mode
 from nao_cpg_env.rendering import RENDER_HEIGHT, RENDER_WIDTH, TrackingView
 from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT, check_fall_thresholds, quat_tilt, quat_yaw
 from nao_cpg_env.joints import CPG_JOINTS, LEG_JOINTS
-from nao_cpg_env.targets import HipPhaseEstimator, TargetRateLimiter, rule_for_gait, velocity_limits
+from nao_cpg_env.residual_controller import CONTROL_DT, OBSERVATION_SIZE, RESIDUAL_SCALE, ResidualCPG
+from nao_cpg_env.targets import velocity_limits
 
-#: Control step (one env step), seconds.
-CONTROL_DT: float = 0.02
-#: Bound of the residual added to each CPG joint target, radians.
-RESIDUAL_SCALE: float = 0.15
+__all__ = ["NaoCPGResidualEnv", "CONTROL_DT", "RESIDUAL_SCALE", "OBSERVATION_SIZE"]
+
 # Reward weights: those shared with ``NaoCPG-v0`` come from :mod:`nao_cpg_env.envs.evaluation`
 # (per-step terms are scaled so that their sum over one gait cycle is the weight; see the docstring).
 #: Weight of the mean squared residual action.
@@ -54,10 +62,18 @@ FORWARD_SPEED_CAP: float = 2.0
 PUSH_MAGNITUDE: float = 0.0
 PUSH_INTERVAL: float = 2.0
 PUSH_DURATION: float = 0.1
-#: Length of the observation (see the class docstring's table).
-OBSERVATION_SIZE: int = 49
+#: Physics steps the seam's schedule is first built for (it grows as an episode goes on).
+_FIRST_HORIZON_STEPS: int = 16384
+_RECORD = ("actuator_force", "actuator_velocity")
 
-_CPG_COLUMNS = np.array([LEG_JOINTS.index(j) for j in CPG_JOINTS])
+
+def sensor_model(sensors: str | SensorModel) -> SensorModel:
+    """A :class:`SensorModel`, or one named in :data:`~nao_cpg_env.envs.closed_loop.SENSOR_SETTINGS`."""
+    if isinstance(sensors, SensorModel):
+        return sensors
+    if isinstance(sensors, str) and sensors in SENSOR_SETTINGS:
+        return SENSOR_SETTINGS[sensors]
+    raise ValueError(f"sensors must be a SensorModel or one of {sorted(SENSOR_SETTINGS)}, got {sensors!r}")
 
 
 class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
@@ -68,8 +84,13 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
     residuals to the CPG's 8 joint targets. The CPG and the rule for the other four leg
     joints (`nao_cpg_env.targets`, applied to the corrected angles, so the feet stay level)
     are the same as in `NaoCPG-v0`, as are the start (`stand` keyframe, `settle_time` holding
-    it, `transition_time` blending into the CPG) and the fall thresholds. Optional random
-    pushes on the torso train and test robustness.
+    it, `transition_time` blending into the CPG), the rate limit (no ctrl moves faster than
+    its joint's velocity limit) and the fall thresholds. Each step's command is a timed one,
+    as NAO's DCM takes it: the ctrl moves linearly from the last command to the new one over
+    the step, reaching it at the step's end. The physics runs through the controller seam of
+    the robustness benchmark (`nao_cpg_env.envs.closed_loop`), the controller being
+    `nao_cpg_env.residual_controller.ResidualCPG`, so a policy trained here walks there
+    unchanged. Optional random pushes on the torso train and test robustness.
 
     ## Action Space
     `Box(-1, 1, (8,), float32)`: residuals `residual_scale * a` (rad) added to the CPG
@@ -78,7 +99,9 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
     clipped and counted in `info["action_clipped"]`; NaN / inf raise `ValueError` naming the index.
 
     ## Observation Space
-    `Box(-inf, inf, (49,), float64)`:
+    `Box(-inf, inf, (49,), float64)`, read at the step's start as the seam reads sensors
+    (MuJoCo's sensor stage of the last physics step; the quaternion of the state after it),
+    through `sensors` (ideal by default; noise and a one-step delay with `"nao-like"`):
 
     | Index  | Observation                                                                 | Unit   |
     |--------|-----------------------------------------------------------------------------|--------|
@@ -93,7 +116,8 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
     ## Rewards
     Per step, scaled by `c = control_dt / 3 s` so that each weight is the term's sum over one
     gait cycle; `psi*` is the intended heading `psi_0 + target_yaw_rate * t` (target yaw rate
-    0 for straight, -0.349 rad per 1.5 s step for circular), `u*` its unit vector:
+    0 for straight, -0.349 rad per 1.5 s step for circular; `t` from the end of settling), `u*`
+    its unit vector:
 
     | Term              | Value                                                                 |
     |-------------------|-----------------------------------------------------------------------|
@@ -105,18 +129,20 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
     | `reward_residual` | `-residual_cost_weight * c * mean(a^2)`                                |
 
     `info` also has `x_position`, `y_position`, `heading`, `tilt`, `torso_height`, `phase`,
-    `power`, `fell`, `failed`, `pushing`, `action_clipped`.
+    `power`, `fell`, `failed`, `pushing`, `action_clipped`, `time` (simulation time, s).
 
     ## Starting State
     The `stand` keyframe plus, with `reset_noise_scale > 0`, uniform noise of that size on the
-    leg angles (from `np_random`, so `reset(seed=...)` is deterministic). The CPG starts from
-    its state at `cpg_warmup - settle_time` s (simulated once from its initial state), the
-    phase estimator from what it saw up to then.
+    leg angles (from `np_random`, so `reset(seed=...)` is deterministic), held for
+    `settle_time - control_dt`: the first observation is the one the first command is made
+    from, one step before the robot starts to follow the CPG (actions before that would have
+    nothing to move). The CPG starts from its state at `cpg_warmup - control_dt` s of CPG time
+    (simulated once from its initial state), the phase estimator from what it saw up to then.
 
     ## Episode End
     ### Termination
     A fall (torso below `min_torso_height` or tilted beyond `max_torso_tilt`) or diverging
-    physics (MuJoCo warning, non-finite state; flagged `failed`).
+    physics (MuJoCo warning or error, non-finite state; flagged `failed`).
     ### Truncation
     `max_episode_steps` (1000 steps = 20 s when made through `gymnasium.make`).
 
@@ -129,7 +155,7 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
     | `residual_scale`       | float | `0.15`       | residual bound, rad                                             |
     | `cpg_dt`               | float | `0.01`       | CPG step, s                                                     |
     | `cpg_warmup`           | float | `10.0`       | CPG time when the robot starts following it, s                  |
-    | `settle_time`          | float | `0.5`        | s holding the stand pose                                        |
+    | `settle_time`          | float | `0.5`        | s holding the stand pose (at least `control_dt`)                |
     | `transition_time`      | float | `1.0`        | s blending into the CPG targets                                 |
     | `forward_reward_weight`, `heading_cost_weight`, `alive_reward`, `fall_penalty`, `failure_penalty`, `upright_cost_weight`, `energy_cost_weight`, `residual_cost_weight` | float | `1, 0.5, 1, 1, 2, 1, 0.01, 0.5` | see Rewards |
     | `min_torso_height`     | float | `0.20`       | fall threshold, m                                               |
@@ -138,11 +164,16 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
     | `push_interval`        | float | `2.0`        | s between push starts (first one after settling + transition)   |
     | `push_duration`        | float | `0.1`        | s each push lasts                                               |
     | `reset_noise_scale`    | float | `0.0`        | uniform noise on the initial leg angles, rad                    |
+    | `sensors`              | str or `SensorModel` | `"ideal"` | what the observation (and the feedback) sees: `"ideal"`, `"nao-like"` (noise, one step late) or a `nao_cpg_env.envs.closed_loop.SensorModel` |
+    | `feedback`             | dict  | `None`       | a controller file's feedback block, `{"kinds": [...], "gains": {name: value}}`: the CPG under the policy is that feedback CPG (`nao_cpg_env.controllers.FeedbackCPG`), stepped every `control_dt`; `None`: open loop |
     | `render_mode`          | str   | `None`       | `"rgb_array"`                                                   |
     | `width`, `height`      | int   | `480`, `360` | render size                                                     |
 
     ## Version History
-    * v0: first version.
+    * v0: first version. Stepped through the controller seam since the residual policy shipped
+      as `assets/policies/straight_residual_ppo/` v3 (before: its own `mj_step` loop, each command
+      held over its step, the first observation at time 0); policies trained on the earlier
+      form walk differently on this one.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": int(round(1.0 / CONTROL_DT))}
@@ -174,12 +205,15 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         render_mode: str | None = None,
         width: int = RENDER_WIDTH,
         height: int = RENDER_HEIGHT,
+        sensors: str | SensorModel = "ideal",
+        feedback: Mapping[str, Any] | None = None,
     ):
         utils.EzPickle.__init__(
             self, gait, genome, control_dt, residual_scale, cpg_dt, cpg_warmup, settle_time, transition_time,
             forward_reward_weight, heading_cost_weight, alive_reward, fall_penalty, failure_penalty,
             upright_cost_weight, energy_cost_weight, residual_cost_weight, min_torso_height, max_torso_tilt,
-            push_magnitude, push_interval, push_duration, reset_noise_scale, render_mode, width, height,
+            push_magnitude, push_interval, push_duration, reset_noise_scale, render_mode, width, height, sensors,
+            feedback,
         )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, got {render_mode!r}")
@@ -187,10 +221,11 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         self.spec_gait = gait_spec(gait)
         self.gait = self.spec_gait.name
         self.model = robot.load_model()
-        self.data = mujoco.MjData(self.model)
+        self._data = mujoco.MjData(self.model)
+        self._data_stale = True
         self.dt = float(self.model.opt.timestep)
         self.frame_skip = whole_steps(control_dt, self.dt, "control_dt", "the physics step")
-        self.cpg_substeps = whole_steps(control_dt, cpg_dt, "control_dt", "cpg_dt")
+        whole_steps(control_dt, cpg_dt, "control_dt", "cpg_dt")
         for name, value in (("residual_scale", residual_scale), ("settle_time", settle_time),
                             ("transition_time", transition_time), ("push_magnitude", push_magnitude),
                             ("reset_noise_scale", reset_noise_scale)):
@@ -198,6 +233,10 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if push_magnitude > 0 and not (push_interval > 0 and 0 < push_duration <= push_interval):
             raise ValueError(f"pushes need 0 < push_duration <= push_interval, got {push_duration}, {push_interval}")
+        settle_steps = whole_steps(settle_time, self.dt, "settle_time", "the physics step", allow_zero=True)
+        if settle_steps < self.frame_skip:
+            raise ValueError(f"settle_time ({settle_time} s) must be at least control_dt ({control_dt} s): "
+                             "the first command is made one step before the walk starts")
         if not cpg_warmup >= settle_time:
             raise ValueError(f"cpg_warmup ({cpg_warmup}) must be >= settle_time ({settle_time})")
         self.control_dt = float(control_dt)
@@ -214,88 +253,83 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         self.min_torso_height, self.max_torso_tilt = check_fall_thresholds(min_torso_height, max_torso_tilt)
         self.push_magnitude, self.push_interval, self.push_duration = float(push_magnitude), float(push_interval), float(push_duration)
         self.reset_noise_scale = float(reset_noise_scale)
+        self.sensors = sensor_model(sensors)
 
-        # the fixed CPG, simulated online up to the start of the episode once
-        self.net = paper_network(self.gait)
+        # the fixed CPG (with its feedback, if any) and the agent's action as its residual policy, warmed up once
         self.genome = resolve_genome(genome, self.gait)
-        self.params = self.net.decode(self.genome)
-        self.rule = rule_for_gait(self.gait)
-        state = self.net.initial_state(1)
-        estimator = HipPhaseEstimator(self.cpg_dt, crossing_phase=self.rule.hip_crossing_phase)
-        y = np.zeros((1, len(CPG_JOINTS)))
-        phase = estimator.initial_phase
-        for _ in range(int(round((cpg_warmup - settle_time) / self.cpg_dt))):
-            state, y, diverged = self.net.step(state, self.params, self.cpg_dt, return_status=True)
-            if diverged[0]:
-                raise ValueError(f"the {self.gait!r} genome's CPG diverges during its warm-up; give a genome whose network oscillates")
-            phase = estimator.update(float(y[0, CPG_JOINTS.index("LHipPitch")]))
-        self._cpg_start = (state, y.copy(), phase, estimator)
-
+        self.feedback_kinds, self.feedback_gains = read_feedback(feedback, "NaoCPGResidual-v0 feedback") \
+            if feedback is not None else ((), np.zeros(0))
+        self._action = np.zeros(len(CPG_JOINTS))
+        self.controller = ResidualCPG(self.genome, self.gait, lambda obs: self._action[None, :], residual_scale=self.residual_scale,
+                                      control_period=self.control_dt, cpg_dt=self.cpg_dt, cpg_warmup=cpg_warmup,
+                                      kinds=self.feedback_kinds, gains=self.feedback_gains if feedback is not None else None)
+        if self.controller.diverged.any():
+            raise ValueError(f"the {self.gait!r} genome's CPG diverges during its warm-up; give a genome whose network oscillates")
+        # one simulation, stepped through the seam on the evaluator's schedule (settle, blend, rate limit)
+        self.stand_ctrl = self.model.key(robot.STAND_KEYFRAME).ctrl.copy()
+        self._keyframe = int(self.model.key(robot.STAND_KEYFRAME).id)
+        # the schedule covers the start (settling, the blend) and grows as the episode goes on
+        blend_steps = settle_steps + int(np.ceil(self.transition_time / self.dt - 1e-9))
+        t = np.arange(max(_FIRST_HORIZON_STEPS, blend_steps + 1)) * self.dt
+        blend = half_cosine_ramp((t - self.settle_time) / self.transition_time) if self.transition_time > 0 \
+            else (t >= self.settle_time).astype(float)
+        self.stepper = ControllerStepper(self.controller, self.model, stand_ctrl=self.stand_ctrl, walk_start_step=settle_steps,
+                                         blend=blend, sensors=self.sensors,
+                                         max_step=velocity_limits(robot.ACTUATOR_NAMES) * self.dt)
+        self.batch = Batch(self.model, nsim=1, nthread=1, persistent=True)
+        self._ids = np.zeros(1, dtype=np.intp)
         self._torso = self.model.body(robot.TORSO_BODY).id
         self._root_adr = int(self.model.jnt_qposadr[self.model.joint("root").id])
-        sensor = lambda n: slice(self.model.sensor(n).adr[0], self.model.sensor(n).adr[0] + self.model.sensor(n).dim[0])
-        self._s_pos = np.concatenate([np.arange(self.model.sensor(f"{j}_pos").adr[0], self.model.sensor(f"{j}_pos").adr[0] + 1) for j in LEG_JOINTS])
-        self._s_vel = np.concatenate([np.arange(self.model.sensor(f"{j}_vel").adr[0], self.model.sensor(f"{j}_vel").adr[0] + 1) for j in LEG_JOINTS])
-        self._s_gyro = sensor(robot.IMU_SENSOR_NAMES[0])
-        self._s_fsr = np.array([self.model.sensor(n).adr[0] for n in robot.FSR_NAMES])
-        self.stand_ctrl = self.model.key(robot.STAND_KEYFRAME).ctrl.copy()
-        # no target steps by more than the joint's velocity limit x the control period
-        self._limiter = TargetRateLimiter(velocity_limits(robot.ACTUATOR_NAMES) * self.control_dt)
+        self._control_spec = int(mujoco.mjtState.mjSTATE_CTRL)
+        if self.push_magnitude > 0:
+            self._control_spec |= int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+        self._n_control = mujoco.mj_stateSize(self.model, self._control_spec)
+        self._push_columns = slice(self.model.nu + 6 * self._torso, self.model.nu + 6 * self._torso + 3)
         self.action_space = spaces.Box(-1.0, 1.0, (len(CPG_JOINTS),), np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, (OBSERVATION_SIZE,), np.float64)
         self._yaw_rate = 2.0 * self.spec_gait.yaw_per_step / self.spec_gait.period
         self._view = TrackingView(self.model, width, height)
-        self._reset_state()
+        self._push_directions: dict[int, NDArray[np.float64]] = {}
+        self._start()
 
     # ------------------------------------------------------------- gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        self._reset_state()
+        noise = None
         if self.reset_noise_scale > 0:
             s = self.reset_noise_scale
-            adr = robot.LEG_QPOS_START
-            self.data.qpos[adr : adr + len(LEG_JOINTS)] += self.np_random.uniform(-s, s, len(LEG_JOINTS))
-            mujoco.mj_forward(self.model, self.data)
-        self._push_direction = None
-        return self._observation(), self._info(0.0, False, False, 0)
+            noise = self.np_random.uniform(-s, s, len(LEG_JOINTS))
+        self._start(noise)
+        return self._observation(), self._info(0.0, False, False, 0, False)
 
     def step(self, action):
         a, n_clipped = check_action(action, self.action_space.shape)
-        residual = self.residual_scale * a
-        x0, y0 = self.data.qpos[self._root_adr : self._root_adr + 2].copy()
-        targets = self.rule((self._y[0] + residual)[None, :], np.array([self._phase]))[0]
-        cpg_ctrl = self._limiter(robot.leg_targets_to_ctrl(targets))
-        energy = 0.0
-        warnings_before = int(self.data.warning.number.sum())
-        blending = self.data.time < self.settle_time + self.transition_time
-        if not blending:
-            self.data.ctrl[:] = cpg_ctrl
-        for _ in range(self.frame_skip):
-            if blending:
-                blend = float(half_cosine_ramp((self.data.time - self.settle_time) / self.transition_time)) \
-                    if self.transition_time > 0 else float(self.data.time >= self.settle_time)
-                self.data.ctrl[:] = (1.0 - blend) * self.stand_ctrl + blend * cpg_ctrl
-            if self.push_magnitude > 0:
-                self._apply_push()
-            mujoco.mj_step(self.model, self.data)
-            energy += np.abs(self.data.actuator_force * self.data.actuator_velocity).sum() * self.dt
-        energy = float(energy)
-        for _ in range(self.cpg_substeps):
-            self._cpg_state, self._y, diverged = self.net.step(self._cpg_state, self.params, self.cpg_dt, return_status=True)
-            self._phase = self._estimator.update(float(self._y[0, CPG_JOINTS.index("LHipPitch")]))
-        failed = int(self.data.warning.number.sum()) > warnings_before or not np.all(np.isfinite(self.data.qpos))
-        quat = self.data.qpos[self._root_adr + 3 : self._root_adr + 7]
-        height = float(self.data.qpos[self._root_adr + 2])
+        self._action = a
+        start = self.stepper.next_tick_step
+        stop = start + self.frame_skip
+        self.stepper.ensure_steps(stop)
+        qpos = self.batch.bind("qpos")
+        x0, y0 = qpos[0, self._root_adr : self._root_adr + 2].copy()
+        warnings_before = int(self.batch.warning[0, :, 1].sum())
+        control, pushing = self._pushes(start, stop)
+        out = {name: np.empty((1, self.frame_skip, self.model.nu)) for name in _RECORD}
+        raised = self.stepper.advance(self.batch, self._ids, start, stop, _RECORD, out,
+                                      control=control, control_spec=self._control_spec)
+        self._data_stale = True
+        failed = bool(raised[0]) or int(self.batch.warning[0, :, 1].sum()) > warnings_before \
+            or not np.all(np.isfinite(qpos[0]))
+        energy = float(np.sum(np.abs(out["actuator_force"] * out["actuator_velocity"]))) * self.dt if not failed else 0.0
+        quat = qpos[0, self._root_adr + 3 : self._root_adr + 7]
+        height = float(qpos[0, self._root_adr + 2])
         tilt = float(quat_tilt(quat)) if not failed else np.inf
         fell = not failed and (height < self.min_torso_height or tilt > self.max_torso_tilt)
         c = self.control_dt / self.spec_gait.period
-        t_walk = self.data.time - self.settle_time
-        psi_star = self._psi0 + self._yaw_rate * max(t_walk, 0.0)
+        psi_star = self._psi0 + self._yaw_rate * max(stop * self.dt - self.settle_time, 0.0)
         if failed:
             terms = dict(reward_forward=0.0, reward_heading=0.0, reward_alive=-float(self.weights.failure_penalty),
                          reward_upright=0.0, reward_energy=0.0)
         else:
-            dx, dy = self.data.qpos[self._root_adr] - x0, self.data.qpos[self._root_adr + 1] - y0
+            dx, dy = qpos[0, self._root_adr] - x0, qpos[0, self._root_adr + 1] - y0
             cap = FORWARD_SPEED_CAP * self.spec_gait.forward_per_cycle / self.spec_gait.period * self.control_dt
             progress = float(np.clip(dx * np.cos(psi_star) + dy * np.sin(psi_star), -cap, cap))
             heading_error = float(np.angle(np.exp(1j * (float(quat_yaw(quat)) - psi_star))))
@@ -308,7 +342,7 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
             )
         terms["reward_residual"] = -self.residual_cost_weight * c * float(np.mean(a * a))
         reward = float(sum(terms.values()))
-        info = self._info(energy / self.control_dt, fell, failed, n_clipped)
+        info = self._info(energy / self.control_dt, fell, failed, n_clipped, pushing)
         info.update({k: float(v) for k, v in terms.items()})
         obs = self._observation() if not failed else np.zeros(self.observation_space.shape)
         return obs, reward, bool(fell or failed), False, info
@@ -317,62 +351,69 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         if self.render_mode is None:
             warn_no_render_mode()
             return None
+        mujoco.mj_forward(self.model, self.data)  # the positions of the state now (the batch's are of the step before)
         return self._view.frame(self.data)
 
     def close(self):
         self._view.close()
 
     # ------------------------------------------------------------ internals
-    def _reset_state(self) -> None:
-        robot.reset_to_stand(self.model, self.data)
-        state, y, phase, estimator = self._cpg_start
-        self._cpg_state, self._y, self._phase = state, y.copy(), phase
-        self._estimator = copy.deepcopy(estimator)
-        self._limiter.reset()
-        self._psi0 = float(quat_yaw(self.data.qpos[self._root_adr + 3 : self._root_adr + 7]))
-        self._push_direction = None
+    @property
+    def data(self) -> mujoco.MjData:
+        """The simulation's ``MjData`` as the last step left it (a copy of the batch's, made when read)."""
+        if self._data_stale:
+            self.batch.get_data(0, data=self._data)
+            self._data_stale = False
+        return self._data
 
-    def _apply_push(self) -> None:
-        self.data.xfrc_applied[self._torso, :3] = 0.0
+    @property
+    def commands(self) -> dict[int, NDArray[np.float64]]:
+        """The seam's commands still kept, ``{tick: ctrl (1, nu)}`` (the last one is this step's)."""
+        return self.stepper.commands
+
+    def _start(self, noise: NDArray[np.float64] | None = None) -> None:
+        """Back to the stand pose (plus ``noise`` on the leg angles), settled up to the first command."""
+        self.batch.reset(keyframe=self._keyframe)
+        if noise is not None:
+            adr = robot.LEG_QPOS_START
+            self.batch.bind("qpos")[0, adr : adr + noise.size] += noise
+            self.batch.forward()
+        self._action = np.zeros(len(CPG_JOINTS))
+        self._push_directions = {}
+        self.stepper.begin(self.batch)
+        first = self.stepper.next_tick_step
+        if first > 0:
+            self.stepper.advance(self.batch, self._ids, 0, first, (), {})
+        self._data_stale = True
+        self._psi0 = float(quat_yaw(self.batch.bind("qpos")[0, self._root_adr + 3 : self._root_adr + 7]))
+
+    def _pushes(self, start: int, stop: int) -> tuple[NDArray[np.float64] | None, bool]:
+        """The control inputs with the torso pushes of physics steps ``start..stop-1`` (``None``: no pushes),
+        and whether a push acts on the last of them."""
         if self.push_magnitude <= 0:
-            return
-        t = self.data.time - (self.settle_time + self.transition_time)
-        if t < 0:
-            return
-        k, into = divmod(t, self.push_interval)
-        if into < self.push_duration:
-            if self._push_direction is None or self._push_direction[0] != k:
+            return None, False
+        t = np.arange(start, stop) * self.dt - (self.settle_time + self.transition_time)
+        k, into = np.divmod(np.maximum(t, 0.0), self.push_interval)
+        on = (t >= 0) & (into < self.push_duration)
+        control = np.zeros((1, stop - start, self._n_control))
+        for i in np.flatnonzero(on):
+            key = int(k[i])
+            if key not in self._push_directions:  # a new push: its direction from np_random
                 angle = float(self.np_random.uniform(0.0, 2.0 * np.pi))
-                self._push_direction = (k, np.array([np.cos(angle), np.sin(angle), 0.0]))
-            self.data.xfrc_applied[self._torso, :3] = self.push_magnitude * self._push_direction[1]
+                self._push_directions[key] = np.array([np.cos(angle), np.sin(angle), 0.0])
+            control[0, i, self._push_columns] = self.push_magnitude * self._push_directions[key]
+        return control, bool(on[-1])
 
     def _observation(self) -> NDArray[np.float64]:
-        sd = self.data.sensordata
-        quat = self.data.qpos[self._root_adr + 3 : self._root_adr + 7].copy()
-        if quat[0] < 0:
-            quat = -quat
-        return np.concatenate([
-            sd[self._s_pos], sd[self._s_vel], quat, sd[self._s_gyro], sd[self._s_fsr],
-            [np.sin(2 * np.pi * self._phase), np.cos(2 * np.pi * self._phase)], self._y[0],
-        ]).astype(np.float64)
+        return self.controller.observation(self.stepper.next_sensors())[0].astype(np.float64)
 
-    def _info(self, power: float, fell: bool, failed: bool, n_clipped: int) -> dict[str, Any]:
-        qpos = self.data.qpos
+    def _info(self, power: float, fell: bool, failed: bool, n_clipped: int, pushing: bool) -> dict[str, Any]:
+        qpos = self.batch.bind("qpos")[0]
         quat = qpos[self._root_adr + 3 : self._root_adr + 7]
         return {
             "x_position": float(qpos[self._root_adr]), "y_position": float(qpos[self._root_adr + 1]),
             "torso_height": float(qpos[self._root_adr + 2]), "heading": float(quat_yaw(quat)),
-            "tilt": float(quat_tilt(quat)), "phase": float(self._phase), "power": float(power),
-            "fell": bool(fell), "failed": bool(failed), "pushing": bool(np.any(self.data.xfrc_applied[self._torso] != 0)),
-            "action_clipped": int(n_clipped),
+            "tilt": float(quat_tilt(quat)), "phase": float(self.controller.phase[0]), "power": float(power),
+            "fell": bool(fell), "failed": bool(failed), "pushing": bool(pushing), "action_clipped": int(n_clipped),
+            "time": float(self.stepper.next_tick_step * self.dt),
         }
-
-
-def whole_steps(total: float, step: float, what: str, of: str, allow_zero: bool = False) -> int:
-    """``total / step`` as a whole number (>= 1, or >= 0 with ``allow_zero``); ``ValueError`` naming ``what`` otherwise."""
-    if not (np.isfinite(total) and np.isfinite(step) and step > 0):
-        raise ValueError(f"{what} ({total}) and {of} ({step}) must be positive finite numbers")
-    n = int(round(total / step))
-    if n < (0 if allow_zero else 1) or abs(n * step - total) > 1e-9:
-        raise ValueError(f"{what} ({total}) must be a whole number (>= {0 if allow_zero else 1}) of {of} ({step})")
-    return n

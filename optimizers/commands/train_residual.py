@@ -8,7 +8,8 @@ Hyperparameters: ``configs/<algo>.yaml`` (block ``NaoCPGResidual-v0``), overridd
 test's size (:data:`optimizers.walking_table.TABLE_PUSH_MAGNITUDE`) in ``--push-fraction`` of the
 parallel envs (default half; at least one), the others walking undisturbed, so the policy
 learns both conditions it is tested in. ``--genome FILE`` walks
-that genome instead of the shipped one.
+that genome instead of the shipped one; ``--controller FILE`` a controller file's genome with
+its feedback (the policy corrects the feedback CPG).
 
 Writes ``DIR/model.zip``, ``DIR/vecnormalize.pkl``, ``DIR/config.json`` (everything the
 run used, its timing and steps per second), TensorBoard logs in ``DIR/tb``, evaluations in
@@ -45,6 +46,8 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--push-fraction", type=probability, default=0.5,
                    help="with --push: fraction of the parallel envs that push (the others walk undisturbed)")
     p.add_argument("--genome", type=Path, default=None, help="genome JSON (gene_names, genome); default: the shipped one")
+    p.add_argument("--controller", type=Path, default=None,
+                   help="controller file (a genome with feedback gains): the policy corrects that feedback CPG")
     p.add_argument("--gait", choices=GAITS, default="straight")
     p.add_argument("--config", type=Path, default=None, help="hyperparameter YAML (default: configs/<algo>.yaml)")
     p.add_argument("--hyperparams", nargs="*", default=[], metavar="KEY=VALUE", help="overrides of the YAML")
@@ -74,8 +77,17 @@ def execute(args: argparse.Namespace) -> dict:
     hp = rl.load_hyperparams(config, rl.RESIDUAL_ENV, args.hyperparams)
     env_kwargs = dict(hp.get("env_kwargs") or {})
     env_kwargs["gait"] = args.gait
+    if args.genome is not None and args.controller is not None:
+        raise ValueError("give --genome or --controller, not both (a controller file names its genome)")
     if args.genome is not None:
         env_kwargs["genome"] = str(args.genome)
+    if args.controller is not None:
+        from nao_cpg_env.controller_file import feedback_block, read_controller
+
+        spec = read_controller(args.controller, args.gait)
+        env_kwargs["genome"] = [float(v) for v in spec.genome]
+        if spec.kinds:
+            env_kwargs["feedback"] = feedback_block(spec)
     hp["env_kwargs"] = env_kwargs
     n_envs = int(args.n_envs if args.n_envs is not None else hp.get("n_envs", 1))
     overrides = [{}]
@@ -93,7 +105,7 @@ def execute(args: argparse.Namespace) -> dict:
                       progress_bar=args.progress,
                       extra_config={"push": bool(args.push), "push_fraction": args.push_fraction if args.push else 0.0,
                                     "hyperparams_file": str(args.config or f"configs/{args.algo}.yaml"),
-                                    "genome_source": str(args.genome) if args.genome else "shipped default",
+                                    "genome_source": str(args.genome or args.controller or "shipped default"),
                                     "command": _args.recorded_command(args)})
     summary = {
         "algo": args.algo, "seed": args.seed, "push": bool(args.push), "push_envs": sum(bool(o) for o in overrides),

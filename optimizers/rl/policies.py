@@ -130,8 +130,8 @@ def residual_spec(policy: LoadedPolicy):
     its genome, gait, residual bound and control period from its ``config.json``. A policy trained with
     another CPG step, warm-up or start than the benchmark's walk is refused (the seam would not be its loop)."""
     from nao_cpg_env.envs import evaluation
-    from nao_cpg_env.envs.residual import CONTROL_DT, RESIDUAL_SCALE
-    from nao_cpg_env.residual_controller import ResidualSpec
+    from nao_cpg_env.controller_file import read_feedback
+    from nao_cpg_env.residual_controller import CONTROL_DT, RESIDUAL_SCALE, ResidualSpec
 
     if policy.genome is None:
         raise ValueError(f"{policy.path} was not trained on the residual env (its config.json has no genome)")
@@ -142,6 +142,8 @@ def residual_spec(policy: LoadedPolicy):
             raise ValueError(f"{policy.path} was trained with {key} = {kw[key]}, the benchmark walks with {walked}")
     provenance = {"model": str(policy.path), "model_sha256": file_sha256(policy.path) if policy.path else None,
                   "algo": policy.config.get("algo"), "timesteps": policy.config.get("timesteps")}
+    kinds, gains = read_feedback(kw["feedback"], str(policy.path)) if kw.get("feedback") is not None else ((), np.zeros(0))
     return ResidualSpec(kw.get("gait", "straight"), policy.genome, policy,
                         residual_scale=float(kw.get("residual_scale", RESIDUAL_SCALE)),
-                        control_period=float(kw.get("control_dt", CONTROL_DT)), provenance=provenance)
+                        control_period=float(kw.get("control_dt", CONTROL_DT)), provenance=provenance,
+                        kinds=kinds, gains=gains)

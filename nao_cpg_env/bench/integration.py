@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from nao_cpg_env.cpg import MAX_STEP, MAX_STEP_PER_TAU, MAX_SUBSTEPS, accuracy
+from nao_cpg_env.genomes import read_genome
 from nao_cpg_env.networks import paper_network
 from nao_cpg_env.paths import asset_path
 from nao_cpg_env.paper import GAITS
@@ -60,7 +61,11 @@ def main(argv=None) -> int:
     files = args.genome or [str(p) for p in sorted(asset_path("genomes").glob("*.json"))]
     for path in files:
         data = json.loads(Path(path).read_text())
-        run(f"genome:{Path(path).name}", paper_network(data["topology"]), np.array(data["genome"], dtype=float)[None, :])
+        gait = data.get("topology", data.get("gait"))  # a genome file, or an optimizer's result.json
+        if gait not in GAITS:
+            raise SystemExit(f"{path}: names no gait of {', '.join(GAITS)} ('topology' or 'gait'), got {gait!r}")
+        genome = read_genome(path, gait)
+        run(f"genome:{Path(path).parent.name}/{Path(path).name}", paper_network(gait), genome[None, :])
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1))
     print(f"\nwrote {args.out}")

@@ -187,8 +187,9 @@ def read_feedback(feedback: Any, where: str) -> tuple[tuple[str, ...], NDArray[n
     return check_kinds(kinds), gains
 
 
-def feedback_block(spec: "ControllerSpec") -> dict[str, Any]:
-    """A controller's ``feedback`` block (the inverse of :func:`read_feedback`)."""
+def feedback_block(spec: Any) -> dict[str, Any]:
+    """A controller's ``feedback`` block, the inverse of :func:`read_feedback` (``spec``: anything with
+    ``kinds``, ``gain_names`` and ``gains``, a :class:`ControllerSpec` or a residual policy's spec)."""
     return {"kinds": list(spec.kinds), "gains": dict(zip(spec.gain_names, map(float, spec.gains)))}
 
 

@@ -421,7 +421,9 @@ def run_controller(spec, *, conditions: Sequence[str | Condition] | None = None,
     if payload.pop("cannot_walk"):
         raise ValueError("the genome's CPG diverges: it cannot walk under any condition")
     payload.pop("member")
-    payload["feedback"] = {"kinds": list(spec.kinds), "gains": dict(zip(spec.gain_names, map(float, spec.gains)))}
+    from nao_cpg_env.controller_file import feedback_block
+
+    payload["feedback"] = feedback_block(spec)
     if hasattr(spec, "record"):  # a residual policy (nao_cpg_env.residual_controller.ResidualSpec)
         payload["residual"] = spec.record()
     return payload

@@ -18,7 +18,7 @@ pattern generator:
   CPG's own hip-roll output carries the hip's feed-forward, which the
   sole-level term would otherwise mirror into the ankle).
 
-The phase comes from the CPG's left hip-pitch output by :class:`HipPhaseEstimator`
+The phase comes from the CPG's left hip-pitch output by :func:`estimate_phase`
 (upward crossings of its running mean), so no second clock is needed. The
 reference gaits are generated under this same rule: their HipYawPitch and
 AnkleRoll columns are what this rule returns for their eight CPG columns.
@@ -26,15 +26,15 @@ AnkleRoll columns are what this rule returns for their eight CPG columns.
 **Rate limit.** When the estimator resets at a crossing, the phase jumps, and so do
 the phase-looked-up HipYawPitch and AnkleRoll offsets. No target the robot is given
 may step by more than the joint's published velocity limit times the control period
-(:func:`velocity_limits`, :func:`limit_target_steps`, :class:`TargetRateLimiter`);
-the environments apply this after the rule.
+(:func:`velocity_limits`, :func:`limit_target_steps`); the environments and the
+controller seam apply this after the rule.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -103,7 +103,7 @@ class LegTargetRule:
     (``None`` = held at 0 without needing a phase). ``ankle_roll_offset_profile``:
     ``(N, 2)`` offsets added to the [left, right] sole-level ankle rolls (``None`` = 0).
     ``hip_crossing_phase``: the gait phase at which the left hip pitch rises through
-    its cycle mean (used by :class:`HipPhaseEstimator`).
+    its cycle mean (used by :func:`estimate_phase`).
     """
 
     hip_yaw_pitch_profile: NDArray[np.float64] | None = None
@@ -211,67 +211,17 @@ def leg_targets(cpg_angles: ArrayLike, phase: ArrayLike, gait: str | LegTargetRu
     return rule(cpg_angles, phase)
 
 
-@dataclass
-class HipPhaseEstimator:
-    """Online gait-phase estimate from the left hip pitch (CPG output or sensor), one sample at a time.
-
-    The signal's mean over the last ``nominal_period`` is tracked; at each upward
-    crossing of that mean (time found by linear interpolation) the phase is reset
-    to ``crossing_phase`` and the period estimate becomes the time since the
-    previous crossing (clamped to 0.5-2 x nominal). Between crossings the phase
-    advances at ``1 / period``. Crossings are looked for once a full nominal period of
-    samples is in; before the first one the phase runs at the nominal rate from
-    ``initial_phase``. Crossings closer than half a period to the last are ignored.
-    """
-
-    dt: float
-    crossing_phase: float = 0.0
-    nominal_period: float = GAIT_PERIOD
-    initial_phase: float = 0.0
-    _buffer: list = field(default_factory=list, repr=False)
-    _phase: float = field(default=0.0, repr=False)
-    _period: float = field(default=0.0, repr=False)
-    _last_cross: float | None = field(default=None, repr=False)
-    _time: float = field(default=0.0, repr=False)
-    _prev: float | None = field(default=None, repr=False)
-
-    def __post_init__(self) -> None:
-        if not self.dt > 0 or not self.nominal_period > 0:
-            raise ValueError(f"dt and nominal_period must be > 0, got {self.dt}, {self.nominal_period}")
-        self.reset()
-
-    def reset(self) -> None:
-        self._buffer = []
-        self._phase = self.initial_phase % 1.0
-        self._period = self.nominal_period
-        self._last_cross = None
-        self._time = 0.0
-        self._prev = None
-
-    def update(self, hip_pitch: float) -> float:
-        """Feed the next sample; returns the phase in [0, 1) at this sample."""
-        window = max(int(round(self.nominal_period / self.dt)), 2)
-        self._buffer.append(float(hip_pitch))
-        if len(self._buffer) > window:
-            self._buffer.pop(0)
-        mean = float(np.mean(self._buffer))
-        value = float(hip_pitch) - mean
-        if self._time > 0:
-            self._phase = (self._phase + self.dt / self._period) % 1.0
-        if self._prev is not None and self._prev < 0 <= value and len(self._buffer) >= window:
-            t_cross = self._time - self.dt * value / (value - self._prev) if value != self._prev else self._time
-            if self._last_cross is None or t_cross - self._last_cross > 0.5 * self._period:
-                if self._last_cross is not None:
-                    self._period = float(np.clip(t_cross - self._last_cross, 0.5 * self.nominal_period, 2 * self.nominal_period))
-                self._last_cross = t_cross
-                self._phase = (self.crossing_phase + (self._time - t_cross) / self._period) % 1.0
-        self._prev = value
-        self._time += self.dt
-        return self._phase
-
-
 def estimate_phase(left_hip_pitch: ArrayLike, dt: float, crossing_phase: float = 0.0, nominal_period: float = GAIT_PERIOD, initial_phase: float = 0.0) -> NDArray[np.float64]:
-    """Phase ``(..., T)`` of left hip-pitch signals ``(..., T)``: :class:`HipPhaseEstimator`, vectorised over the batch."""
+    """Gait phase in [0, 1) of left hip-pitch signals ``(..., T)`` (CPG output or sensor), per sample.
+
+    The signal's mean over the last ``nominal_period`` is tracked; at each upward crossing of that
+    mean (time found by linear interpolation) the phase is reset to ``crossing_phase`` and the
+    period estimate becomes the time since the previous crossing (clamped to 0.5-2 x nominal).
+    Between crossings the phase advances at ``1 / period``. Crossings are looked for once a full
+    nominal period of samples is in; before the first one the phase runs at the nominal rate from
+    ``initial_phase``. Crossings closer than half a period to the last are ignored. Causal: sample
+    ``t`` depends on samples up to ``t`` only (its online form, sample by sample for a whole
+    population, is :class:`nao_cpg_env.controllers.PhaseTracker`)."""
     y = np.asarray(left_hip_pitch, dtype=float)
     if y.ndim == 0 or y.shape[-1] < 2:
         raise ValueError(f"left_hip_pitch must have a time axis of at least 2 samples, got shape {y.shape}")
@@ -362,28 +312,3 @@ def _limit_rows(x, prev, step, out):
                 else:
                     last = v
                 out[r, t, j] = last
-
-
-class TargetRateLimiter:
-    """Online form of :func:`limit_target_steps`: one target vector per control period.
-
-    ``max_step = velocity limits * control period``. The first target after :meth:`reset`
-    with no ``previous`` passes unchanged.
-    """
-
-    def __init__(self, max_step: ArrayLike):
-        self.max_step = np.asarray(max_step, dtype=float)
-        if self.max_step.ndim != 1 or not np.all(self.max_step > 0):
-            raise ValueError(f"max_step must be a vector of positive steps, got {max_step!r}")
-        self._last: NDArray[np.float64] | None = None
-
-    def reset(self, previous: ArrayLike | None = None) -> None:
-        self._last = None if previous is None else np.array(previous, dtype=float)
-
-    def __call__(self, target: ArrayLike) -> NDArray[np.float64]:
-        t = np.asarray(target, dtype=float)
-        if self._last is None or not np.all(np.isfinite(self._last)):
-            self._last = t.copy()
-        else:
-            self._last = self._last + np.clip(t - self._last, -self.max_step, self.max_step)
-        return self._last.copy()

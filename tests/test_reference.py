@@ -296,20 +296,6 @@ def test_short_playback_does_not_fall(gait):
     assert result.forward_per_cycle > 0 if gait == "straight" else result.yaw_total < 0
 
 
-def test_batch_phase_estimate_equals_online_estimator():
-    from nao_cpg_env.targets import HipPhaseEstimator
-
-    rng = np.random.default_rng(3)
-    y = load_reference("circular").select(["LHipPitch"])[:900, 0]
-    batch = np.stack([y, y + 0.01 * rng.standard_normal(y.size)])
-    online = []
-    for row in batch:
-        est = HipPhaseEstimator(0.01, crossing_phase=0.3)
-        online.append([est.update(v) for v in row])
-    diff = np.angle(np.exp(2j * np.pi * (estimate_phase(batch, 0.01, crossing_phase=0.3) - np.array(online))))
-    assert np.max(np.abs(diff)) < 1e-9
-
-
 def test_rule_from_cycle_reproduces_its_cycle_and_json_round_trip(tmp_path):
     import json
 

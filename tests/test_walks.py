@@ -10,7 +10,7 @@ import pytest
 from nao_cpg_env import robot
 from nao_cpg_env.fit import load_periodic_reference
 from nao_cpg_env.joints import CPG_JOINTS, LEG_JOINTS
-from nao_cpg_env.targets import TargetRateLimiter, estimate_phase, limit_target_steps, rule_for_gait
+from nao_cpg_env.targets import estimate_phase, limit_target_steps, rule_for_gait
 
 
 ASSETS = robot.model_path().parents[1]  # the shipped assets folder (nao/, genomes/, reference/)
@@ -51,10 +51,6 @@ def test_rate_limit_holds_through_a_phase_estimator_reset():
     assert np.array_equal(limited[-300:], raw[-300:])  # caught up: the rule's own targets again
     slow = np.abs(np.diff(raw, axis=0)) <= max_step  # joints the rule moves slowly are untouched
     assert np.array_equal(limited[:, ~np.any(~slow, axis=0)], raw[:, ~np.any(~slow, axis=0)])
-    # the online form gives the same sequence
-    online = TargetRateLimiter(max_step)
-    online.reset(raw[0])
-    assert np.allclose([online(r) for r in raw], limited, rtol=0, atol=1e-12)
 
 
 def test_limit_target_steps_rejects_mismatched_shapes():

@@ -112,6 +112,15 @@ def half_cosine_ramp(s: ArrayLike) -> NDArray[np.float64]:
     return 0.5 * (1.0 - np.cos(np.pi * s))
 
 
+def start_blend(times: ArrayLike, settle_time: float, transition_time: float) -> NDArray[np.float64]:
+    """The walk's start: the weight of the controller's ctrl against the stand ctrl at ``times`` (s):
+    0 while settling, then the half-cosine ramp over ``transition_time`` (a step without one)."""
+    t = np.asarray(times, dtype=float)
+    if transition_time > 0:
+        return half_cosine_ramp((t - settle_time) / transition_time)
+    return (t >= settle_time).astype(float)
+
+
 def make_evaluator(gait: str = "straight", **env_kwargs: Any) -> "GenomeWalkEvaluator":
     """A :class:`GenomeWalkEvaluator` from ``NaoCPG-v0``'s keywords (reward weights by name, the rest as is)."""
     names = {f.name for f in fields(RewardWeights)}
@@ -185,8 +194,7 @@ class GenomeWalkEvaluator:
         self._i0 = np.minimum(np.floor(pos).astype(np.intp), self.cpg_steps - 2)
         self._w = (pos - self._i0)[None, :, None]
         self._stand_targets = robot.stand_pose_vector(self.model)
-        ramp = half_cosine_ramp((t_phys - self.settle_time) / self.transition_time) if self.transition_time > 0 \
-            else (t_phys >= self.settle_time).astype(float)
+        ramp = start_blend(t_phys, self.settle_time, self.transition_time)
         self._blend = ramp[None, :, None]
         #: Largest step of each ctrl entry between two physics steps: the joint's velocity limit x dt.
         self.ctrl_max_step = velocity_limits(robot.ACTUATOR_NAMES) * self.dt

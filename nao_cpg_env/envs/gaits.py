@@ -44,5 +44,5 @@ def gait_spec(gait: str) -> GaitSpec:
 def cpg_phase(rule: LegTargetRule, outputs: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
     """Gait phase ``(P, T)`` of CPG outputs ``(P, T, 8)`` sampled every ``dt``, as the project's rule
     needs it: estimated from the left hip-pitch output (:func:`nao_cpg_env.targets.estimate_phase`,
-    the batch form of the online :class:`~nao_cpg_env.targets.HipPhaseEstimator`)."""
+    whose online form is :class:`~nao_cpg_env.controllers.PhaseTracker`)."""
     return estimate_phase(outputs[..., CPG_JOINTS.index("LHipPitch")], dt, crossing_phase=rule.hip_crossing_phase)

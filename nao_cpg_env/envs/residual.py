@@ -38,7 +38,7 @@ from nao_cpg_env.envs.evaluation import (
     TRANSITION_TIME,
     UPRIGHT_COST_WEIGHT,
     RewardWeights,
-    half_cosine_ramp,
+    start_blend,
 )
 from nao_cpg_env.envs.gaits import gait_spec
 from nao_cpg_env.genomes import resolve_genome
@@ -271,8 +271,7 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         # the schedule covers the start (settling, the blend) and grows as the episode goes on
         blend_steps = settle_steps + int(np.ceil(self.transition_time / self.dt - 1e-9))
         t = np.arange(max(_FIRST_HORIZON_STEPS, blend_steps + 1)) * self.dt
-        blend = half_cosine_ramp((t - self.settle_time) / self.transition_time) if self.transition_time > 0 \
-            else (t >= self.settle_time).astype(float)
+        blend = start_blend(t, self.settle_time, self.transition_time)
         self.stepper = ControllerStepper(self.controller, self.model, stand_ctrl=self.stand_ctrl, walk_start_step=settle_steps,
                                          blend=blend, sensors=self.sensors,
                                          max_step=velocity_limits(robot.ACTUATOR_NAMES) * self.dt)

@@ -66,9 +66,10 @@ class ResidualCPG:
             raise ValueError(f"policy must be a callable obs (n, {OBSERVATION_SIZE}) -> actions (n, 8), got {type(policy).__name__}")
         if not (np.isfinite(residual_scale) and residual_scale >= 0):
             raise ValueError(f"residual_scale must be a finite number >= 0, got {residual_scale!r}")
-        self.steps_per_tick = whole_steps(control_period, cpg_dt, "control_period", "cpg_dt")
+        # ticks must be CPG samples (the residual is added to one), and tick 0 needs the sample a period before
+        steps_per_tick = whole_steps(control_period, cpg_dt, "control_period", "cpg_dt")
         warmup_steps = whole_steps(cpg_warmup, cpg_dt, "cpg_warmup", "cpg_dt", allow_zero=True)
-        if warmup_steps < self.steps_per_tick:
+        if warmup_steps < steps_per_tick:
             raise ValueError(f"cpg_warmup ({cpg_warmup} s) must be at least one control period ({control_period} s)")
         timing = dict(control_period=control_period, cpg_dt=cpg_dt, cpg_warmup=cpg_warmup)
         if kinds:

@@ -299,7 +299,7 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
             s = self.reset_noise_scale
             noise = self.np_random.uniform(-s, s, len(LEG_JOINTS))
         self._start(noise)
-        return self._observation(), self._info(0.0, False, False, 0, False)
+        return self._observation(), self._info(0.0, 0, False)
 
     def step(self, action):
         a, n_clipped = check_action(action, self.action_space.shape)
@@ -318,10 +318,10 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         failed = bool(raised[0]) or int(self.batch.warning[0, :, 1].sum()) > warnings_before \
             or not np.all(np.isfinite(qpos[0]))
         energy = float(np.sum(np.abs(out["actuator_force"] * out["actuator_velocity"]))) * self.dt if not failed else 0.0
-        quat = qpos[0, self._root_adr + 3 : self._root_adr + 7]
-        height = float(qpos[0, self._root_adr + 2])
-        tilt = float(quat_tilt(quat)) if not failed else np.inf
-        fell = not failed and (height < self.min_torso_height or tilt > self.max_torso_tilt)
+        info = self._info(energy / self.control_dt, n_clipped, pushing)  # the torso's pose, read once
+        tilt = info["tilt"] if not failed else np.inf
+        fell = not failed and (info["torso_height"] < self.min_torso_height or tilt > self.max_torso_tilt)
+        info["fell"], info["failed"] = bool(fell), bool(failed)
         c = self.control_dt / self.spec_gait.period
         psi_star = self._psi0 + self._yaw_rate * max(stop * self.dt - self.settle_time, 0.0)
         if failed:
@@ -331,7 +331,7 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
             dx, dy = qpos[0, self._root_adr] - x0, qpos[0, self._root_adr + 1] - y0
             cap = FORWARD_SPEED_CAP * self.spec_gait.forward_per_cycle / self.spec_gait.period * self.control_dt
             progress = float(np.clip(dx * np.cos(psi_star) + dy * np.sin(psi_star), -cap, cap))
-            heading_error = float(np.angle(np.exp(1j * (float(quat_yaw(quat)) - psi_star))))
+            heading_error = float(np.angle(np.exp(1j * (info["heading"] - psi_star))))
             terms = dict(
                 reward_forward=self.weights.forward_reward_weight * progress / self.spec_gait.forward_per_cycle,
                 reward_heading=-self.weights.heading_cost_weight * c * abs(heading_error),
@@ -341,7 +341,6 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
             )
         terms["reward_residual"] = -self.residual_cost_weight * c * float(np.mean(a * a))
         reward = float(sum(terms.values()))
-        info = self._info(energy / self.control_dt, fell, failed, n_clipped, pushing)
         info.update({k: float(v) for k, v in terms.items()})
         obs = self._observation() if not failed else np.zeros(self.observation_space.shape)
         return obs, reward, bool(fell or failed), False, info
@@ -406,7 +405,7 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
     def _observation(self) -> NDArray[np.float64]:
         return self.controller.observation(self.stepper.next_sensors())[0].astype(np.float64)
 
-    def _info(self, power: float, fell: bool, failed: bool, n_clipped: int, pushing: bool) -> dict[str, Any]:
+    def _info(self, power: float, n_clipped: int, pushing: bool, fell: bool = False, failed: bool = False) -> dict[str, Any]:
         qpos = self.batch.bind("qpos")[0]
         quat = qpos[self._root_adr + 3 : self._root_adr + 7]
         return {

@@ -247,6 +247,12 @@ class OpenLoopCPG:
                 return
         for i in range(n):
             state, y, div = self.net.step(self._state, self.params, self.cpg_dt, extra_input=extra_input, return_status=True)
+            if not (div.any() or self._diverged.any()):  # no row diverged (yet): nothing to mask
+                dead[:, i] = False
+                phases[:, i] = self._phase.update(y[:, _LEFT_HIP])
+                ys[:, i] = y
+                self._state = state
+                continue
             self._diverged |= div
             dead[:, i] = self._diverged
             phases[:, i] = self._phase.update(np.where(self._diverged, 0.0, y[:, _LEFT_HIP]))
@@ -268,9 +274,10 @@ class OpenLoopCPG:
     def _targets(self, ks: Sequence[int]) -> NDArray[np.float64]:
         """Leg targets ``(P, len(ks), 12)`` of samples ``ks`` (the rule works sample by sample, so a block
         equals one sample at a time); NaN for rows diverged by then."""
-        y = np.stack([self._outputs[k][0] for k in ks], axis=1)
-        phase = np.stack([self._outputs[k][1] for k in ks], axis=1)
-        dead = np.stack([self._outputs[k][2] for k in ks], axis=1)
+        if len(ks) == 1:
+            y, phase, dead = (a[:, None] for a in self._outputs[ks[0]])
+        else:
+            y, phase, dead = (np.stack([self._outputs[k][j] for k in ks], axis=1) for j in range(3))
         targets = self.rule(y, phase)
         targets[dead] = np.nan
         return targets

@@ -19,6 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit, vectorize
 from numpy.typing import ArrayLike, NDArray
 
 from .nao_facts import foot_outline, joint_fact
@@ -161,17 +162,20 @@ def sole_level_ankle_roll(hip_yaw_pitch: ArrayLike, hip_roll: ArrayLike, pitch_s
                                        np.asarray(pitch_sum, dtype=float), s)
 
 
-def sole_level_roll_closed_form(q, hr, p, s: float):
-    """The arithmetic of :func:`sole_level_ankle_roll` without input checks; ``s`` = +1 left, -1 right.
-
-    Works on float arrays and on Python/numpy float scalars alike, with the same numpy
-    ufuncs, so a single sample gives bit-for-bit the value of its batch.
-    """
-    cos_q = np.cos(q)
-    h0 = -np.sin(q) * _INV_SQRT2
+def _sole_level_roll(q: float, hr: float, p: float, s: float) -> float:
+    """The arithmetic of :func:`sole_level_ankle_roll` for one sample; ``s`` = +1 left, -1 right."""
+    cos_q = math.cos(q)
+    h0 = -math.sin(q) * _INV_SQRT2
     h1 = (0.5 * s) * (cos_q - 1.0)
     h2 = 0.5 * (cos_q + 1.0)
-    cos_r, sin_r = np.cos(hr), np.sin(hr)
+    cos_r, sin_r = math.cos(hr), math.sin(hr)
     r21 = h1 * cos_r + h2 * sin_r
-    r22 = h0 * np.sin(p) + (h2 * cos_r - h1 * sin_r) * np.cos(p)
-    return np.arctan2(-r21, r22)
+    r22 = h0 * math.sin(p) + (h2 * cos_r - h1 * sin_r) * math.cos(p)
+    return math.atan2(-r21, r22)
+
+
+#: One sample compiled (for kernels such as the target rule's) ...
+sole_level_roll_scalar = njit(cache=True)(_sole_level_roll)
+#: ... and the same code as a ufunc: arrays and scalars broadcast, without input checks, each element
+#: bit for bit what :data:`sole_level_roll_scalar` gives for it (one compiled scalar code for both).
+sole_level_roll_closed_form = vectorize(["float64(float64, float64, float64, float64)"], cache=True)(_sole_level_roll)

@@ -45,7 +45,7 @@ from .paths import asset_path
 from .joints import CPG_JOINTS, LEG_JOINTS
 from .nao_facts import joint_velocity_limit
 from .paper import GAIT_PERIOD, GAITS
-from .kinematics import sole_level_roll_closed_form
+from .kinematics import sole_level_roll_scalar
 
 _CPG_INDEX = {name: i for i, name in enumerate(CPG_JOINTS)}
 #: Per leg: (offset column, side sign, CPG indices of HipRoll/HipPitch/KneePitch/AnklePitch,
@@ -55,44 +55,53 @@ _LEG_LAYOUT = tuple(
      tuple(LEG_JOINTS.index(leg + j) for j in ("HipYawPitch", "HipRoll", "AnkleRoll", "HipPitch", "KneePitch", "AnklePitch")))
     for k, (leg, sign) in enumerate((("L", 1.0), ("R", -1.0)))
 )
+#: :data:`_LEG_LAYOUT` for the compiled rule: per leg (left, right) the side sign, the CPG columns of
+#: HipRoll/HipPitch/KneePitch/AnklePitch and the LEG_JOINTS columns of HipYawPitch/HipRoll/AnkleRoll/
+#: HipPitch/KneePitch/AnklePitch.
+_SIGNS = np.array([leg[1] for leg in _LEG_LAYOUT])
+_CPG_COLUMNS = np.array([leg[2] for leg in _LEG_LAYOUT], dtype=np.intp)
+_LEG_COLUMNS = np.array([leg[3] for leg in _LEG_LAYOUT], dtype=np.intp)
 
 
-def _periodic_lookup(profile: NDArray[np.float64], phase: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Linear interpolation of ``profile`` (samples at phase k/N) at ``phase``, wrapping at 1."""
-    n = profile.size
-    x = np.mod(phase, 1.0) * n
-    i0 = np.floor(x).astype(int) % n
-    frac = x - np.floor(x)
+@njit(cache=True)
+def _lookup(profile, phase):
+    """Linear interpolation of ``profile`` (samples at phase k/N) at one ``phase``, wrapping at 1."""
+    n = profile.shape[0]
+    x = (phase % 1.0) * n
+    floor_x = math.floor(x)
+    i0 = int(floor_x) % n
+    frac = x - floor_x
     return profile[i0] * (1 - frac) + profile[(i0 + 1) % n] * frac
 
 
-class _LookupWeights:
-    """:func:`_periodic_lookup` at fixed phases for several profiles: indices and weights computed once per length."""
-
-    def __init__(self, phase: NDArray[np.float64]):
-        self.phase = phase
-        self._by_length: dict[int, tuple] = {}
-
-    def __call__(self, profile: ArrayLike) -> NDArray[np.float64]:
-        profile = np.asarray(profile, dtype=float)
-        n = profile.size
-        if n not in self._by_length:
-            x = np.mod(self.phase, 1.0) * n
-            floor_x = np.floor(x)
-            i0 = floor_x.astype(int) % n
-            self._by_length[n] = (i0, (i0 + 1) % n, x - floor_x)
-        i0, i1, frac = self._by_length[n]
-        return profile[i0] * (1 - frac) + profile[i1] * frac
+@njit(cache=True)
+def _lookup_rows(profile, phase, out):
+    for i in range(phase.shape[0]):
+        out[i] = _lookup(profile, phase[i])
 
 
-def _periodic_lookup_scalar(profile: NDArray[np.float64], phase: float) -> float:
-    """:func:`_periodic_lookup` for one Python-float phase (same arithmetic)."""
-    n = len(profile)
-    x = (phase % 1.0) * n
-    floor_x = math.floor(x)
-    i0 = floor_x % n
-    frac = x - floor_x
-    return float(profile[i0]) * (1 - frac) + float(profile[(i0 + 1) % n]) * frac
+def _periodic_lookup(profile: NDArray[np.float64], phase: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Linear interpolation of ``profile`` (samples at phase k/N) at ``phase`` (any shape), wrapping at 1."""
+    ph = np.ascontiguousarray(phase, dtype=float)
+    out = np.empty(ph.size)
+    _lookup_rows(np.ascontiguousarray(profile, dtype=float), ph.reshape(-1), out)
+    return out.reshape(ph.shape)
+
+
+@njit(cache=True)
+def _rule_rows(y, phase, hyp_profile, offsets, out):
+    """The rule of samples ``y (N, 8)`` at ``phase (N,)`` into ``out (N, 12)``; an empty profile is 0."""
+    for i in range(y.shape[0]):
+        hyp = _lookup(hyp_profile, phase[i]) if hyp_profile.shape[0] else 0.0
+        for k in range(2):
+            roll, hip = y[i, _CPG_COLUMNS[k, 0]], y[i, _CPG_COLUMNS[k, 1]]
+            knee, ankle = y[i, _CPG_COLUMNS[k, 2]], y[i, _CPG_COLUMNS[k, 3]]
+            ankle_roll = sole_level_roll_scalar(hyp, roll, 0.0 + hip + knee + ankle, _SIGNS[k])
+            if offsets.shape[0]:
+                ankle_roll = ankle_roll + _lookup(offsets[:, k], phase[i])
+            c = _LEG_COLUMNS[k]
+            out[i, c[0]], out[i, c[1]], out[i, c[2]] = hyp, roll, ankle_roll
+            out[i, c[3]], out[i, c[4]], out[i, c[5]] = hip, knee, ankle
 
 
 @dataclass(frozen=True)
@@ -131,40 +140,24 @@ class LegTargetRule:
             raise ValueError(f"cpg_angles must have a last axis of {len(CPG_JOINTS)} joints {CPG_JOINTS}, got shape {y.shape}")
         if ph.shape != y.shape[:-1]:
             raise ValueError(f"phase must have shape {y.shape[:-1]} (cpg_angles less its joint axis), got {ph.shape}")
-        if y.size == len(CPG_JOINTS):  # one sample (the online form): Python floats, same arithmetic
-            phase_value = float(ph.reshape(-1)[0])
-            if not math.isfinite(phase_value):
-                raise ValueError("phase contains NaN or infinite values")
-            return self._single(y.reshape(-1).tolist(), phase_value).reshape(y.shape[:-1] + (len(LEG_JOINTS),))
-        if not np.all(np.isfinite(ph)):
+        flat_phase = np.ascontiguousarray(ph.reshape(-1))
+        if not np.all(np.isfinite(flat_phase)):
             raise ValueError("phase contains NaN or infinite values")
-        cols = np.moveaxis(y, -1, 0)
-        weights = _LookupWeights(ph)
-        hyp = np.zeros_like(ph) if self.hip_yaw_pitch_profile is None else weights(self.hip_yaw_pitch_profile)
-        offsets = None if self.ankle_roll_offset_profile is None else np.asarray(self.ankle_roll_offset_profile, dtype=float)
-        out = [None] * len(LEG_JOINTS)
-        for k, sign, (i_roll, i_hip, i_knee, i_ankle), out_index in _LEG_LAYOUT:
-            roll, hip, knee, ankle = cols[i_roll], cols[i_hip], cols[i_knee], cols[i_ankle]
-            ankle_roll = sole_level_roll_closed_form(hyp, roll, 0 + hip + knee + ankle, sign)
-            if offsets is not None:
-                ankle_roll = ankle_roll + weights(offsets[:, k])
-            for i, v in zip(out_index, (hyp, roll, ankle_roll, hip, knee, ankle)):
-                out[i] = v
-        return np.stack(out, axis=-1)
+        out = np.empty(ph.shape + (len(LEG_JOINTS),))
+        _rule_rows(np.ascontiguousarray(y.reshape(-1, len(CPG_JOINTS))), flat_phase, self._profiles[0],
+                   self._profiles[1], out.reshape(-1, len(LEG_JOINTS)))
+        return out
 
-    def _single(self, angles: list[float], phase: float) -> NDArray[np.float64]:
-        """``__call__`` for one sample (Python floats in, ``(12,)`` out)."""
-        hyp = 0.0 if self.hip_yaw_pitch_profile is None else _periodic_lookup_scalar(self.hip_yaw_pitch_profile, phase)
-        offsets = self.ankle_roll_offset_profile
-        out = [0.0] * len(LEG_JOINTS)
-        for k, sign, (i_roll, i_hip, i_knee, i_ankle), out_index in _LEG_LAYOUT:
-            roll, hip, knee, ankle = angles[i_roll], angles[i_hip], angles[i_knee], angles[i_ankle]
-            ankle_roll = float(sole_level_roll_closed_form(hyp, roll, 0 + hip + knee + ankle, sign))
-            if offsets is not None:
-                ankle_roll = ankle_roll + _periodic_lookup_scalar(np.asarray(offsets)[:, k], phase)
-            for i, v in zip(out_index, (hyp, roll, ankle_roll, hip, knee, ankle)):
-                out[i] = v
-        return np.array(out)
+    @property
+    def _profiles(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The profiles as the compiled rule takes them (contiguous; empty for ``None``), made once."""
+        cached = self.__dict__.get("_compiled_profiles")
+        if cached is None:
+            hyp, off = self.hip_yaw_pitch_profile, self.ankle_roll_offset_profile
+            cached = (np.zeros(0) if hyp is None else np.ascontiguousarray(hyp, dtype=float),
+                      np.zeros((0, 2)) if off is None else np.ascontiguousarray(off, dtype=float))
+            object.__setattr__(self, "_compiled_profiles", cached)
+        return cached
 
     def to_json_dict(self) -> dict:
         return {

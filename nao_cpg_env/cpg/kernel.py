@@ -23,6 +23,8 @@ Neither uses fast-math (no reassociation, no FMA contraction).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import get_num_threads, njit, prange
 
@@ -122,9 +124,10 @@ _LANES = 128
 _X, _V, _IT1, _IT2, _B, _R, _K1X, _K1V = range(8)
 _N_FIELDS = 8
 #: :func:`integrate` uses the population-major kernel for at least this many rows and
-#: ``MIN_LANES_WORK`` row-steps (below, its set-up costs more than it saves).
+#: ``MIN_LANES_WORK`` Heun steps of rows (below, its set-up costs more than it saves), or for at least
+#: this many rows given a prepared :class:`LanesPlan` (no set-up left).
 MIN_LANES_ROWS = 4
-MIN_LANES_WORK = 64
+MIN_LANES_WORK = 256
 
 
 @njit(cache=True)
@@ -429,31 +432,62 @@ def _grouped_chunks(n_sub: np.ndarray, n_threads: int) -> tuple[np.ndarray, np.n
     return order, np.array(bounds, dtype=np.intp), np.array(subs, dtype=np.intp)
 
 
+class LanesPlan(NamedTuple):
+    """What :func:`integrate_lanes` derives from the substep counts, the thread count and the network's
+    sources before integrating (:func:`lanes_plan`); a caller stepping one population again and again
+    makes it once."""
+
+    n_sub: np.ndarray
+    threads: bool
+    order: np.ndarray
+    bounds: np.ndarray
+    chunk_sub: np.ndarray
+    ptr: np.ndarray
+    src: np.ndarray
+    wk: np.ndarray
+
+
+def lanes_plan(n_sub: np.ndarray, indptr, indices, n_state: int, n_drive: int, parallel: bool | None = None) -> LanesPlan:
+    """The :class:`LanesPlan` of rows with ``n_sub (P,)`` substeps (checked as :func:`integrate` checks them),
+    CSR sources ``indptr`` / ``indices`` over ``n_state`` integrated and ``n_drive`` driven neurons."""
+    n_sub = np.ascontiguousarray(n_sub, dtype=np.intp)
+    threads = _use_threads(n_sub.size, parallel)
+    order, bounds, chunk_sub = _grouped_chunks(n_sub, get_num_threads() if threads else 1)
+    c = np.ascontiguousarray
+    ptr, src, wk = _pad_sources(c(indptr, dtype=np.intp), c(indices, dtype=np.intp), n_state + n_drive)
+    return LanesPlan(n_sub, threads, order, bounds, chunk_sub, ptr, src, wk)
+
+
 def integrate_lanes(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2,
                     dt: float, n_steps: int, bound: float, rec_idx=None,
-                    parallel: bool | None = None, substeps=None) -> tuple[np.ndarray, ...]:
+                    parallel: bool | None = None, substeps=None, plan: LanesPlan | None = None) -> tuple[np.ndarray, ...]:
     """:func:`integrate` with the population-major kernel: rows grouped by substep count and
     split into chunks of at most ``_LANES`` (as many per thread), each integrated as lanes by
-    :func:`_integrate_lanes`."""
+    :func:`_integrate_lanes`. ``plan``: a :func:`lanes_plan` of these rows' substeps and sources (then
+    ``substeps`` and ``parallel`` are the plan's)."""
     c = np.ascontiguousarray
     x0 = c(x0, dtype=np.float64)
     drive = c(drive)
     n_pop = x0.shape[0]
-    n_sub = _substeps(n_pop, substeps, int(n_steps), drive, rec_idx)
-    rec_idx, rec, x_end, v_end, diverged = _prepare(x0, n_steps, rec_idx, n_sub)
+    if plan is None:
+        n_sub = _substeps(n_pop, substeps, int(n_steps), drive, rec_idx)
+        plan = lanes_plan(n_sub, indptr, indices, x0.shape[1], drive.shape[2], parallel)
+    elif plan.n_sub.shape != (n_pop,):
+        raise ValueError(f"the plan is for {plan.n_sub.size} rows, got {n_pop}")
+    elif drive.shape[2] or (rec_idx is not None and len(rec_idx)):
+        _substeps(n_pop, plan.n_sub, int(n_steps), drive, rec_idx)  # the plan's counts were checked when it was made
+    rec_idx, rec, x_end, v_end, diverged = _prepare(x0, n_steps, rec_idx, plan.n_sub)
     out = np.empty((n_pop, n_steps, c1.shape[1]))  # every element is written (NaN after divergence)
-    threads = _use_threads(n_pop, parallel)
-    order, bounds, chunk_sub = _grouped_chunks(n_sub, get_num_threads() if threads else 1)
-    ptr, src, wk = _pad_sources(c(indptr, dtype=np.intp), c(indices, dtype=np.intp), x0.shape[1] + drive.shape[2])
-    kernel = _lanes_parallel if threads and bounds.size > 2 else _lanes_serial
-    kernel(bounds, order, chunk_sub, x0, c(v0), c(inv_tau1), c(inv_tau2), c(beta), c(r), c(w), ptr, src, wk, drive,
+    kernel = _lanes_parallel if plan.threads and plan.bounds.size > 2 else _lanes_serial
+    kernel(plan.bounds, plan.order, plan.chunk_sub, x0, c(v0), c(inv_tau1), c(inv_tau2), c(beta), c(r), c(w),
+           plan.ptr, plan.src, plan.wk, drive,
            c(c1), c(c2), float(dt), int(n_steps), float(bound), out, rec_idx, rec, x_end, v_end, diverged)
     return out, x_end, v_end, diverged, rec
 
 
 def integrate(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2,
               dt: float, n_steps: int, bound: float, rec_idx=None,
-              parallel: bool | None = None, substeps=None) -> tuple[np.ndarray, ...]:
+              parallel: bool | None = None, substeps=None, plan: LanesPlan | None = None) -> tuple[np.ndarray, ...]:
     """Run the kernel; returns ``(out (P,T,M), x_end, v_end, diverged (P,), rec (P,T*S,2,R))``.
 
     Every output step ``dt`` is made of ``substeps`` Heun steps of ``dt / substeps`` (per row,
@@ -463,11 +497,18 @@ def integrate(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1
     ``v_end``: the first state out of bounds). ``parallel=None`` uses threads when the
     population has more than one row and numba has more than one thread
     (``numba.set_num_threads``). Populations of ``MIN_LANES_ROWS`` rows and ``MIN_LANES_WORK``
-    row-steps or more go to :func:`integrate_lanes`, others to :func:`integrate_rows`; the
-    results are the same bit for bit.
+    Heun steps (rows x steps x the largest substep count) or more go to :func:`integrate_lanes`,
+    others to :func:`integrate_rows`; the results are the same bit for bit. ``plan``: a
+    :func:`lanes_plan` of these rows (its substeps and threading are used; with it, any
+    ``MIN_LANES_ROWS`` rows go to :func:`integrate_lanes`).
     """
     n_pop = x0.shape[0]
-    lanes = n_pop >= MIN_LANES_ROWS and n_pop * int(n_steps) >= MIN_LANES_WORK
-    run = integrate_lanes if lanes else integrate_rows
-    return run(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2, dt, n_steps, bound,
-               rec_idx=rec_idx, parallel=parallel, substeps=substeps)
+    n_sub = plan.n_sub if plan is not None else substeps
+    if plan is not None:
+        parallel = plan.threads
+    top = 1 if n_sub is None or not np.size(n_sub) else int(np.max(n_sub))
+    if n_pop >= MIN_LANES_ROWS and (plan is not None or n_pop * int(n_steps) * top >= MIN_LANES_WORK):
+        return integrate_lanes(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2, dt, n_steps, bound,
+                               rec_idx=rec_idx, parallel=parallel, substeps=n_sub, plan=plan)
+    return integrate_rows(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2, dt, n_steps, bound,
+                          rec_idx=rec_idx, parallel=parallel, substeps=n_sub)

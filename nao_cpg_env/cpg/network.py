@@ -300,6 +300,16 @@ class CPGNetwork:
             per_dt[dt] = _resolve_substeps("auto", params, dt)
         return per_dt[dt]
 
+    def _step_plan(self, params: CPGParams, dt: float, parallel: bool | None) -> kernel.LanesPlan:
+        """The kernel's :func:`~nao_cpg_env.cpg.kernel.lanes_plan` of ``params`` at ``dt``, cached as :meth:`_step_args`."""
+        per_dt = self._step_cache(params)[1]
+        key = ("plan", dt, parallel)
+        if key not in per_dt:
+            args = self._step_args(params)
+            per_dt[key] = kernel.lanes_plan(self._step_substeps(params, dt), args["indptr"], args["indices"],
+                                            len(self.neuron_names), 0, parallel)
+        return per_dt[key]
+
     def _step_cache(self, params: CPGParams) -> tuple[dict, dict]:
         for i, (cached, args, per_dt) in enumerate(self._step_args_cache):
             if cached is params:
@@ -414,11 +424,14 @@ class CPGNetwork:
         args = self._step_args(params)
         if extra_input is not None:
             args = {**args, "r": params.r + extra}  # = (r + extra)[:, every neuron]
-        n_sub = self._step_substeps(params, dt) if isinstance(substeps, str) and substeps == "auto" else \
-            _resolve_substeps(substeps, params, dt)
+        parallel = False if n_steps == 1 else None
+        if isinstance(substeps, str) and substeps == "auto":
+            n_sub, plan = self._step_substeps(params, dt), self._step_plan(params, dt, parallel)
+        else:
+            n_sub, plan = _resolve_substeps(substeps, params, dt), None
         out, x, v, diverged, _ = kernel.integrate(
             state.x, state.v, drive=np.zeros((int(n_steps), 2, 0)), dt=dt, n_steps=int(n_steps), bound=DIVERGENCE_BOUND,
-            parallel=False if n_steps == 1 else None, substeps=n_sub, **args
+            parallel=parallel, substeps=n_sub, plan=plan, **args
         )
         y = out
         if diverged.any():

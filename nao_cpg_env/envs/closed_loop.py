@@ -23,6 +23,7 @@ own arrays, so the open-loop CPG through this path gives the evaluator's ctrl bi
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -30,6 +31,7 @@ from typing import Any
 import mujoco
 import numpy as np
 from mujoco.batch import Batch, SimulationError
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env import robot
@@ -82,10 +84,19 @@ SENSOR_SETTINGS: dict[str, SensorModel] = {"ideal": IDEAL_SENSORS, "nao-like": N
 def torso_angles(quat: NDArray[np.float64]) -> NDArray[np.float64]:
     """AngleX (roll) and AngleY (pitch, forward lean positive) of root quaternions ``(..., 4)`` (w, x, y, z),
     the Z-Y-X Euler angles NAOqi's inertial unit reports, ``(..., 2)``."""
-    w, x, y, z = quat[..., 0], quat[..., 1], quat[..., 2], quat[..., 3]
-    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
-    return np.stack([roll, pitch], axis=-1)
+    q = np.ascontiguousarray(quat, dtype=float)
+    out = np.empty(q.shape[:-1] + (2,))
+    _torso_angles_rows(q.reshape(-1, 4), out.reshape(-1, 2))
+    return out
+
+
+@njit(cache=True, fastmath=False)
+def _torso_angles_rows(quat, out):
+    for i in range(quat.shape[0]):
+        w, x, y, z = quat[i, 0], quat[i, 1], quat[i, 2], quat[i, 3]
+        out[i, 0] = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+        s = 2.0 * (w * y - z * x)
+        out[i, 1] = math.asin(1.0 if s > 1.0 else -1.0 if s < -1.0 else s)  # NaN stays NaN
 
 
 class SensorLayout:
@@ -155,6 +166,24 @@ def evaluate_controllers(evaluator: GenomeWalkEvaluator, genomes: ArrayLike, mak
     inside the physics every control period (``sensors``: a :class:`SensorModel`, default ideal)."""
     return evaluator.evaluate_with_states(
         genomes, workers, stepper=lambda rows: evaluator_stepper(evaluator, make_controller(rows), sensors))
+
+
+@njit(cache=True, fastmath=False)
+def _blend_commands(cmds, lower, weight, blend, stand, out):
+    """The ctrl of physics steps from commands ``cmds (n, m, nu)``, into ``out (n, L, nu)``: at step ``k``
+    with ``blend[k] > 0``, ``(1 - a) stand + a ((1 - w) cmds[lower[k]] + w cmds[lower[k] + 1])`` (``a``, ``w``
+    the step's blend and weight; the evaluator's arithmetic, operation for operation), else ``stand``."""
+    for r in range(out.shape[0]):
+        for k in range(out.shape[1]):
+            a = blend[k]
+            if a > 0:
+                lo, w = lower[k], weight[k]
+                for j in range(out.shape[2]):
+                    cmd = (1.0 - w) * cmds[r, lo, j] + w * cmds[r, lo + 1, j]
+                    out[r, k, j] = (1.0 - a) * stand[j] + a * cmd
+            else:
+                for j in range(out.shape[2]):
+                    out[r, k, j] = stand[j]
 
 
 class ControllerStepper:
@@ -345,15 +374,13 @@ class ControllerStepper:
         """ctrl of simulations ``ids`` for physics steps ``start..stop-1`` (their commands already computed)."""
         a = self.blend[start:stop]
         out = np.empty((ids.size, stop - start, self.nu))
-        out[:] = self.stand_ctrl
-        live = np.flatnonzero(a > 0)
-        if live.size:
-            lo, w = self.lower[start:stop][live], self.weight[start:stop][live]
-            first = int(lo.min())
-            cmds = np.stack([self.commands[i][ids] for i in range(first, int(lo.max()) + 2)], axis=1)  # (n, m, nu)
-            w, a = w[None, :, None], a[live][None, :, None]
-            cmd = (1.0 - w) * cmds[:, lo - first] + w * cmds[:, lo - first + 1]
-            out[:, live] = (1.0 - a) * self.stand_ctrl + a * cmd
+        live = a > 0
+        lower = self.lower[start:stop]
+        first, last = (int(lower[live].min()), int(lower[live].max()) + 2) if live.any() else (0, 0)
+        cmds = np.zeros((ids.size, 0, self.nu)) if last == first else \
+            np.stack([self.commands[i][ids] for i in range(first, last)], axis=1)  # commands first .. last - 1
+        _blend_commands(cmds, np.ascontiguousarray(lower - first), np.ascontiguousarray(self.weight[start:stop]),
+                        np.ascontiguousarray(a), self.stand_ctrl, out)
         if self.max_step is not None:
             out = limit_target_steps(out, self._last_ctrl[ids], self.max_step)
             self._last_ctrl[ids] = out[:, -1]

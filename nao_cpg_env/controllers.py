@@ -22,11 +22,11 @@ The same object drives the simulator, the dry-run command stream and the robot.
 from __future__ import annotations
 
 import copy
-from collections import deque
 from dataclasses import dataclass
 from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env.networks import paper_network
@@ -129,7 +129,8 @@ class PhaseTracker:
 
     def reset(self) -> None:
         self._t = 0
-        self._csum: deque = deque([np.zeros(self.n)], maxlen=self.window + 1)
+        # running sums of the last window + 1 samples, a ring (slot t % (window + 1) holds the sum to sample t - 1)
+        self._csum = np.zeros((self.window + 1, self.n))
         self._prev = np.zeros(self.n)
         self._phase = np.full(self.n, self.initial_phase)
         self._period = np.full(self.n, self.nominal_period)
@@ -137,33 +138,34 @@ class PhaseTracker:
 
     def update(self, sample: ArrayLike) -> NDArray[np.float64]:
         """Feed the next sample ``(n,)``; returns the phase ``(n,)`` in [0, 1) at it."""
-        x = np.asarray(sample, dtype=float).reshape(self.n)
-        t = self._t
-        self._csum.append(self._csum[-1] + x)
-        lo = max(t + 1 - self.window, 0)
-        value = x - (self._csum[-1] - self._csum[0]) / (t + 1 - lo)  # the deque starts at csum[lo]
-        if t > 0:
-            self._phase = (self._phase + self.dt / self._period) % 1.0
-            if t + 1 >= self.window:
-                prev, cur = self._prev, value
-                rising = (prev < 0) & (cur >= 0)
-                if rising.any():
-                    with np.errstate(divide="ignore", invalid="ignore"):
-                        frac = np.where(cur != prev, cur / (cur - prev), 0.0)
-                    t_cross = t * self.dt - self.dt * frac
-                    first = np.isnan(self._last)
-                    with np.errstate(invalid="ignore"):
-                        accept = rising & (first | (t_cross - self._last > 0.5 * self._period))
-                    update_period = accept & ~first
-                    lo_p, hi_p = 0.5 * self.nominal_period, 2 * self.nominal_period
-                    self._period = np.where(update_period, np.minimum(np.maximum(t_cross - self._last, lo_p), hi_p),
-                                            self._period)
-                    self._last = np.where(accept, t_cross, self._last)
-                    self._phase = np.where(accept, (self.crossing_phase + (t * self.dt - t_cross) / self._period) % 1.0,
-                                           self._phase)
-        self._prev = value
-        self._t = t + 1
+        x = np.ascontiguousarray(sample, dtype=float).reshape(self.n)
+        _track_phase(x, self._t, self.window, self.dt, self.crossing_phase, self.nominal_period,
+                     self._csum, self._prev, self._phase, self._period, self._last)
+        self._t += 1
         return self._phase.copy()
+
+
+@njit(cache=True, fastmath=False)
+def _track_phase(x, t, window, dt, crossing_phase, nominal_period, csum, prev, phase, period, last):
+    """One :meth:`PhaseTracker.update` in place: the arithmetic of ``estimate_phase``'s kernel, row by row."""
+    ring = csum.shape[0]
+    lo = max(t + 1 - window, 0)
+    lo_p, hi_p = 0.5 * nominal_period, 2 * nominal_period
+    for i in range(x.shape[0]):
+        total = csum[t % ring, i] + x[i]  # the running sum through sample t
+        csum[(t + 1) % ring, i] = total
+        value = x[i] - (total - csum[lo % ring, i]) / (t + 1 - lo)
+        if t > 0:
+            phase[i] = (phase[i] + dt / period[i]) % 1.0
+            if t + 1 >= window and prev[i] < 0 and value >= 0:
+                frac = value / (value - prev[i]) if value != prev[i] else 0.0
+                t_cross = t * dt - dt * frac
+                if np.isnan(last[i]) or t_cross - last[i] > 0.5 * period[i]:
+                    if not np.isnan(last[i]):
+                        period[i] = min(max(t_cross - last[i], lo_p), hi_p)
+                    last[i] = t_cross
+                    phase[i] = (crossing_phase + (t * dt - t_cross) / period[i]) % 1.0
+        prev[i] = value
 
 
 class OpenLoopCPG:
@@ -665,8 +667,9 @@ class FeedbackCPG(OpenLoopCPG):
             v = g["k_pitch"] * a[:, 1] + g["k_pitch_rate"] * r[:, 1]
             term = u[:, None] * self._roll_signs + v[:, None] * self._pitch_signs
             bad = ~(np.isfinite(u) & np.isfinite(v))  # a dropped reading (NaN), or an infinite one
-            term[bad] = 0.0
-            self._drop("attitude", bad)
+            if bad.any():
+                term[bad] = 0.0
+                self._drop("attitude", bad)
             extra += term
         if "load" in self.kinds:
             force = self.foot_forces(sensors)

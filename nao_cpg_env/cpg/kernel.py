@@ -506,8 +506,11 @@ def integrate(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1
     n_sub = plan.n_sub if plan is not None else substeps
     if plan is not None:
         parallel = plan.threads
-    top = 1 if n_sub is None or not np.size(n_sub) else int(np.max(n_sub))
-    if n_pop >= MIN_LANES_ROWS and (plan is not None or n_pop * int(n_steps) * top >= MIN_LANES_WORK):
+        lanes = n_pop >= MIN_LANES_ROWS
+    else:
+        top = 1 if n_sub is None or not np.size(n_sub) else int(np.max(n_sub))
+        lanes = n_pop >= MIN_LANES_ROWS and n_pop * int(n_steps) * top >= MIN_LANES_WORK
+    if lanes:
         return integrate_lanes(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2, dt, n_steps, bound,
                                rec_idx=rec_idx, parallel=parallel, substeps=n_sub, plan=plan)
     return integrate_rows(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2, dt, n_steps, bound,

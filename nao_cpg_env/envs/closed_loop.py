@@ -219,6 +219,7 @@ class ControllerStepper:
         self.dt = dt
         self.nu = model.nu
         self.layout = SensorLayout(model)
+        self._every = np.arange(self.n_sims)
         self.sensor_model = sensors
         self.stand_ctrl = np.asarray(stand_ctrl, dtype=float)
         self.walk_start_step = int(walk_start_step)
@@ -342,8 +343,11 @@ class ControllerStepper:
         if targets.shape != (self.n_sims, len(LEG_JOINTS)):
             raise ValueError(f"the controller returned targets of shape {targets.shape}, expected ({self.n_sims}, {len(LEG_JOINTS)})")
         bad = ~np.all(np.isfinite(targets), axis=1)
-        c = robot.leg_targets_to_ctrl(np.where(bad[:, None], 0.0, targets))
-        c[bad] = np.nan  # MuJoCo flags NaN ctrl as an unstable simulation: a failed rollout
+        if bad.any():
+            c = robot.leg_targets_to_ctrl(np.where(bad[:, None], 0.0, targets))
+            c[bad] = np.nan  # MuJoCo flags NaN ctrl as an unstable simulation: a failed rollout
+        else:
+            c = robot.leg_targets_to_ctrl(targets)
         self.commands[j] = c
         self.next_tick = j + 1
         self.ticks_run += 1
@@ -453,8 +457,12 @@ class ControllerStepper:
     def _remember(self, sim_ids: NDArray[np.intp], part: dict, n: int) -> None:
         """Keep each simulation's reading of the state one physics step before its current one."""
         before_last = part["qpos"][:, -2] if n >= 2 else self._prev_qpos[sim_ids]
-        for dst, src in zip(self._reading, self.layout.read(part["sensordata"][:, -1], before_last, part["qpos"][:, -1])):
-            dst[sim_ids] = src
+        reading = self.layout.read(part["sensordata"][:, -1], before_last, part["qpos"][:, -1])
+        if sim_ids.size == self.n_sims and np.array_equal(sim_ids, self._every):  # all, in order: replace
+            self._reading = reading
+        else:
+            for dst, src in zip(self._reading, reading):
+                dst[sim_ids] = src
         self._prev_qpos[sim_ids] = part["qpos"][:, -1]
 
 

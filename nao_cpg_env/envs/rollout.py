@@ -19,6 +19,7 @@ walking window, so nothing per joint and per step is kept.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -26,6 +27,7 @@ from typing import Protocol
 import mujoco
 import numpy as np
 from mujoco.batch import Batch, SimulationError
+from numba import njit
 from numpy.typing import NDArray
 
 from nao_cpg_env import robot
@@ -98,6 +100,9 @@ class _Probes:
         self.sole_pos = [adr(f"probe_{s}_pos") for s in SOLE_SITES]
         self.fsr = [[adr(n) for n in robot.FSR_NAMES[4 * k : 4 * k + 4]] for k in range(2)]
         self.half_size = [model.geom(g).size.copy() for g in FOOT_GEOMS]
+        self._adr = np.array([[self.foot_pos[k], self.foot_quat[k], self.sole_pos[k], *self.fsr[k], self.touch] for k in range(2)],
+                             dtype=np.intp)
+        self._half = np.array(self.half_size, dtype=float)
         self.force_limit = np.abs(model.actuator_forcerange[:, 1]).copy()
         self.velocity_limit = velocity_limits([model.actuator(i).name for i in range(model.nu)])
 
@@ -110,19 +115,30 @@ class _Probes:
         return _Probes(model)
 
     def channels(self, sd: NDArray[np.float64]):
-        """Foot channels of sensordata ``(n, t, nsensordata)``."""
-        low, xy, yaw, force = [], [], [], []
+        """Foot channels of sensordata ``(n, t, nsensordata)``: ``(low_z, sole_xy, yaw, force, touch)``."""
+        sd = np.ascontiguousarray(sd, dtype=float)
+        lead = sd.shape[:-1]
+        flat = sd.reshape(-1, sd.shape[-1])
+        low, xy, yaw, force, touch = (np.empty((flat.shape[0],) + tail) for tail in ((2,), (2, 2), (2,), (2,), ()))
+        _foot_channels(flat, self._adr, self._half, low, xy, yaw, force, touch)
+        return (low.reshape(lead + (2,)), xy.reshape(lead + (2, 2)), yaw.reshape(lead + (2,)), force.reshape(lead + (2,)),
+                touch.reshape(lead))
+
+
+@njit(cache=True, fastmath=False)
+def _foot_channels(sd, adr, half, low, xy, yaw, force, touch):
+    """:meth:`_Probes.channels` of rows ``sd (N, nsensordata)``; ``adr (2, 8)`` per foot: box position and
+    quaternion, sole site, FSRs 1-4, and the feet-touch sensor."""
+    for i in range(sd.shape[0]):
         for k in range(2):
-            p = sd[..., self.foot_pos[k] : self.foot_pos[k] + 3]
-            q = sd[..., self.foot_quat[k] : self.foot_quat[k] + 4]
-            w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+            p, q = adr[k, 0], adr[k, 1]
+            w, x, y, z = sd[i, q], sd[i, q + 1], sd[i, q + 2], sd[i, q + 3]
             r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)  # world-z row of R
-            sx, sy, sz = self.half_size[k]
-            low.append(p[..., 2] - (np.abs(r20) * sx + np.abs(r21) * sy + np.abs(r22) * sz))
-            xy.append(sd[..., self.sole_pos[k] : self.sole_pos[k] + 2])
-            yaw.append(quat_yaw(q))
-            force.append(np.sum(sd[..., self.fsr[k]], axis=-1))
-        return np.stack(low, -1), np.stack(xy, -2), np.stack(yaw, -1), np.stack(force, -1), (sd[..., self.touch] > 0).astype(float)
+            low[i, k] = sd[i, p + 2] - (abs(r20) * half[k, 0] + abs(r21) * half[k, 1] + abs(r22) * half[k, 2])
+            xy[i, k, 0], xy[i, k, 1] = sd[i, adr[k, 2]], sd[i, adr[k, 2] + 1]
+            yaw[i, k] = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+            force[i, k] = ((sd[i, adr[k, 3]] + sd[i, adr[k, 4]]) + sd[i, adr[k, 5]]) + sd[i, adr[k, 6]]
+        touch[i] = 1.0 if sd[i, adr[0, 7]] > 0 else 0.0
 
 
 class FootSampler:

@@ -12,11 +12,12 @@ above), so NAO's right turn of the circular gait is a negative yaw.
 from __future__ import annotations
 
 import bisect
-
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env.paper import GAIT_PERIOD
@@ -33,10 +34,21 @@ STEPS_PER_CYCLE: int = 2
 
 def quat_tilt(quat: ArrayLike) -> NDArray[np.float64]:
     """Angle between the body z-axis and the world z-axis, radians, for ``(..., 4)`` ``(w, x, y, z)`` quaternions."""
-    q = np.asarray(quat, dtype=float)
-    norm2 = np.sum(q * q, axis=-1)
-    cos_tilt = 1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2) / np.maximum(norm2, 1e-300)
-    return np.arccos(np.clip(cos_tilt, -1.0, 1.0))
+    q = np.ascontiguousarray(quat, dtype=float)
+    if q.shape[-1:] != (4,):
+        raise ValueError(f"quaternions must have a last axis of 4 (w, x, y, z), got shape {q.shape}")
+    out = np.empty(q.shape[:-1])
+    _tilt_rows(q.reshape(-1, 4), out.reshape(-1))
+    return out
+
+
+@njit(cache=True, fastmath=False)
+def _tilt_rows(q, out):
+    for i in range(q.shape[0]):
+        w, x, y, z = q[i, 0], q[i, 1], q[i, 2], q[i, 3]
+        norm2 = ((w * w + x * x) + y * y) + z * z
+        c = 1.0 - 2.0 * (x * x + y * y) / max(norm2, 1e-300)
+        out[i] = math.acos(1.0 if c > 1.0 else -1.0 if c < -1.0 else c)  # NaN stays NaN
 
 
 def quat_yaw(quat: ArrayLike) -> NDArray[np.float64]:
@@ -190,14 +202,16 @@ class ActuatorTally:
 
     def add(self, ids: ArrayLike, force: ArrayLike, velocity: ArrayLike, valid: ArrayLike) -> None:
         """Add samples ``(len(ids), t, n_actuators)`` of simulations ``ids``; ``valid (len(ids), t)`` selects the counted ones."""
-        f, v = np.asarray(force, dtype=float), np.asarray(velocity, dtype=float)
-        ok = np.asarray(valid, dtype=bool)
-        m = ok[..., None]
-        self.samples[ids] += ok.sum(axis=1)
-        self.saturated[ids] += np.sum(m & (np.abs(f) >= SATURATION_FRACTION * self.force_limit), axis=1)
-        if f.shape[1]:
-            self.peak_speed[ids] = np.maximum(self.peak_speed[ids], np.max(np.where(m, np.abs(v), 0.0), axis=1))
-        self.positive_work[ids] += np.sum(np.where(m, np.maximum(f * v, 0.0), 0.0), axis=(1, 2)) * self.dt
+        f = np.ascontiguousarray(force, dtype=float)
+        v = np.ascontiguousarray(velocity, dtype=float)
+        ok = np.ascontiguousarray(valid, dtype=np.bool_)
+        rows = np.ascontiguousarray(ids, dtype=np.intp).reshape(-1)
+        n_act = self.force_limit.size
+        if f.shape != (rows.size, ok.shape[-1], n_act) or v.shape != f.shape or ok.shape != f.shape[:2]:
+            raise ValueError(f"force, velocity (len(ids), t, {n_act}) and valid (len(ids), t) do not match: "
+                             f"{f.shape}, {v.shape}, {ok.shape}")
+        _tally_rows(rows, f, v, ok, SATURATION_FRACTION * self.force_limit, self.dt,
+                    self.samples, self.saturated, self.peak_speed, self.positive_work)
 
     def figures(self, i: int) -> dict[str, Any]:
         """Simulation ``i``: ``positive_work`` (J), ``torque_saturation`` and ``peak_speed_ratio`` (per actuator)."""
@@ -207,6 +221,28 @@ class ActuatorTally:
             "torque_saturation": self.saturated[i] / n,
             "peak_speed_ratio": self.peak_speed[i] / self.velocity_limit,
         }
+
+
+@njit(cache=True, fastmath=False)
+def _tally_rows(rows, f, v, ok, saturation, dt, samples, saturated, peak_speed, positive_work):
+    """:meth:`ActuatorTally.add` in place (the work summed in time order, actuator by actuator)."""
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        work = 0.0
+        for t in range(f.shape[1]):
+            if not ok[r, t]:
+                continue
+            samples[i] += 1.0
+            for j in range(f.shape[2]):
+                if abs(f[r, t, j]) >= saturation[j]:
+                    saturated[i, j] += 1.0
+                speed = abs(v[r, t, j])
+                if speed > peak_speed[i, j]:
+                    peak_speed[i, j] = speed
+                p = f[r, t, j] * v[r, t, j]
+                if p > 0.0:
+                    work += p
+        positive_work[i] += work * dt
 
 
 def actuator_figures(force: ArrayLike, velocity: ArrayLike, force_limit: ArrayLike, velocity_limit: ArrayLike,

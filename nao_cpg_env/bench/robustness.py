@@ -1,7 +1,7 @@
 """Time the robustness benchmark's whole default condition set for one controller (target: <= 60 s
 on 2 cores), with a plain ``mj_step`` loop measured in the same run as the load baseline.
 
-    python scripts/bench/bench_robustness.py [--controller assets/genomes/straight.json] [--out results/robustness]
+    python scripts/bench/bench_robustness.py [--controller assets/genomes/straight.json] [--out results/robustness] [--batch-sizes]
 
 Prints the numbers and writes ``results/bench_robustness.json``; the benchmark's own report goes
 to ``OUT/<gait>/`` (robustness.json, .md, .png).
@@ -38,12 +38,41 @@ def mj_step_loop_rate(gait: str, genome, steps: int = 5000, repeats: int = 3) ->
     return best
 
 
+def batch_throughput(gait: str, genome, sizes=(8, 16, 32, 64, 128), steps: int = 3000, chunk: int = 250,
+                     repeats: int = 2, workers: int = 2) -> dict[str, float]:
+    """Best physics steps/s of ``mujoco.batch`` walking ``n`` copies of the controller's open-loop walk in
+    ``chunk``-step rollouts (the benchmark's records), per batch size ``n`` and for 16 on one thread,
+    interleaved: how the batch size sets the throughput (the benchmark's ``SUB_BATCH``)."""
+    from mujoco.batch import Batch
+
+    from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
+
+    ev = GenomeWalkEvaluator(gait, n_cycles=2)
+    ctrl = ev.control_sequences(genome[None])[0][:steps]
+    record = ("qpos", "actuator_force", "actuator_velocity", "sensordata")
+    cases = {f"{n} simulations, {workers} threads": (n, workers) for n in sizes}
+    cases["16 simulations, 1 thread"] = (16, 1)
+    best = dict.fromkeys(cases, 0.0)
+    for _ in range(repeats):
+        for name, (n, threads) in cases.items():
+            batch = Batch(ev.model, nsim=n, nthread=min(threads, n))
+            batch.reset(keyframe=ev.keyframe)
+            t0 = time.perf_counter()
+            for a in range(0, ctrl.shape[0], chunk):
+                c = np.ascontiguousarray(np.broadcast_to(ctrl[a : a + chunk], (n,) + ctrl[a : a + chunk].shape))
+                batch.rollout(c.shape[1], c, record=record)
+            best[name] = max(best[name], n * ctrl.shape[0] / (time.perf_counter() - t0))
+    return best
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controller", type=Path, action="append", help="genome JSON (repeatable; default both shipped)")
     ap.add_argument("--out", type=Path, default=Path("results/robustness"))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seeds", type=int, default=None)
+    ap.add_argument("--batch-sizes", action="store_true",
+                    help="also time mujoco.batch per batch size (the benchmark's SUB_BATCH choice)")
     args = ap.parse_args(argv)
     from nao_cpg_env import robustness as rb
     from nao_cpg_env.jsonio import write_json
@@ -74,6 +103,13 @@ def main(argv=None) -> int:
         report["controllers"][str(path)] = entry
         print(rb.table_markdown(payload))
         print(json.dumps(entry, indent=1))
+    if args.batch_sizes:
+        gait, genome = rb.load_controller(controllers[0])
+        report["batch_throughput_steps_per_s"] = sizes = batch_throughput(gait, genome)
+        print("mujoco.batch, physics steps/s by batch size:")
+        for name, rate in sizes.items():
+            print(f"  {name:28s} {rate:9.0f}")
+    report["sub_batch"] = rb.SUB_BATCH
     report["load_after"] = os.getloadavg()
     write_json(Path("results/bench_robustness.json"), report)
     print("wrote results/bench_robustness.json")

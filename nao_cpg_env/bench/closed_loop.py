@@ -37,6 +37,7 @@ import time
 import mujoco
 import numpy as np
 
+from nao_cpg_env.bench import cpu_steal_seconds, steal_report
 from nao_cpg_env.controllers import AttitudeFeedbackCPG, OpenLoopCPG
 from nao_cpg_env.envs.closed_loop import NAO_LIKE_SENSORS, SensorModel, evaluate_controllers
 from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
@@ -111,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     for fn in paths.values():  # compile and warm caches once
         fn()
+    steal0, t_start = cpu_steal_seconds(), time.perf_counter()
     best = dict.fromkeys(paths, np.inf)
     rounds = {name: [] for name in paths}
     failed = {}
@@ -122,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
             best[name] = min(best[name], rounds[name][-1])
             results = out[0] if isinstance(out, tuple) else out
             failed[name] = int(sum(r["failed"] for r in results))  # a failed rollout stops early: fewer steps
+    steal = steal_report(steal0, time.perf_counter() - t_start)
     steps = args.population * timing.n_steps
     base = best["evaluate (open loop, today)"]
     # the same round's (a) over each path's time: a load change within the run hits both alike
@@ -132,7 +135,9 @@ def main(argv: list[str] | None = None) -> int:
                    "failed_rollouts": failed[name]} for name, t in best.items()}
 
     print(f"{args.population} genomes x {timing.n_steps} physics steps ({args.n_cycles} cycles), {args.workers} threads, "
-          f"best of {args.repeats} (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
+          f"best of {args.repeats} (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
+          + ("" if steal["cpu_steal_fraction"] is None else f"; {100 * steal['cpu_steal_fraction']:.1f} % of the CPU time stolen by the host")
+          + ")")
     for name, r in rows.items():
         print(f"  {name:45s} {r['seconds']:7.2f} s  {r['physics_steps_per_second']:9.0f} steps/s  x{r['throughput_vs_evaluate']:.3f}"
               f"  (median of rounds x{r['median_round_ratio']:.3f}; {r['failed_rollouts']} failed rollouts)")
@@ -143,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
         "population": args.population, "workers": args.workers, "repeats": args.repeats, "n_cycles": args.n_cycles,
         "physics_steps_per_rollout": timing.n_steps, "control_period": timing.cpg_dt, "gait": gait, "genome": path,
         "bench_gains": list(BENCH_GAINS), "timings": rows, "bit_identity": checks,
-        "load_average": os.getloadavg()[0], "cpus": os.cpu_count(),
+        "load_average": os.getloadavg()[0], "cpus": os.cpu_count(), **steal,
         "versions": {"python": platform.python_version(), "mujoco": mujoco.__version__, "numpy": np.__version__},
     }
     write_json(args.out, payload)

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from nao_cpg_env.bench import cpu_steal_seconds, steal_report
+
 
 def mj_step_loop_rate(gait: str, genome, steps: int = 5000, repeats: int = 3) -> float:
     """Best steps/s of a plain single-thread ``mj_step`` loop on the controller's own ctrl."""
@@ -84,9 +86,10 @@ def main(argv=None) -> int:
     for path in controllers:
         gait, genome = rb.load_controller(path)
         base_before = mj_step_loop_rate(gait, genome)
-        t0 = time.perf_counter()
+        steal0, t0 = cpu_steal_seconds(), time.perf_counter()
         payload = rb.run_robustness(genome, gait, seeds=seeds, workers=args.workers)
         wall = time.perf_counter() - t0
+        steal = steal_report(steal0, wall)
         base_after = mj_step_loop_rate(gait, genome)
         steps = sum(int(round((0.5 + 1.0 + rb.N_CYCLES * 3.0) / (c["timestep"] or 0.002))) * seeds
                     for c in payload["settings"]["conditions"])
@@ -98,7 +101,7 @@ def main(argv=None) -> int:
         baseline = 0.5 * (base_before + base_after)
         entry = {"gait": gait, "wall_time_s": wall, "physics_steps_upper_bound": steps,
                  "steps_per_s": steps / wall, "mj_step_loop_steps_per_s": baseline,
-                 "ratio_to_one_mj_step_loop": steps / wall / baseline,
+                 "ratio_to_one_mj_step_loop": steps / wall / baseline, **steal,
                  "overall": payload["overall"]}
         report["controllers"][str(path)] = entry
         print(rb.table_markdown(payload))

@@ -8,6 +8,8 @@ a fresh subprocess, because timings on a busy machine are noisy):
 - ``LegTargetRule`` (circular rule) on a ``(population, T, 8)`` batch, and on one sample
   ``(1, 8)`` as the residual environment calls it;
 - ``CPGNetwork.step`` of one genome (online form, as the residual environment calls it);
+- one closed-loop tick for 16 rows (:func:`tick_timings`): ``AttitudeFeedbackCPG.step``, and in it the
+  CPG's one-step integration, the rule on one sample per row, the phase tracker's update;
 - ``evaluate_population`` of ``--eval-genomes`` perturbed circular paper genomes (1 thread);
 - ``NaoCPGResidual-v0`` env steps per second (circular gait, zero action).
 
@@ -80,6 +82,7 @@ def measure(population: int, cycles: int, env_steps: int, eval_genomes: int) -> 
         "rule_single_us": 1e6 * _best_time(lambda: rule(one, one_phase), 2000),
         "cpg_step_us": 1e6 * _best_time(lambda: net.step(state, params, dt, return_status=True), 2000),
     }
+    out.update(tick_timings(16))
     from nao_cpg_env import evaluate_population
 
     base = np.clip(paper_genome("circular"), net.lower, net.upper)
@@ -96,6 +99,34 @@ def measure(population: int, cycles: int, env_steps: int, eval_genomes: int) -> 
     out["residual_env_steps_per_s"] = env_steps / (time.perf_counter() - t0)
     env.close()
     return out
+
+
+def tick_timings(rows: int) -> dict:
+    """One closed-loop control tick's pieces for ``rows`` perturbed copies of the shipped straight genome,
+    microseconds per call: the attitude-feedback controller's step on fixed sensors, and inside it the
+    CPG's one-step integration, the target rule on one sample per row, the phase tracker's update."""
+    import numpy as np
+
+    from nao_cpg_env.controllers import AttitudeFeedbackCPG, PhaseTracker, Sensors
+    from nao_cpg_env.genomes import resolve_genome
+    from nao_cpg_env.targets import rule_for_gait
+
+    genome = resolve_genome(None, "straight")
+    ctrl = AttitudeFeedbackCPG(np.tile(genome, (rows, 1)), (0.2, 0.02, 0.2, 0.02), "straight")
+    net, params, state = ctrl.net, ctrl.params, ctrl._state
+    extra = np.zeros((rows, len(net.neuron_names)))
+    rng = np.random.default_rng(0)
+    y, phase = rng.normal(0.0, 0.3, (rows, 1, 8)), rng.random((rows, 1))
+    rule = rule_for_gait("straight")
+    tracker = PhaseTracker(rows, 0.01)
+    sensors = Sensors(np.zeros((rows, 12)), np.full((rows, 8), 5.0), np.zeros((rows, 3)), np.zeros((rows, 2)))
+    ctrl.reset()
+    return {
+        f"tick_controller_step_{rows}_us": 1e6 * _best_time(lambda: ctrl.step(sensors), 500),
+        f"tick_cpg_step_{rows}_us": 1e6 * _best_time(lambda: net.step(state, params, 0.01, extra_input=extra, return_status=True), 1000),
+        f"tick_rule_{rows}_us": 1e6 * _best_time(lambda: rule(y, phase), 1000),
+        f"tick_phase_update_{rows}_us": 1e6 * _best_time(lambda: tracker.update(y[:, 0, 0]), 1000),
+    }
 
 
 def outcomes(n_genomes: int, env_steps: int) -> dict:

@@ -2,6 +2,7 @@
 on 2 cores), with a plain ``mj_step`` loop measured in the same run as the load baseline.
 
     python scripts/bench/bench_robustness.py [--controller assets/genomes/straight.json] [--out results/robustness] [--batch-sizes]
+    python scripts/bench/bench_robustness.py --controller assets/genomes/circular.json --baseline-src OLD  # OLD: git archive <commit> | tar -x -C OLD
 
 Prints the numbers and writes ``results/bench_robustness.json``; the benchmark's own report goes
 to ``OUT/<gait>/`` (robustness.json, .md, .png).
@@ -67,6 +68,71 @@ def batch_throughput(gait: str, genome, sizes=(8, 16, 32, 64, 128), steps: int =
     return best
 
 
+_AB_WORKER = """
+import json, sys, time
+from pathlib import Path
+from nao_cpg_env import robustness as rb
+gait, genome = rb.load_controller(Path(sys.argv[1]))
+t0 = time.perf_counter()
+payload = rb.run_robustness(genome, gait, seeds=int(sys.argv[2]), workers=int(sys.argv[3]))
+print(json.dumps({"wall_time_s": time.perf_counter() - t0, "overall": payload["overall"],
+                  "conditions": payload["conditions"]}, default=str))
+"""
+
+
+def compare_with_baseline(src: Path, controller: Path, seeds: int, workers: int, repeats: int) -> dict:
+    """The whole default set for ``controller``, timed with the code in ``src`` (a folder holding an older
+    ``nao_cpg_env/``) and with this tree, interleaved, each round in a fresh process; wall times, the CPU
+    time the host stole during each, and whether the two codes' per-condition results are equal."""
+    import subprocess
+    import sys
+
+    here = Path(__file__).resolve().parents[2]
+    versions = {"baseline": Path(src).resolve(), "current": here}
+    rounds: dict[str, list[dict]] = {name: [] for name in versions}
+    for _ in range(repeats):
+        for name, root in versions.items():
+            steal0 = cpu_steal_seconds()
+            done = subprocess.run([sys.executable, "-c", _AB_WORKER, str(controller.resolve()), str(seeds), str(workers)],
+                                  capture_output=True, text=True, cwd=root, env={**os.environ, "PYTHONPATH": str(root)})
+            if done.returncode != 0:
+                raise RuntimeError(f"the robustness run with {root} failed:\n{done.stderr}")
+            run = json.loads(done.stdout.strip().splitlines()[-1])
+            run.update(steal_report(steal0, run["wall_time_s"]))
+            rounds[name].append(run)
+            print(f"  {name:8s} {run['wall_time_s']:6.1f} s  (host steal {100 * (run['cpu_steal_fraction'] or 0):.0f} %)", flush=True)
+    a, b = rounds["baseline"][0], rounds["current"][0]
+    return {"baseline_src": str(versions["baseline"]), "controller": str(controller),
+            "wall_time_s": {name: [r["wall_time_s"] for r in rs] for name, rs in rounds.items()},
+            "cpu_steal_fraction": {name: [r["cpu_steal_fraction"] for r in rs] for name, rs in rounds.items()},
+            "overall_identical": a["overall"] == b["overall"], **_largest_difference(a["conditions"], b["conditions"])}
+
+
+def _largest_difference(a, b, path: str = "") -> dict:
+    """``{"results_identical", "max_relative_difference", "where"}`` of two JSON trees (numbers compared
+    relative to the larger magnitude; a differing non-number or shape counts as infinitely different)."""
+    best = {"results_identical": True, "max_relative_difference": 0.0, "where": None}
+
+    def walk(x, y, where):
+        if isinstance(x, dict) and isinstance(y, dict) and x.keys() == y.keys():
+            for k in x:
+                walk(x[k], y[k], f"{where}/{k}")
+        elif isinstance(x, list) and isinstance(y, list) and len(x) == len(y):
+            for i, (u, v) in enumerate(zip(x, y)):
+                walk(u, v, f"{where}[{i}]")
+        elif isinstance(x, (int, float)) and isinstance(y, (int, float)) and not isinstance(x, bool):
+            if x != y and not (x != x and y != y):  # NaN equals NaN here
+                best["results_identical"] = False
+                rel = abs(x - y) / max(abs(x), abs(y))
+                if rel > best["max_relative_difference"]:
+                    best["max_relative_difference"], best["where"] = rel, where
+        elif x != y:
+            best.update(results_identical=False, max_relative_difference=float("inf"), where=where)
+
+    walk(a, b, path)
+    return best
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controller", type=Path, action="append", help="genome JSON (repeatable; default both shipped)")
@@ -75,12 +141,23 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=int, default=None)
     ap.add_argument("--batch-sizes", action="store_true",
                     help="also time mujoco.batch per batch size (the benchmark's SUB_BATCH choice)")
+    ap.add_argument("--baseline-src", type=Path, default=None,
+                    help="instead: time the first controller with an older tree's nao_cpg_env/ and this one, interleaved")
+    ap.add_argument("--repeats", type=int, default=2, help="rounds per code with --baseline-src")
     args = ap.parse_args(argv)
     from nao_cpg_env import robustness as rb
     from nao_cpg_env.jsonio import write_json
 
     controllers = args.controller or [Path("assets/genomes/straight.json"), Path("assets/genomes/circular.json")]
     seeds = rb.DEFAULT_SEEDS if args.seeds is None else args.seeds
+    if args.baseline_src is not None:
+        if not (args.baseline_src / "nao_cpg_env").is_dir():
+            raise FileNotFoundError(f"--baseline-src {args.baseline_src} has no nao_cpg_env/ folder")
+        ab = compare_with_baseline(args.baseline_src, controllers[0], seeds, args.workers, args.repeats)
+        print(json.dumps(ab, indent=1))
+        write_json(Path("results/bench_robustness_ab.json"), ab)
+        print("wrote results/bench_robustness_ab.json")
+        return 0
     report = {"version": rb.ROBUSTNESS_VERSION, "seeds": seeds, "workers": args.workers, "load_before": os.getloadavg(),
               "seeds_to_separate_80_from_95": rb.seeds_to_separate(), "controllers": {}}
     for path in controllers:

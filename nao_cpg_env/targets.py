@@ -120,6 +120,12 @@ class LegTargetRule:
     name: str = "straight"
     ankle_roll_offset_profile: NDArray[np.float64] | None = None
 
+    def __post_init__(self) -> None:
+        # the profiles as the compiled rule takes them: contiguous, an empty one for None
+        hyp, off = self.hip_yaw_pitch_profile, self.ankle_roll_offset_profile
+        object.__setattr__(self, "_profiles", (np.zeros(0) if hyp is None else np.ascontiguousarray(hyp, dtype=float),
+                                               np.zeros((0, 2)) if off is None else np.ascontiguousarray(off, dtype=float)))
+
     @property
     def needs_phase(self) -> bool:
         """Whether the rule's output depends on the gait phase."""
@@ -144,20 +150,10 @@ class LegTargetRule:
         if not np.all(np.isfinite(flat_phase)):
             raise ValueError("phase contains NaN or infinite values")
         out = np.empty(ph.shape + (len(LEG_JOINTS),))
-        _rule_rows(np.ascontiguousarray(y.reshape(-1, len(CPG_JOINTS))), flat_phase, self._profiles[0],
-                   self._profiles[1], out.reshape(-1, len(LEG_JOINTS)))
+        _rule_rows(np.ascontiguousarray(y.reshape(-1, len(CPG_JOINTS))), flat_phase, *self._profiles,
+                   out.reshape(-1, len(LEG_JOINTS)))
         return out
 
-    @property
-    def _profiles(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The profiles as the compiled rule takes them (contiguous; empty for ``None``), made once."""
-        cached = self.__dict__.get("_compiled_profiles")
-        if cached is None:
-            hyp, off = self.hip_yaw_pitch_profile, self.ankle_roll_offset_profile
-            cached = (np.zeros(0) if hyp is None else np.ascontiguousarray(hyp, dtype=float),
-                      np.zeros((0, 2)) if off is None else np.ascontiguousarray(off, dtype=float))
-            object.__setattr__(self, "_compiled_profiles", cached)
-        return cached
 
     def to_json_dict(self) -> dict:
         return {

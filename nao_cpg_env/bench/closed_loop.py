@@ -39,7 +39,7 @@ import numpy as np
 
 from nao_cpg_env.bench import cpu_steal_seconds, steal_report
 from nao_cpg_env.controllers import AttitudeFeedbackCPG, OpenLoopCPG
-from nao_cpg_env.envs.closed_loop import NAO_LIKE_SENSORS, SensorModel, evaluate_controllers
+from nao_cpg_env.envs.closed_loop import NAO_LIKE_SENSORS, evaluate_controllers
 from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
 from nao_cpg_env.genomes import resolve_genome
 from nao_cpg_env.jsonio import write_json

@@ -19,7 +19,6 @@ walking window, so nothing per joint and per step is kept.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -31,7 +30,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from nao_cpg_env import robot
-from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT, ActuatorTally, fall_indices, quat_tilt, quat_yaw
+from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT, ActuatorTally, fall_indices, quat_tilt, yaw_of
 from nao_cpg_env.targets import velocity_limits
 
 #: Physics steps simulated between two fall checks.
@@ -136,7 +135,7 @@ def _foot_channels(sd, adr, half, low, xy, yaw, force, touch):
             r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)  # world-z row of R
             low[i, k] = sd[i, p + 2] - (abs(r20) * half[k, 0] + abs(r21) * half[k, 1] + abs(r22) * half[k, 2])
             xy[i, k, 0], xy[i, k, 1] = sd[i, adr[k, 2]], sd[i, adr[k, 2] + 1]
-            yaw[i, k] = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+            yaw[i, k] = yaw_of(w, x, y, z)
             force[i, k] = ((sd[i, adr[k, 3]] + sd[i, adr[k, 4]]) + sd[i, adr[k, 5]]) + sd[i, adr[k, 6]]
         touch[i] = 1.0 if sd[i, adr[0, 7]] > 0 else 0.0
 

@@ -53,9 +53,24 @@ def _tilt_rows(q, out):
 
 def quat_yaw(quat: ArrayLike) -> NDArray[np.float64]:
     """Heading of the body x-axis projected on the ground, radians in (-pi, pi], for ``(..., 4)`` quaternions."""
-    q = np.asarray(quat, dtype=float)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    q = np.ascontiguousarray(quat, dtype=float)
+    if q.shape[-1:] != (4,):
+        raise ValueError(f"quaternions must have a last axis of 4 (w, x, y, z), got shape {q.shape}")
+    out = np.empty(q.shape[:-1])
+    _yaw_rows(q.reshape(-1, 4), out.reshape(-1))
+    return out
+
+
+@njit(cache=True, fastmath=False)
+def yaw_of(w: float, x: float, y: float, z: float) -> float:
+    """:func:`quat_yaw` of one quaternion (compiled; for kernels)."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+@njit(cache=True, fastmath=False)
+def _yaw_rows(q, out):
+    for i in range(q.shape[0]):
+        out[i] = yaw_of(q[i, 0], q[i, 1], q[i, 2], q[i, 3])
 
 
 def check_fall_thresholds(min_torso_height: float, max_torso_tilt: float) -> tuple[float, float]:

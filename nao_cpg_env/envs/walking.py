@@ -32,14 +32,19 @@ MAX_TORSO_TILT: float = 0.8
 STEPS_PER_CYCLE: int = 2
 
 
-def quat_tilt(quat: ArrayLike) -> NDArray[np.float64]:
-    """Angle between the body z-axis and the world z-axis, radians, for ``(..., 4)`` ``(w, x, y, z)`` quaternions."""
+def _per_quaternion(rows_kernel, quat: ArrayLike) -> NDArray[np.float64]:
+    """``rows_kernel(q (N, 4), out (N,))`` over quaternions ``(..., 4)``, as an array ``(...)``."""
     q = np.ascontiguousarray(quat, dtype=float)
     if q.shape[-1:] != (4,):
         raise ValueError(f"quaternions must have a last axis of 4 (w, x, y, z), got shape {q.shape}")
     out = np.empty(q.shape[:-1])
-    _tilt_rows(q.reshape(-1, 4), out.reshape(-1))
+    rows_kernel(q.reshape(-1, 4), out.reshape(-1))
     return out
+
+
+def quat_tilt(quat: ArrayLike) -> NDArray[np.float64]:
+    """Angle between the body z-axis and the world z-axis, radians, for ``(..., 4)`` ``(w, x, y, z)`` quaternions."""
+    return _per_quaternion(_tilt_rows, quat)
 
 
 @njit(cache=True, fastmath=False)
@@ -53,12 +58,7 @@ def _tilt_rows(q, out):
 
 def quat_yaw(quat: ArrayLike) -> NDArray[np.float64]:
     """Heading of the body x-axis projected on the ground, radians in (-pi, pi], for ``(..., 4)`` quaternions."""
-    q = np.ascontiguousarray(quat, dtype=float)
-    if q.shape[-1:] != (4,):
-        raise ValueError(f"quaternions must have a last axis of 4 (w, x, y, z), got shape {q.shape}")
-    out = np.empty(q.shape[:-1])
-    _yaw_rows(q.reshape(-1, 4), out.reshape(-1))
-    return out
+    return _per_quaternion(_yaw_rows, quat)
 
 
 @njit(cache=True, fastmath=False)

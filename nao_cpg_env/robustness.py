@@ -62,10 +62,11 @@ BUMP_FLAT_RADIUS: float = 0.2
 #: Identified NAO V6 servo values (HULKs RoboCup team, published in their NAO MuJoCo model, identified
 #: from recorded joint traces): position gain N*m/rad, joint damping N*m*s/rad, armature kg*m^2, friction loss N*m.
 IDENTIFIED_SERVO: dict[str, float] = {"kp": 21.1, "damping": 1.084, "armature": 0.045, "frictionloss": 0.03}
-#: Simulations per batched rollout call: the default set's 110 flat-floor runs in one (``mujoco.batch`` on
-#: 2 threads steps small batches at a lower throughput: ``bench_robustness.py --batch-sizes``); it bounds
-#: the memory of the per-step records (about 7 MB per 30-cycle run: 0.9 GB at 128).
-SUB_BATCH: int = 128
+#: Simulations per batched rollout call; it bounds the memory of the per-step records (about 7 MB per
+#: 30-cycle run). ``mujoco.batch`` steps a batch of 16 at 0.8-0.9 of a batch of 64-128's throughput
+#: (``bench_robustness.py --batch-sizes``), but the whole default set showed no measurable gain from
+#: 128 (``--sub-batches 16,128``), so 16 keeps the memory small.
+SUB_BATCH: int = 16
 #: Confidence level of the success intervals.
 CONFIDENCE: float = 0.95
 

@@ -3,6 +3,7 @@ on 2 cores), with a plain ``mj_step`` loop measured in the same run as the load 
 
     python scripts/bench/bench_robustness.py [--controller assets/genomes/straight.json] [--out results/robustness] [--batch-sizes]
     python scripts/bench/bench_robustness.py --controller assets/genomes/circular.json --baseline-src OLD  # OLD: git archive <commit> | tar -x -C OLD
+    python scripts/bench/bench_robustness.py --controller assets/genomes/circular.json --sub-batches 16,128
 
 Prints the numbers and writes ``results/bench_robustness.json``; the benchmark's own report goes
 to ``OUT/<gait>/`` (robustness.json, .md, .png).
@@ -133,6 +134,36 @@ def _largest_difference(a, b, path: str = "") -> dict:
     return best
 
 
+def compare_sub_batches(controller: Path, sizes: list[int], seeds: int, workers: int, repeats: int) -> dict:
+    """The whole default set for ``controller`` in this process with each ``SUB_BATCH`` of ``sizes``,
+    interleaved ``repeats`` times: wall times, the CPU time the host stole, and whether the results agree."""
+    from nao_cpg_env import robustness as rb
+
+    gait, genome = rb.load_controller(controller)
+    default, runs = rb.SUB_BATCH, {n: [] for n in sizes}
+    try:
+        for _ in range(repeats):
+            for n in sizes:
+                rb.SUB_BATCH = n
+                steal0, t0 = cpu_steal_seconds(), time.perf_counter()
+                payload = rb.run_robustness(genome, gait, seeds=seeds, workers=workers)
+                wall = time.perf_counter() - t0
+                runs[n].append({"wall_time_s": wall, **steal_report(steal0, wall), "conditions": payload["conditions"]})
+                print(f"  SUB_BATCH {n:4d}: {wall:6.1f} s  (host steal {100 * (runs[n][-1]['cpu_steal_fraction'] or 0):.0f} %)", flush=True)
+    finally:
+        rb.SUB_BATCH = default
+    first = _canonical(runs[sizes[0]][0]["conditions"])
+    return {"controller": str(controller),
+            "wall_time_s": {str(n): [r["wall_time_s"] for r in rs] for n, rs in runs.items()},
+            "cpu_steal_fraction": {str(n): [r["cpu_steal_fraction"] for r in rs] for n, rs in runs.items()},
+            "results_identical": all(_canonical(r["conditions"]) == first for rs in runs.values() for r in rs)}
+
+
+def _canonical(tree) -> str:
+    """A JSON tree as one string (NaN equal to NaN), for comparing runs."""
+    return json.dumps(tree, sort_keys=True, default=str)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controller", type=Path, action="append", help="genome JSON (repeatable; default both shipped)")
@@ -143,13 +174,24 @@ def main(argv=None) -> int:
                     help="also time mujoco.batch per batch size (the benchmark's SUB_BATCH choice)")
     ap.add_argument("--baseline-src", type=Path, default=None,
                     help="instead: time the first controller with an older tree's nao_cpg_env/ and this one, interleaved")
-    ap.add_argument("--repeats", type=int, default=2, help="rounds per code with --baseline-src")
+    ap.add_argument("--repeats", type=int, default=2, help="rounds per code with --baseline-src or --sub-batches")
+    ap.add_argument("--sub-batches", default=None,
+                    help="instead: time the first controller with each of these SUB_BATCH values, interleaved (e.g. 16,128)")
     args = ap.parse_args(argv)
     from nao_cpg_env import robustness as rb
     from nao_cpg_env.jsonio import write_json
 
     controllers = args.controller or [Path("assets/genomes/straight.json"), Path("assets/genomes/circular.json")]
     seeds = rb.DEFAULT_SEEDS if args.seeds is None else args.seeds
+    if args.sub_batches is not None:
+        sizes = [int(v) for v in args.sub_batches.split(",")]
+        if not sizes or min(sizes) < 1:
+            raise ValueError(f"--sub-batches must be positive integers, got {args.sub_batches!r}")
+        ab = compare_sub_batches(controllers[0], sizes, seeds, args.workers, args.repeats)
+        print(json.dumps(ab, indent=1))
+        write_json(Path("results/bench_robustness_sub_batches.json"), ab)
+        print("wrote results/bench_robustness_sub_batches.json")
+        return 0
     if args.baseline_src is not None:
         if not (args.baseline_src / "nao_cpg_env").is_dir():
             raise FileNotFoundError(f"--baseline-src {args.baseline_src} has no nao_cpg_env/ folder")

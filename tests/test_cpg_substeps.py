@@ -26,12 +26,23 @@ def _mixed_population(net, n=9, seed=3):
     return g
 
 
+#: Substep counts per row of :func:`_mixed_population` (several groups, one of them split by the lanes' chunks).
+_MIXED_SUBSTEPS = np.array([1, 3, 16, 3, 2, 16, 1, 5, 3])
+
+
 def _args(net, genomes):
     params = net.decode(genomes)
     every = np.arange(len(net.neuron_names))
     a = net._kernel_args(params, every, np.arange(len(net.oscillator_names)))
     s = net.initial_state(genomes.shape[0])
     return s, a
+
+
+def _mixed_setup():
+    """``(net, state, kernel args, substeps)`` of the straight network's :func:`_mixed_population`."""
+    net = paper_network("straight")
+    s, a = _args(net, _mixed_population(net))
+    return net, s, a, _MIXED_SUBSTEPS
 
 
 def assert_same(a, b):
@@ -41,10 +52,7 @@ def assert_same(a, b):
 
 @pytest.mark.parametrize("parallel", [False, True])
 def test_rows_lanes_and_single_rows_agree_with_mixed_substeps(parallel):
-    net = paper_network("straight")
-    g = _mixed_population(net)
-    s, a = _args(net, g)
-    n_sub = np.array([1, 3, 16, 3, 2, 16, 1, 5, 3])
+    net, s, a, n_sub = _mixed_setup()
     kw = dict(drive=np.zeros((300, 2, 0)), dt=0.01, n_steps=300, bound=DIVERGENCE_BOUND, substeps=n_sub)
     rows = kernel.integrate_rows(s.x, s.v, **a, **kw, parallel=parallel)
     lanes = kernel.integrate_lanes(s.x, s.v, **a, **kw, parallel=parallel)
@@ -53,6 +61,34 @@ def test_rows_lanes_and_single_rows_agree_with_mixed_substeps(parallel):
         one = {k: (v[p : p + 1] if k not in ("indptr", "indices") else v) for k, v in a.items()}
         alone = kernel.integrate_rows(s.x[p : p + 1], s.v[p : p + 1], **one, **{**kw, "substeps": n_sub[p : p + 1]})
         assert np.array_equal(alone[0][0], rows[0][p])
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+def test_a_prepared_lanes_plan_gives_the_rows_kernels_bits_and_is_reused(parallel):
+    net, s, a, n_sub = _mixed_setup()
+    plan = kernel.lanes_plan(n_sub, a["indptr"], a["indices"], len(net.neuron_names), 0, parallel)
+    kw = dict(drive=np.zeros((1, 2, 0)), dt=0.01, n_steps=1, bound=DIVERGENCE_BOUND)
+    x, v = s.x, s.v
+    for _ in range(40):  # the plan stepped one output step at a time, as a closed-loop tick does
+        out, x, v, div, _ = kernel.integrate(x, v, **a, **kw, plan=plan)
+    rows = kernel.integrate_rows(s.x, s.v, **a, **{**kw, "n_steps": 40}, substeps=n_sub, parallel=parallel)
+    assert np.array_equal(out[:, 0], rows[0][:, -1]) and np.array_equal(x, rows[1]) and np.array_equal(v, rows[2])
+    with pytest.raises(ValueError, match="plan is for 9 rows"):
+        kernel.integrate_lanes(s.x[:4], s.v[:4], **{k: (w[:4] if k not in ("indptr", "indices") else w) for k, w in a.items()},
+                               **kw, plan=plan)
+
+
+def test_one_cpg_step_caches_its_plan_and_matches_simulate():
+    net = paper_network("straight")
+    g = _mixed_population(net)
+    params = net.decode(g)
+    state = net.initial_state(g.shape[0])
+    ys = []
+    for _ in range(30):
+        state, y = net.step(state, params, 0.01)
+        ys.append(y)
+    assert net._step_plan(params, 0.01, False) is net._step_plan(params, 0.01, False)
+    assert np.array_equal(np.stack(ys, axis=1), net.simulate(g, 0.3))  # outputs at dt, 2 dt, ...: step for step
 
 
 @pytest.mark.parametrize("layout", ["rows", "lanes"])

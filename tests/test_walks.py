@@ -679,3 +679,16 @@ def test_fit_command_selects_the_walk_objective_and_refuses_an_unknown_one():
     assert RunConfig().walk_objective == "nominal"  # the physics stage as before unless asked
     with pytest.raises(ValueError, match="walk objective must be one of"):
         RunConfig(walk_objective="sideways")
+
+
+def test_quaternion_figures_and_the_tally_refuse_wrong_shapes_by_name():
+    # a quarter turn about z: yaw pi/2, tilt 0; a quarter turn about x: tilt pi/2
+    half = np.sqrt(0.5)
+    assert walking.quat_yaw([half, 0.0, 0.0, half]) == pytest.approx(np.pi / 2)
+    assert walking.quat_tilt(np.array([[half, half, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]])) == pytest.approx([np.pi / 2, 0.0])
+    for fn in (walking.quat_yaw, walking.quat_tilt):
+        with pytest.raises(ValueError, match="last axis of 4"):
+            fn(np.zeros((3, 3)))
+    tally = walking.ActuatorTally(2, 3, np.ones(3), np.ones(3), 0.01)
+    with pytest.raises(ValueError, match="do not match"):
+        tally.add([0, 1], np.zeros((2, 5, 3)), np.zeros((2, 5, 3)), np.ones((2, 4), dtype=bool))

@@ -63,8 +63,8 @@ def batch_throughput(gait: str, genome, sizes=(8, 16, 32, 64, 128), steps: int =
             batch.reset(keyframe=ev.keyframe)
             t0 = time.perf_counter()
             for a in range(0, ctrl.shape[0], chunk):
-                c = np.ascontiguousarray(np.broadcast_to(ctrl[a : a + chunk], (n,) + ctrl[a : a + chunk].shape))
-                batch.rollout(c.shape[1], c, record=record)
+                part = ctrl[a : a + chunk]
+                batch.rollout(part.shape[0], np.ascontiguousarray(np.broadcast_to(part, (n,) + part.shape)), record=record)
             best[name] = max(best[name], n * ctrl.shape[0] / (time.perf_counter() - t0))
     return best
 
@@ -152,16 +152,23 @@ def compare_sub_batches(controller: Path, sizes: list[int], seeds: int, workers:
                 print(f"  SUB_BATCH {n:4d}: {wall:6.1f} s  (host steal {100 * (runs[n][-1]['cpu_steal_fraction'] or 0):.0f} %)", flush=True)
     finally:
         rb.SUB_BATCH = default
-    first = _canonical(runs[sizes[0]][0]["conditions"])
+    first = runs[sizes[0]][0]["conditions"]
+    worst = max((_largest_difference(first, r["conditions"]) for rs in runs.values() for r in rs),
+                key=lambda d: d["max_relative_difference"])
     return {"controller": str(controller),
             "wall_time_s": {str(n): [r["wall_time_s"] for r in rs] for n, rs in runs.items()},
             "cpu_steal_fraction": {str(n): [r["cpu_steal_fraction"] for r in rs] for n, rs in runs.items()},
-            "results_identical": all(_canonical(r["conditions"]) == first for rs in runs.values() for r in rs)}
+            **worst}
 
 
-def _canonical(tree) -> str:
-    """A JSON tree as one string (NaN equal to NaN), for comparing runs."""
-    return json.dumps(tree, sort_keys=True, default=str)
+def _report(payload: dict, path: Path) -> int:
+    """Print an A/B payload, write it as JSON to ``path``."""
+    from nao_cpg_env.jsonio import write_json
+
+    print(json.dumps(payload, indent=1))
+    write_json(path, payload)
+    print(f"wrote {path}")
+    return 0
 
 
 def main(argv=None) -> int:
@@ -187,19 +194,13 @@ def main(argv=None) -> int:
         sizes = [int(v) for v in args.sub_batches.split(",")]
         if not sizes or min(sizes) < 1:
             raise ValueError(f"--sub-batches must be positive integers, got {args.sub_batches!r}")
-        ab = compare_sub_batches(controllers[0], sizes, seeds, args.workers, args.repeats)
-        print(json.dumps(ab, indent=1))
-        write_json(Path("results/bench_robustness_sub_batches.json"), ab)
-        print("wrote results/bench_robustness_sub_batches.json")
-        return 0
+        return _report(compare_sub_batches(controllers[0], sizes, seeds, args.workers, args.repeats),
+                       Path("results/bench_robustness_sub_batches.json"))
     if args.baseline_src is not None:
         if not (args.baseline_src / "nao_cpg_env").is_dir():
             raise FileNotFoundError(f"--baseline-src {args.baseline_src} has no nao_cpg_env/ folder")
-        ab = compare_with_baseline(args.baseline_src, controllers[0], seeds, args.workers, args.repeats)
-        print(json.dumps(ab, indent=1))
-        write_json(Path("results/bench_robustness_ab.json"), ab)
-        print("wrote results/bench_robustness_ab.json")
-        return 0
+        return _report(compare_with_baseline(args.baseline_src, controllers[0], seeds, args.workers, args.repeats),
+                       Path("results/bench_robustness_ab.json"))
     report = {"version": rb.ROBUSTNESS_VERSION, "seeds": seeds, "workers": args.workers, "load_before": os.getloadavg(),
               "seeds_to_separate_80_from_95": rb.seeds_to_separate(), "controllers": {}}
     for path in controllers:

@@ -14,7 +14,10 @@ the objectives:
   ``mean_j a_j / (1 + a_j)``, ``a_j = (PERIOD_HORIZON / P) |ln(A_last / A_first)| / (K - 1)``
   (``A`` joint ``j``'s oscillation, RMS about its mean, over the first and the last of the
   window's ``K`` periods): the log amplitude change a decaying or growing orbit accumulates
-  over the horizon, so that a slowly dying oscillation cannot pass for a limit cycle.
+  over the horizon, so that a slowly dying oscillation cannot pass for a limit cycle, plus the
+  period-drift term: the period term's form applied to how far the hip pitch's last crossing
+  interval in the window differs from its first beyond :data:`PERIOD_DRIFT_TOLERANCE`, so that
+  an orbit whose period is still settling cannot pass for one that has.
 
 The reference (:class:`PeriodicReference`) is the mean of the recording's full cycles counted
 back from its end, evaluable at any time; shifts are searched on the CPG's time grid over one
@@ -56,6 +59,13 @@ RHYTHM_HYSTERESIS: float = 0.25
 SETTLED_TOLERANCE: float = 0.02
 #: The amplitude term's limit per joint (an oscillation that dies within the window scores it).
 AMPLITUDE_TERM_CAP: float = 1.0
+#: How much (relative to the reference period) the hip pitch's last crossing interval in the orbit
+#: window may differ from its first before the period-drift term counts: the issue's period band
+#: (±0.5 %). Beyond it an orbit's period is still moving by more than the band it must hold.
+PERIOD_DRIFT_TOLERANCE: float = 0.005
+#: Version of the cycle objective's definition (recorded in a cycle run's identity, so that a run
+#: checkpointed under another definition does not resume into this one): 2 added the period-drift term.
+CYCLE_OBJECTIVE_VERSION: int = 2
 #: The joint whose crossings give the CPG's period (stage 1's, the rhythm of the whole network).
 RHYTHM_JOINT: str = "LHipPitch"
 
@@ -360,9 +370,10 @@ class ShiftSearch:
 
 # ---------------------------------------------------------------------------- the rhythm
 @njit(cache=True)
-def _rhythm_rows(y, dt, t0, level, out_period, out_cycles):
+def _rhythm_rows(y, dt, t0, level, out_period, out_cycles, out_drift):
     """Per row: mean interval between upward crossings of ``mean + level`` after being below
-    ``mean - level`` (hysteresis), linearly interpolated; NaN with fewer than two crossings."""
+    ``mean - level`` (hysteresis), linearly interpolated, NaN with fewer than two crossings; and the
+    last interval minus the first, NaN with fewer than three."""
     for p in range(y.shape[0]):
         m = 0.0
         for k in range(y.shape[1]):
@@ -372,6 +383,8 @@ def _rhythm_rows(y, dt, t0, level, out_period, out_cycles):
         lo = m - level
         armed = False
         first = np.nan
+        second = np.nan
+        before_last = np.nan
         last = np.nan
         count = 0
         for k in range(1, y.shape[1]):
@@ -382,24 +395,38 @@ def _rhythm_rows(y, dt, t0, level, out_period, out_cycles):
                 tc = t0 + (k - 1 + frac) * dt
                 if count == 0:
                     first = tc
+                elif count == 1:
+                    second = tc
+                before_last = last
                 last = tc
                 count += 1
                 armed = False
         out_cycles[p] = max(count - 1, 0)
         out_period[p] = (last - first) / (count - 1) if count >= 2 else np.nan
+        out_drift[p] = (last - before_last) - (second - first) if count >= 3 else np.nan
 
 
-def measure_period(y: NDArray[np.float64], dt: float, level: float, t0: float = 0.0) -> tuple[NDArray, NDArray]:
-    """``(period (P,), whole cycles seen (P,))`` of signals ``(P, T)`` sampled every ``dt`` from hysteresis
-    crossings of ``mean +- level``; period NaN where fewer than two crossings (no rhythm)."""
+def measure_rhythm(y: NDArray[np.float64], dt: float, level: float,
+                   t0: float = 0.0) -> tuple[NDArray, NDArray, NDArray]:
+    """``(period (P,), whole cycles seen (P,), period drift (P,))`` of signals ``(P, T)`` sampled every
+    ``dt`` from hysteresis crossings of ``mean +- level``: the mean crossing interval (NaN with fewer
+    than two crossings: no rhythm) and the last interval minus the first (s; NaN with fewer than three)."""
     y = np.ascontiguousarray(np.atleast_2d(y), dtype=float)
     period = np.full(y.shape[0], np.nan)
+    drift = np.full(y.shape[0], np.nan)
     cycles = np.zeros(y.shape[0], dtype=np.intp)
     finite = np.isfinite(y).all(axis=1)
     if finite.any():
-        sub_p, sub_c = np.empty(int(finite.sum())), np.zeros(int(finite.sum()), dtype=np.intp)
-        _rhythm_rows(y[finite], float(dt), float(t0), float(level), sub_p, sub_c)
-        period[finite], cycles[finite] = sub_p, sub_c
+        n = int(finite.sum())
+        sub_p, sub_c, sub_d = np.empty(n), np.zeros(n, dtype=np.intp), np.empty(n)
+        _rhythm_rows(y[finite], float(dt), float(t0), float(level), sub_p, sub_c, sub_d)
+        period[finite], cycles[finite], drift[finite] = sub_p, sub_c, sub_d
+    return period, cycles, drift
+
+
+def measure_period(y: NDArray[np.float64], dt: float, level: float, t0: float = 0.0) -> tuple[NDArray, NDArray]:
+    """``(period (P,), whole cycles seen (P,))`` of :func:`measure_rhythm`."""
+    period, cycles, _ = measure_rhythm(y, dt, level, t0)
     return period, cycles
 
 
@@ -408,6 +435,17 @@ def period_term(period: NDArray[np.float64], reference_period: float) -> NDArray
     p = float(reference_period)
     x = 2.0 * np.pi * (PERIOD_HORIZON / p) * np.abs(np.asarray(period, dtype=float) / p - 1.0)
     return np.where(np.isfinite(x), PERIOD_TERM_CAP * x / (1.0 + x), PERIOD_TERM_CAP)
+
+
+def period_drift_term(drift: NDArray[np.float64], reference_period: float) -> NDArray[np.float64]:
+    """The cycle objective's period-drift term ``(P,)``: ``PERIOD_TERM_CAP * x / (1 + x)`` with
+    ``x = 2 pi (PERIOD_HORIZON / P) max(0, |drift| / P - PERIOD_DRIFT_TOLERANCE)``, ``drift`` the last
+    crossing interval minus the first (:func:`measure_rhythm`); 0 where it is NaN (fewer than three
+    crossings: the period term already scores a missing rhythm)."""
+    p = float(reference_period)
+    excess = np.maximum(np.abs(np.asarray(drift, dtype=float)) / p - PERIOD_DRIFT_TOLERANCE, 0.0)
+    x = 2.0 * np.pi * (PERIOD_HORIZON / p) * excess
+    return np.where(np.isfinite(x), PERIOD_TERM_CAP * x / (1.0 + x), 0.0)
 
 
 def amplitude_drift(y: NDArray[np.float64], dt: float, reference_period: float) -> NDArray[np.float64]:
@@ -487,6 +525,8 @@ class FitScores:
     orbit_shift: NDArray[np.float64]
     period: NDArray[np.float64]
     period_term: NDArray[np.float64]
+    period_drift: NDArray[np.float64]
+    period_drift_term: NDArray[np.float64]
     amplitude_term: NDArray[np.float64]
     settled: NDArray[np.bool_]
 
@@ -501,7 +541,8 @@ class FitScores:
 
         return {"window_error": num(self.window_error[p]), "orbit_error": num(self.orbit_error[p]),
                 "orbit_shape_error": num(self.orbit_shape_error[p]), "period": num(self.period[p]),
-                "period_term": num(self.period_term[p]), "amplitude_term": num(self.amplitude_term[p]),
+                "period_term": num(self.period_term[p]), "period_drift": num(self.period_drift[p]),
+                "period_drift_term": num(self.period_drift_term[p]), "amplitude_term": num(self.amplitude_term[p]),
                 "settled": bool(self.settled[p]),
                 "window_per_joint": dict(zip(CPG_JOINTS, map(num, self.window_per_joint[p]))),
                 "orbit_per_joint": dict(zip(CPG_JOINTS, map(num, self.orbit_per_joint[p]))),
@@ -529,17 +570,19 @@ class FitScorer:
         yo = y[:, self.orbit.rows]
         wb, wj = self._window_search.best(yw)
         ob, oj = self._orbit_search.best(yo)
-        period, _ = measure_period(yo[:, :, self._rhythm], self.dt, self._level, float(self.orbit.times[0]))
+        period, _, pdrift = measure_rhythm(yo[:, :, self._rhythm], self.dt, self._level, float(self.orbit.times[0]))
         pterm = period_term(period, self.reference.period)
+        dterm = period_drift_term(pdrift, self.reference.period)
         shape = np.mean(oj, axis=1)
         drift = amplitude_drift(yo, self.dt, self.reference.period)
         aterm = drift_term(drift, self.reference.period)
         change = settled_change(yo, self.dt, period)
         return FitScores(
             window_error=np.mean(wj, axis=1), window_per_joint=wj, window_shift=self._window_search.shifts[wb],
-            orbit_error=shape + pterm + np.nan_to_num(aterm, nan=0.0), orbit_shape_error=shape, orbit_per_joint=oj,
-            orbit_shift=self._orbit_search.shifts[ob], period=period, period_term=pterm, amplitude_term=aterm,
-            settled=(change <= SETTLED_TOLERANCE) & np.isfinite(period)
+            orbit_error=shape + pterm + dterm + np.nan_to_num(aterm, nan=0.0), orbit_shape_error=shape,
+            orbit_per_joint=oj, orbit_shift=self._orbit_search.shifts[ob], period=period, period_term=pterm,
+            period_drift=pdrift, period_drift_term=dterm, amplitude_term=aterm,
+            settled=(change <= SETTLED_TOLERANCE) & np.isfinite(period) & (dterm == 0.0)
             & np.all(np.nan_to_num(drift, nan=np.inf) <= SETTLED_TOLERANCE, axis=1),
         )
 

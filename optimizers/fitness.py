@@ -22,7 +22,8 @@ from nao_cpg_env.metrics import overall
 
 from nao_cpg_env.fit import (  # noqa: F401  (the one fit pipeline; re-exported for the optimizers)
     DIVERGED_ERROR, OBJECTIVES, PERIOD_FITS, FitWindow, PeriodicReference, ShiftSearch, check_objective, detect_period,
-    load_periodic_reference, measure_period, period_term, rhythm_level, window_errors, window_for,
+    load_periodic_reference, measure_period, measure_rhythm, period_drift_term, period_term, rhythm_level,
+    window_errors, window_for,
 )
 from nao_cpg_env.fit import (RETIME_ITERATIONS, RETIME_SEARCH_RANGE, RHYTHM_JOINT, TIME_CONSTANT_GENES,
                              amplitude_term, check_period_fit, time_factor_bounds, time_stretched)
@@ -272,13 +273,13 @@ class CPGObjective:
         return self._window_outputs(values)[:, :, self._columns]
 
     def period_terms(self, y_simulated: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The cycle objective's period term ``(P,)`` (0 for the window objective or where the
-        hip pitch is not simulated), from window outputs of the simulated joints."""
+        """The cycle objective's period term plus its period-drift term ``(P,)`` (0 for the window
+        objective or where the hip pitch is not simulated), from window outputs of the simulated joints."""
         if self._rhythm_column is None:
             return np.zeros(y_simulated.shape[0])
-        period, _ = measure_period(y_simulated[:, :, self._rhythm_column], self.window.dt, self._level,
-                                   float(self.window.times[0]))
-        return period_term(period, self.window.reference.period)
+        period, _, drift = measure_rhythm(y_simulated[:, :, self._rhythm_column], self.window.dt, self._level,
+                                          float(self.window.times[0]))
+        return period_term(period, self.window.reference.period) + period_drift_term(drift, self.window.reference.period)
 
     def amplitude_terms(self, y_simulated: NDArray[np.float64]) -> NDArray[np.float64]:
         """The cycle objective's amplitude term ``(P,)`` of the scored joints (0 for the window objective)."""

@@ -57,7 +57,9 @@ def objective_keys(objective: str = "window", period_fit: str = "term") -> dict[
     from .protocol import RunConfig
 
     RunConfig(objective=objective, period_fit=period_fit)  # validates
-    keys = {"objective": objective} if objective != "window" else {}
+    from nao_cpg_env.fit import CYCLE_OBJECTIVE_VERSION
+
+    keys = {"objective": objective, "cycle_objective_version": CYCLE_OBJECTIVE_VERSION} if objective != "window" else {}
     if period_fit != "term":
         keys["period_fit"] = period_fit
     return keys

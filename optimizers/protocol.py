@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from nao_cpg_env import paper
 from nao_cpg_env import asset_path
 from nao_cpg_env.cpg import DEFAULT_DT
-from nao_cpg_env.fit import fit_record
+from nao_cpg_env.fit import CYCLE_OBJECTIVE_VERSION, fit_record
 from nao_cpg_env.genomes import integration_record, read_genome
 from nao_cpg_env.metrics import overall
 
@@ -192,6 +192,8 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
                 "base_genome_sha": array_digest(genome0)}
     if cfg.period_fit == "term":  # the default: checkpoints made before the option resume
         identity.pop("period_fit")
+    if cfg.objective == "cycle":  # a cycle run checkpointed under another definition does not resume
+        identity["cycle_objective_version"] = CYCLE_OBJECTIVE_VERSION
     t0 = time.perf_counter()
     with make_backend(backend, workers, address) as pool:
         if optimizer is not None:

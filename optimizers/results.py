@@ -82,11 +82,13 @@ def fit_lines(fit: dict[str, Any]) -> list[str]:
         return "-" if v is None else f"{100 * v:.2f} %"
 
     period = "no rhythm" if fit.get("period") is None else f"{fit['period']:.4f} s"
-    return ["| window error (10-15 s) | orbit error | orbit shape error | period term | period (reference) | settled |",
-            "|---|---|---|---|---|---|",
+    drift = "-" if fit.get("period_drift") is None else f"{fit['period_drift']:+.4f} s"
+    return ["| window error (10-15 s) | orbit error | orbit shape error | period term | period drift (term) "
+            "| period (reference) | settled |",
+            "|---|---|---|---|---|---|---|",
             f"| {pct(fit.get('window_error'))} | {pct(fit.get('orbit_error'))} | {pct(fit.get('orbit_shape_error'))} | "
-            f"{pct(fit.get('period_term'))} | {period} ({fit.get('reference_period', float('nan')):.4f} s) | "
-            f"{'yes' if fit.get('settled') else 'no'} |"]
+            f"{pct(fit.get('period_term'))} | {drift} ({pct(fit.get('period_drift_term'))}) | "
+            f"{period} ({fit.get('reference_period', float('nan')):.4f} s) | {'yes' if fit.get('settled') else 'no'} |"]
 
 
 def write_tables(out_dir: Path, net, genome: NDArray[np.float64], title: str, fit: dict[str, Any] | None = None) -> None:

@@ -54,6 +54,7 @@ def test_the_reference_itself_scores_zero_and_its_period(straight):
     assert s.period[0] == pytest.approx(ref.period, rel=1e-4)
     assert s.period_term[0] < 0.02 and bool(s.settled[0])
     assert s.amplitude_term[0] < 1e-9
+    assert abs(s.period_drift[0]) < 1e-4 and s.period_drift_term[0] == 0.0
 
 
 def test_amplitude_term_is_the_log_decay_a_dying_orbit_accumulates(straight):
@@ -119,6 +120,56 @@ def test_period_term_is_the_phase_error_a_period_error_accumulates():
     assert fit.period_term(np.array([3.0]), 3.0)[0] == 0.0
     terms = fit.period_term(np.array([3.01, 3.1, 6.0, np.nan]), 3.0)
     assert np.all(np.diff(terms) > 0) and terms[-1] == fit.PERIOD_TERM_CAP  # a slope everywhere, 1 for no rhythm
+
+
+def _accelerating(t, period, rate):
+    """Phase in cycles of a rhythm whose phase speed grows linearly: ``(t + rate t^2 / 2) / period``."""
+    return (t + 0.5 * rate * t**2) / period
+
+
+def test_period_drift_is_the_change_of_the_crossing_interval():
+    # a sine whose phase speeds up: its exact upward crossings of mean + level solve a quadratic
+    dt, period, rate, level = 1e-3, 3.0, 0.004, 0.25
+    t = np.arange(1, 12001) * dt
+    y = np.sin(2 * np.pi * _accelerating(t, period, rate))
+    measured_period, cycles, drift = fit.measure_rhythm(y[None], dt, level)
+    c = y.mean() + level
+    targets = period * (np.arange(1, 6) + np.arcsin(c) / (2 * np.pi))  # crossing k=0 is not armed yet
+    crossings = (np.sqrt(1 + 2 * rate * targets) - 1) / rate
+    intervals = np.diff(crossings[crossings < t[-1]])
+    assert intervals.size == cycles[0] == 3
+    assert drift[0] == pytest.approx(intervals[-1] - intervals[0], abs=1e-5)
+    assert measured_period[0] == pytest.approx(intervals.mean(), abs=1e-5)
+    # two crossings: a period but no drift
+    _, _, short = fit.measure_rhythm(y[None, :6500], dt, level)
+    assert np.isnan(short[0])
+
+
+def test_period_drift_term_counts_only_the_drift_beyond_the_period_band():
+    p, tol = 3.0, fit.PERIOD_DRIFT_TOLERANCE
+    assert tol == 0.005  # the issue's period band, +-0.5 %
+    inside = fit.period_drift_term(np.array([0.0, 0.99 * tol * p, -0.99 * tol * p, np.nan]), p)
+    assert np.all(inside == 0.0)
+    x = 2 * np.pi * (120 / 3) * 0.001  # 0.1 % beyond the band
+    assert fit.period_drift_term(np.array([(tol + 0.001) * p, -(tol + 0.001) * p]), p) == pytest.approx([x / (1 + x)] * 2)
+
+
+def test_an_orbit_whose_period_is_still_settling_pays_the_drift_term(straight):
+    # the reference played on a clock that speeds up across the orbit window: its mean period over
+    # the window can be the reference's while its last cycle is shorter than its first
+    net, _, ref = straight
+    scorer = fit.FitScorer(net, ref, 0.01)
+    mid = 0.5 * (scorer.orbit.times[0] + scorer.orbit.times[-1])
+    for rate, pays in ((0.002, True), (0.0001, False)):
+        y = _scorer_outputs(ref, scorer, lambda t: ref.at(ref.period * _accelerating(t - mid, ref.period, rate)))
+        s = scorer.scores(y)
+        # the interval change: about the period's change over the ~2 periods between the first and last interval
+        assert s.period_drift[0] == pytest.approx(-ref.period * rate * 2 * ref.period, rel=0.25)
+        assert (s.period_drift_term[0] > 0.1) == pays and (s.period_drift_term[0] == 0.0) != pays
+        assert s.orbit_error[0] == pytest.approx(s.orbit_shape_error[0] + s.period_term[0] + s.period_drift_term[0]
+                                                 + s.amplitude_term[0], rel=1e-12)
+        if pays:
+            assert not s.settled[0]
 
 
 def test_measure_period_of_a_sine_with_harmonics():

@@ -52,6 +52,8 @@ class AskTellOptimizer:
         self.lower = self.upper = np.zeros(0)
         self.gene_names: tuple[str, ...] = ()
         self.seed_values: NDArray[np.float64] | None = None
+        #: :meth:`report` of the last stage run (the staged run records it in the stage's result).
+        self.last_report: dict | None = None
 
     # ------------------------------------------------------------------ what a subclass implements
     def initial_state(self, rng: np.random.Generator) -> Any:
@@ -91,6 +93,10 @@ class AskTellOptimizer:
     def progress_postfix(self, state: Any) -> dict[str, str]:
         history = getattr(state, "history", None) or getattr(state, "best_history", None)
         return {"best": f"{history[-1]:.4f}"} if history else {}
+
+    def report(self, state: Any) -> dict | None:
+        """What the stage's result should record beyond its best genome (None: nothing)."""
+        return None
 
     def evaluate(self, values: NDArray[np.float64]) -> NDArray[np.float64]:
         """Objectives of ``values`` through the backend (the one backend adapter)."""
@@ -156,6 +162,7 @@ class AskTellOptimizer:
         """The :class:`~optimizers.staging.StageOptimizer` call: (best values, evaluations, history)."""
         self.bind(objective)
         final = self.run(rng, state, on_step)
+        self.last_report = self.report(final)
         return np.asarray(self.best(final), dtype=float), int(final.evaluations), [float(h) for h in final.history]
 
 

@@ -9,7 +9,7 @@ asks the registry for an optimizer by name and never branches on names itself::
     optimizer = registry.create("cmaes", settings, backend)  # a StageOptimizer for StagedRun
 
 An optimizer module registers itself when imported (``register(...)`` at its end). The built-in
-ones (``ga``, ``cmaes``, ``random``, and ``nevergrad`` when that package is installed) are
+ones (``ga``, ``cmaes``, ``random``, ``portfolio``, and ``nevergrad`` when that package is installed) are
 imported on first use, so listing :func:`names` stays cheap. See ``docs/optimizers.md``.
 """
 
@@ -29,6 +29,7 @@ _BUILTIN: dict[str, str] = {
     "ga": "optimizers.ga",
     "cmaes": "optimizers.cmaes",
     "random": "optimizers.random_search",
+    "portfolio": "optimizers.portfolio",
 }
 #: Optional optimizers: name -> (module that registers it, the package it needs).
 _OPTIONAL: dict[str, tuple[str, str]] = {

@@ -60,7 +60,8 @@ class StageResult:
     seconds: float
     shift: float
     history: list[float] = field(default_factory=list)
-    #: The objective the stage minimised, its value (``relative_error`` + ``period_term``) and the
+    #: The objective the stage minimised, its value (``relative_error`` + ``period_term``: the cycle
+    #: objective's period, period-drift and amplitude terms together) and the
     #: left hip pitch's period over the window (None where the stage does not simulate it).
     objective: str = "window"
     period_term: float = 0.0
@@ -68,6 +69,9 @@ class StageResult:
     #: ``period_fit="retime"``: the factor the stage's best genome's time constants were scaled by
     #: (``nao_cpg_env.fit.retime``; None where the stage was not retimed).
     retime_factor: float | None = None
+    #: What the stage optimizer reported beyond its best genome (a portfolio: each member's best
+    #: objective and which was chosen); None for most optimizers.
+    report: dict | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -177,7 +181,8 @@ class StagedRun:
                     plan.stage, list(objective.gene_names), float(overall(per_joint)),
                     {name: float(e) for name, e in zip(scored.joint_names, per_joint)},
                     int(evaluations), float(spent + time.perf_counter() - start), shift, [float(h) for h in history],
-                    self.fit_objective, term, period if np.isfinite(period) else None, factor))
+                    self.fit_objective, term, period if np.isfinite(period) else None, factor,
+                    getattr(self.optimizer, "last_report", None)))
             if self.checkpoint_path is not None:
                 save_checkpoint(self.checkpoint_path, {
                     "config": self.config, "rng": rng.bit_generator.state, "genome": genome, "shift": shift,

@@ -87,6 +87,10 @@ class TracedStageOptimizer:
 
         return self.inner(objective, rng, state, step)
 
+    @property
+    def last_report(self):
+        return getattr(self.inner, "last_report", None)
+
 
 def _per_joint(objective, row: NDArray) -> list[float]:
     try:

@@ -118,6 +118,9 @@ class PortfolioStageOptimizer(AskTellOptimizer):
     best; ``report(state)`` says what each member reached (``result.json``'s per-stage ``report``)."""
 
     label = "portfolio"
+    #: Passed on to the members at bind: the GA simulates a repeated chromosome once, as it does alone
+    #: (a comparison turns it off so that every evaluation counted is one simulation).
+    dedup = True
 
     def __init__(self, settings: PortfolioSettings, backend, progress: bool = False, checkpoint_every: int = 200):
         super().__init__(settings, backend, progress=progress, checkpoint_every=checkpoint_every)

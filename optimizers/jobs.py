@@ -17,6 +17,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from nao_cpg_env.fit import CYCLE_OBJECTIVE_VERSION
+
 from . import registry
 from .backends import make_pool
 from .staging import N_STAGES
@@ -57,8 +59,6 @@ def objective_keys(objective: str = "window", period_fit: str = "term") -> dict[
     from .protocol import RunConfig
 
     RunConfig(objective=objective, period_fit=period_fit)  # validates
-    from nao_cpg_env.fit import CYCLE_OBJECTIVE_VERSION
-
     keys = {"objective": objective, "cycle_objective_version": CYCLE_OBJECTIVE_VERSION} if objective != "window" else {}
     if period_fit != "term":
         keys["period_fit"] = period_fit

@@ -48,7 +48,7 @@ def later_windows(net, genome, reference, substeps, start: float, until: float) 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("files", nargs="+", type=Path)
-    p.add_argument("--until", type=float, default=62.0, help="CPG time (s) up to which the intervals are listed")
+    p.add_argument("--until", type=float, default=62.0, help="CPG time (s) up to which later windows are measured")
     p.add_argument("--out", type=Path, default=Path("results/period_drift.json"))
     args = p.parse_args(argv)
     rows = []

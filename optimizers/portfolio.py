@@ -48,9 +48,8 @@ class PortfolioSettings:
         if len(set(names)) != len(names):
             raise ValueError(f"members={self.members!r} names an optimizer twice")
         for name in names:
-            if name == "portfolio":
+            if registry.get(name).settings_type is type(self):  # get: a ValueError listing the known names
                 raise ValueError("a portfolio cannot be its own member")
-            registry.get(name)  # a ValueError listing the known names
         if self.share not in SHARES:
             raise ValueError(f"share must be one of {SHARES}, got {self.share!r}")
         if self.evaluations < len(names):

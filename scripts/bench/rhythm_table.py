@@ -77,6 +77,8 @@ def rows_of(path: Path) -> list[dict]:
             rows.append({**head, "variant": name, "stage_errors_fitted": fitted, "stage_orbit_errors": stages,
                          "window_error": record["window_error"], "orbit_error": record["orbit_error"],
                          "orbit_shape_error": record["orbit_shape_error"], "settled": record["settled"],
+                         "period_drift_relative": None if record.get("period_drift") is None
+                         else record["period_drift"] / reference.period,
                          "period_late": lr.get("period"), "period_error_late": lr.get("period_error"),
                          "hold_ratio": lr.get("hold_ratio"), "fit_holds": lr.get("fit_holds"),
                          "amplitude_holds": lr.get("amplitude_holds"), "run_seconds": run.get("seconds"),
@@ -88,20 +90,21 @@ def markdown(rows: list[dict]) -> str:
     paper_row = " / ".join(f"{100 * e:.1f}" for e in paper.STAGE_ERRORS)
     lines = [f"paper (window, 5 stages): {paper_row} %", "",
              "| gait | optimizer | objective | seed | genome | stage errors, fitted (%) | stage errors, settled orbit (%) "
-             "| window % | orbit % | period 100-120 s | late/fit | holds |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| window % | orbit % | drift, orbit window | period 100-120 s | late/fit | holds |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "error" in r:
             fitted = " / ".join(f"{100 * e:.1f}" for e in r.get("stage_errors_fitted", []))
             lines.append(f"| {r['gait']} | {r['optimizer']} | {r['objective']} | {r['seed']} | {r['variant']} | "
-                         f"{fitted} | {r['error']} | | | | | no |")
+                         f"{fitted} | {r['error']} | | | | | | no |")
             continue
         fitted = " / ".join(f"{100 * e:.1f}" for e in r["stage_errors_fitted"])
         orbit = " / ".join(f"{100 * e:.1f}" for e in r["stage_orbit_errors"])
         period = "-" if r["period_late"] is None else f"{r['period_late']:.4f} s ({100 * r['period_error_late']:+.2f} %)"
         hold = "-" if r["hold_ratio"] is None else f"{r['hold_ratio']:.2f}"
+        drift = "-" if r.get("period_drift_relative") is None else f"{100 * r['period_drift_relative']:+.2f} %"
         lines.append(f"| {r['gait']} | {r['optimizer']} | {r['objective']} | {r['seed']} | {r['variant']} | {fitted} | "
-                     f"{orbit} | {100 * r['window_error']:.1f} | {100 * r['orbit_error']:.1f} | {period} | {hold} | "
+                     f"{orbit} | {100 * r['window_error']:.1f} | {100 * r['orbit_error']:.1f} | {drift} | {period} | {hold} | "
                      f"{'yes' if r['fit_holds'] and r['amplitude_holds'] else 'no'} |")
     return "\n".join(lines) + "\n"
 

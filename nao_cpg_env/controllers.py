@@ -47,6 +47,9 @@ TORSO_ANGLE_NAMES: tuple[str, ...] = ("AngleX", "AngleY")
 GYRO_NAMES: tuple[str, ...] = ("GyroscopeX", "GyroscopeY", "GyroscopeZ")
 
 _LEFT_HIP = CPG_JOINTS.index("LHipPitch")
+# LEG_JOINTS columns the balance reflex adds to (left, right: NAO's roll and pitch axes have one sign for both legs)
+_HIP_ROLLS, _ANKLE_ROLLS, _ANKLE_PITCHES = ([LEG_JOINTS.index(side + j) for side in "LR"]
+                                            for j in ("HipRoll", "AnkleRoll", "AnklePitch"))
 
 
 @dataclass(frozen=True)
@@ -329,11 +332,16 @@ class OpenLoopCPG:
     def feedback_reset(self, sensors: Sensors | None) -> None:
         """Change the CPG state at the start of this tick from the sensors (a phase reset); open loop: nothing."""
 
+    def feedback_targets(self, targets: NDArray[np.float64], sensors: Sensors | None) -> NDArray[np.float64]:
+        """This tick's leg targets ``(P, 12)`` after the joint-space reflexes (open loop: ``targets`` as given)."""
+        return targets
+
     def step(self, sensors: Sensors | None = None) -> NDArray[np.float64]:
         """Leg targets ``(P, 12)`` of the next tick (:meth:`feedback_reset` first, then the CPG steps it
-        integrates get :meth:`feedback_input`)."""
+        integrates get :meth:`feedback_input`, then :meth:`feedback_targets`)."""
         out = self.advance_tick(sensors)
-        return out if out is not None else self._targets([self.sample_of_tick(self.tick - 1)])[:, 0]
+        out = out if out is not None else self._targets([self.sample_of_tick(self.tick - 1)])[:, 0]
+        return self.feedback_targets(out, sensors)
 
     def advance_tick(self, sensors: Sensors | None = None) -> NDArray[np.float64] | None:
         """Integrate the CPG through the next tick (:meth:`feedback_reset`, :meth:`feedback_input`), the
@@ -431,6 +439,16 @@ PHASE_RESET_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((0.0, 1.0), (0.0, 1.
 #: Load feedback gain: the input added to a leg's hip-pitch extensor per unit of that leg's share of the load.
 LOAD_GAIN_NAMES: tuple[str, ...] = ("k_load",)
 LOAD_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-0.2, 0.2),)
+#: Balance reflex gains (rad of joint target per rad of torso angle, per rad/s of its rate): torso roll into
+#: both hip rolls (the hip strategy: the swing foot lands wider, the stance hip shifts the pelvis) and both
+#: ankle rolls (the ankle strategy: the stance sole moves the centre of pressure), torso pitch into both ankle
+#: pitches. Bounds as the attitude feedback's, for the same reason (docs/feedback.md, "Gain bounds").
+BALANCE_GAIN_NAMES: tuple[str, ...] = ("k_hip_roll", "k_hip_roll_rate", "k_ankle_roll", "k_ankle_roll_rate",
+                                       "k_ankle_pitch", "k_ankle_pitch_rate")
+BALANCE_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-1.0, 1.0), (-0.2, 0.2)) * 3
+#: The attitude the balance reflex acts on is the torso angles' deviation from their running mean, an
+#: exponential average over this many gait periods (so a walker's standing lean and slope are not fed back).
+BALANCE_MEAN_PERIODS: float = 1.0
 #: The hip-pitch oscillators (left, right): the phase reset and the load feedback act on them.
 HIP_PITCH_OSCILLATORS: tuple[str, ...] = ("lhp", "rhp")
 #: A heel strike: a foot's FSR total rising through the walking metrics' loaded-foot force (N); the detector
@@ -450,6 +468,10 @@ FEEDBACK_KINDS: dict[str, FeedbackKind] = {
     "load": FeedbackKind("load", LOAD_GAIN_NAMES, LOAD_GAIN_BOUNDS,
                          "a leg's share of the FSR load into its hip-pitch extensor: stance lasts longer under load",
                          (0.0,)),
+    "balance": FeedbackKind("balance", BALANCE_GAIN_NAMES, BALANCE_GAIN_BOUNDS,
+                            "torso roll and pitch (deviation from their running mean) and their rates straight into "
+                            "the hip-roll, ankle-roll and ankle-pitch targets: the hip and ankle strategies "
+                            "(Stephens 2007; Faber & Behnke 2007)", (0.0,) * 6),
 }
 #: Every feedback kind, in the order their gains are laid out when combined.
 FEEDBACK_KIND_NAMES: tuple[str, ...] = tuple(FEEDBACK_KINDS)
@@ -560,7 +582,11 @@ class FeedbackCPG(OpenLoopCPG):
       (:class:`NominalCycle`) and ``phi = reset_phase`` for the left foot, ``reset_phase + 0.5`` for the right,
       if the gait phase the controller is at is within ``reset_window`` of ``phi`` (else nothing);
     - ``load``: ``k_load * F_leg / (F_left + F_right)`` (the leg's share of the FSR load; 0 while the total is
-      under :data:`HEEL_STRIKE_FORCE`) enters that leg's hip-pitch extensor.
+      under :data:`HEEL_STRIKE_FORCE`) enters that leg's hip-pitch extensor;
+    - ``balance``, a reflex on the targets rather than the oscillators: with ``d`` the torso angles' deviation
+      from their running mean (:data:`BALANCE_MEAN_PERIODS`) and ``w`` the gyro, both hip-roll targets get
+      ``k_hip_roll * d_roll + k_hip_roll_rate * w_x``, both ankle-roll targets ``k_ankle_roll * d_roll +
+      k_ankle_roll_rate * w_x`` and both ankle-pitch targets ``k_ankle_pitch * d_pitch + k_ankle_pitch_rate * w_y``.
 
     Zero gains give :class:`OpenLoopCPG` bit for bit. Sensor dropout: a kind whose readings are not finite
     for a row (NaN from a dropped IMU or FSR frame), or a tick without sensors, does nothing for that row
@@ -598,6 +624,8 @@ class FeedbackCPG(OpenLoopCPG):
         self.heel_strikes = np.zeros((self.n_population, 2), dtype=int)  # per row: left, right
         self.resets = np.zeros(self.n_population, dtype=int)  # heel strikes that reset (inside the window)
         self._armed = np.zeros((self.n_population, 2), dtype=bool)
+        self._balance_rate = self.control_period / (BALANCE_MEAN_PERIODS * GAIT_PERIOD)
+        self._attitude_mean = np.full((self.n_population, len(TORSO_ANGLE_NAMES)), np.nan)
 
     def reset(self) -> None:
         super().reset()
@@ -606,6 +634,33 @@ class FeedbackCPG(OpenLoopCPG):
             self.heel_strikes[:] = 0
             self.resets[:] = 0
             self.dropouts = {k: 0 for k in self.kinds}
+            self._attitude_mean[:] = np.nan
+
+    def feedback_targets(self, targets: NDArray[np.float64], sensors: Sensors | None) -> NDArray[np.float64]:
+        if "balance" not in self.kinds:
+            return targets
+        if sensors is None:
+            self._drop("balance", np.ones(self.n_population, dtype=bool))
+            return targets
+        self._check_rows(sensors)
+        angles, rates = sensors.torso_angles, sensors.gyro[:, :2]
+        seen = np.all(np.isfinite(angles), axis=1) & np.all(np.isfinite(rates), axis=1)
+        self._drop("balance", ~seen)
+        mean = self._attitude_mean
+        first = seen & ~np.isfinite(mean[:, 0])
+        mean[first] = angles[first]
+        upd = seen & ~first
+        mean[upd] += self._balance_rate * (angles[upd] - mean[upd])
+        dev = np.where(seen[:, None], angles - mean, 0.0)
+        rates = np.where(seen[:, None], rates, 0.0)
+        g = self.gain
+        roll_hip = g["k_hip_roll"] * dev[:, 0] + g["k_hip_roll_rate"] * rates[:, 0]
+        roll_ankle = g["k_ankle_roll"] * dev[:, 0] + g["k_ankle_roll_rate"] * rates[:, 0]
+        pitch_ankle = g["k_ankle_pitch"] * dev[:, 1] + g["k_ankle_pitch_rate"] * rates[:, 1]
+        out = targets.copy()
+        for cols, term in ((_HIP_ROLLS, roll_hip), (_ANKLE_ROLLS, roll_ankle), (_ANKLE_PITCHES, pitch_ankle)):
+            out[:, cols] += term[:, None]
+        return out
 
     @staticmethod
     def foot_forces(sensors: Sensors) -> NDArray[np.float64]:
@@ -657,7 +712,7 @@ class FeedbackCPG(OpenLoopCPG):
         extra = np.zeros((self.n_population, len(self.net.neuron_names)))
         if sensors is None:
             for kind in self.kinds:
-                if kind != "phase_reset":
+                if kind in ("attitude", "load"):  # the kinds with a neuron input (the others count their own)
                     self._drop(kind, np.ones(self.n_population, dtype=bool))
             return extra
         self._check_rows(sensors)
@@ -704,6 +759,14 @@ class LoadFeedbackCPG(FeedbackCPG):
 
     def __init__(self, genomes: ArrayLike, gains: ArrayLike, gait: str = "straight", **kwargs):
         super().__init__(genomes, gains, gait, kinds=("load",), **kwargs)
+
+
+class BalanceReflexCPG(FeedbackCPG):
+    """:class:`FeedbackCPG` with the balance reflex only (joint-space hip and ankle strategies): ``gains`` in
+    :data:`BALANCE_GAIN_NAMES` order."""
+
+    def __init__(self, genomes: ArrayLike, gains: ArrayLike, gait: str = "straight", **kwargs):
+        super().__init__(genomes, gains, gait, kinds=("balance",), **kwargs)
 
 
 def check_gains(gains: ArrayLike, n_population: int, names: tuple[str, ...],

@@ -153,7 +153,7 @@ class ResidualCPG:
         tick = self.tick
         self.base.advance_tick(sensors)  # the CPG one period on (with its feedback, if any)
         y, phase = self.base.output(self.base.sample_of_tick(tick))
-        targets = self.rule(y + residual, phase)
+        targets = self.base.feedback_targets(self.rule(y + residual, phase), sensors)
         targets[self.base.diverged] = np.nan
         return targets
 

@@ -99,3 +99,13 @@ def test_robustness_command_runs_a_controller_file_and_refuses_the_other_gait(tm
     assert main(args + ["--force", "--gait", "circular"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not a 'circular' one" in err[0]
+
+
+def test_the_shipped_feedback_controller_is_the_balance_reflex_on_the_shipped_straight_genome():
+    spec = read_controller(asset_path("genomes", "straight_feedback.json"))
+    assert spec.gait == "straight" and spec.kinds == ("balance",)
+    np.testing.assert_array_equal(spec.genome, default_genome("straight"))
+    gains = dict(zip(spec.gain_names, spec.gains))
+    assert gains.pop("k_ankle_roll_rate") > 0 and not any(gains.values())
+    with pytest.raises(ValueError, match="straight"):
+        read_controller(asset_path("genomes", "straight_feedback.json"), gait="circular")

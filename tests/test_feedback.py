@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from nao_cpg_env.controllers import (
-    FEEDBACK_KIND_NAMES, HEEL_STRIKE_FORCE, AttitudeFeedbackCPG, FeedbackCPG, LoadFeedbackCPG, OpenLoopCPG,
-    PhaseResetCPG, Sensors, gain_layout,
+    BALANCE_MEAN_PERIODS, FEEDBACK_KIND_NAMES, HEEL_STRIKE_FORCE, AttitudeFeedbackCPG, BalanceReflexCPG,
+    FeedbackCPG, LoadFeedbackCPG, OpenLoopCPG, PhaseResetCPG, Sensors, gain_layout,
 )
 from nao_cpg_env.envs.closed_loop import SensorModel, evaluate_controllers
 from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
@@ -115,7 +115,8 @@ def test_combined_feedback_is_the_sum_of_its_kinds_and_gains_are_laid_out_by_kin
     g = default_genome("straight")
     names, bounds = gain_layout(FEEDBACK_KIND_NAMES)
     assert names == ("k_roll", "k_roll_rate", "k_pitch", "k_pitch_rate", "reset_strength", "reset_phase",
-                     "reset_window", "k_load")
+                     "reset_window", "k_load", "k_hip_roll", "k_hip_roll_rate", "k_ankle_roll",
+                     "k_ankle_roll_rate", "k_ankle_pitch", "k_ankle_pitch_rate")
     att, load = [1.0, 0.2, -0.9, 0.15], [0.07]
     both = FeedbackCPG(g, att + load, kinds=("load", "attitude"))  # any order given: canonical layout
     s = _sensors(1, _feet(30.0, 10.0), angles=[[0.05, -0.1]], gyro=[[0.3, -0.2, 1.0]])
@@ -139,7 +140,7 @@ def test_attitude_feedback_leaves_the_hip_pitch_oscillators_alone_load_feedback_
 
 def test_fsr_dropout_runs_the_contact_feedback_open_loop_until_the_sensor_returns():
     g = np.tile(default_genome("straight"), (2, 1))
-    gains = [0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 0.5, 0.2]
+    gains = [0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 0.5, 0.2] + [0.0] * 6
     fb, ol = FeedbackCPG(g, gains), OpenLoopCPG(g)
     F = HEEL_STRIKE_FORCE
     seq = [(0.0, 0.0), (2 * F, F)] * 20
@@ -164,9 +165,59 @@ def test_bad_feedback_gains_and_kinds_are_named():
         PhaseResetCPG(g, [1.5, 0.5, 0.1])
     with pytest.raises(ValueError, match="k_load"):
         LoadFeedbackCPG(g, [np.nan])
-    with pytest.raises(ValueError, match="8 entries"):
-        FeedbackCPG(g, np.zeros(7))
+    with pytest.raises(ValueError, match="14 entries"):
+        FeedbackCPG(g, np.zeros(8))
+    with pytest.raises(ValueError, match="6 entries.*k_hip_roll, k_hip_roll_rate"):
+        BalanceReflexCPG(g, np.zeros(5))
+    with pytest.raises(ValueError, match="k_ankle_roll_rate"):
+        BalanceReflexCPG(g, [0.0, 0.0, 0.0, 0.5, 0.0, 0.0])
     with pytest.raises(ValueError, match="unknown feedback kind 'reflex'"):
         FeedbackCPG(g, [0.0], kinds=("reflex",))
     with pytest.raises(ValueError, match="twice"):
         FeedbackCPG(g, [0.0, 0.0], kinds=("load", "load"))
+
+
+ROLLS = {side: [LEG_JOINTS.index(side + j) for j in ("HipRoll", "AnkleRoll")] for side in "LR"}
+ANKLE_PITCHES = [LEG_JOINTS.index(j) for j in ("LAnklePitch", "RAnklePitch")]
+
+
+def test_the_balance_reflex_adds_the_analytic_offsets_to_the_roll_and_ankle_targets_only():
+    g = np.tile(default_genome("straight"), (2, 1))
+    gains = np.array([0.3, 0.05, -0.4, 0.12, 0.2, -0.07])
+    ol, fb = OpenLoopCPG(g), BalanceReflexCPG(g, gains)
+    angles = np.array([[0.02, -0.03], [0.0, 0.0]])  # constant: no deviation from the running mean
+    gyro = np.array([[0.8, -0.5, 2.0], [-0.3, 0.1, 0.0]])
+    for _ in range(40):
+        a, b = ol.step(None), fb.step(_sensors(2, angles=angles, gyro=gyro))
+    d = b - a
+    expect = np.zeros_like(d)
+    wx, wy = gyro[:, 0], gyro[:, 1]
+    for side in "LR":
+        hip, ankle = ROLLS[side]
+        expect[:, hip], expect[:, ankle] = gains[1] * wx, gains[3] * wx
+    expect[:, ANKLE_PITCHES] = (gains[5] * wy)[:, None]
+    np.testing.assert_allclose(d, expect, rtol=0, atol=1e-15)
+
+
+def test_the_balance_reflex_sees_an_attitude_step_decay_as_its_running_mean_catches_up():
+    g = default_genome("straight")
+    k = 0.5
+    ol, fb = OpenLoopCPG(g), BalanceReflexCPG(g, [0.0, 0.0, k, 0.0, 0.0, 0.0])
+    alpha = fb.control_period / (BALANCE_MEAN_PERIODS * 3.0)
+    step = 0.04
+    for _ in range(5):
+        ol.step(None), fb.step(_sensors(1, angles=[[0.0, 0.0]]))
+    ankle = ROLLS["L"][1]
+    for m in range(1, 60):  # the torso rolls by `step` and stays there: the deviation is step * (1 - alpha)^m
+        d = fb.step(_sensors(1, angles=[[step, 0.0]])) - ol.step(None)
+        assert d[0, ankle] == pytest.approx(k * step * (1 - alpha) ** m, rel=1e-12, abs=0)
+
+
+def test_balance_reflex_dropout_leaves_that_row_open_loop_for_the_tick():
+    g = np.tile(default_genome("straight"), (2, 1))
+    ol, fb = OpenLoopCPG(g), BalanceReflexCPG(g, [0.2, 0.1, 0.2, 0.1, 0.2, 0.1])
+    gyro = np.array([[np.nan, np.nan, np.nan], [0.5, 0.5, 0.0]])  # row 0: a dropped IMU frame
+    a, b = ol.step(None), fb.step(_sensors(2, angles=[[0.01, 0.01], [0.01, 0.01]], gyro=gyro))
+    assert np.array_equal(a[0], b[0]) and not np.array_equal(a[1], b[1])
+    assert fb.dropouts["balance"] == 1
+    assert np.array_equal(fb.step(None), ol.step(None)) and fb.dropouts["balance"] == 3

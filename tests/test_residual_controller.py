@@ -167,6 +167,19 @@ def test_a_residual_policy_over_a_feedback_cpg_adds_to_that_cpg():
         ResidualCPG(g, "straight", zero_policy, kinds=("attitude",))
 
 
+def test_a_residual_policy_over_the_balance_reflex_keeps_the_reflex_on_its_targets():
+    # the reflex acts on the targets after the rule, so it must survive the residual's own target path
+    g = default_genome("straight")
+    gains = np.array([0.0, 0.05, 0.0, 0.1, 0.0, 0.05])
+    kw = dict(conditions=["push_25N_lateral"], seeds=1, min_seeds=1, n_cycles=1)
+    feedback = ControllerSpec("straight", g, ("balance",), gains, control_period=CONTROL_DT)
+    ref = rb.run_population(rb.ControllerControls(feedback), "straight", members=1, **kw)[0]
+    zero = ResidualSpec("straight", g, zero_policy, kinds=("balance",), gains=gains)
+    assert rb.run_population(rb.ControllerControls(zero), "straight", members=1, **kw)[0]["runs"] == ref["runs"]
+    open_zero = ResidualSpec("straight", g, zero_policy)
+    assert rb.run_population(rb.ControllerControls(open_zero), "straight", members=1, **kw)[0]["runs"] != ref["runs"]
+
+
 def test_the_residual_env_takes_a_feedback_block():
     g = default_genome("straight")
     block = {"kinds": ["attitude"], "gains": {"k_roll": 0.3, "k_roll_rate": 0.05, "k_pitch": 0.2, "k_pitch_rate": 0.02}}

@@ -90,6 +90,7 @@ def main(argv=None, residual_loader=None) -> int:
     ap.add_argument("--conditions", default=None, metavar="A,B,...", help="default: the whole versioned set")
     ap.add_argument("--sensors", action="append", default=[], metavar="NAME",
                     help="walk controller NAME with NAO-like sensors as well (as NAME+nao-like)")
+    ap.add_argument("--seeds", type=int, default=None, help="seeds per condition (default: the benchmark's)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--cycles", type=int, default=None, help="gait cycles per run (default: the benchmark's; fewer only to try the script)")
     ap.add_argument("--out", type=Path, default=Path("results/feedback"))
@@ -116,13 +117,14 @@ def main(argv=None, residual_loader=None) -> int:
         jobs.append((name, ref, "ideal", True))
         if name in args.sensors:
             jobs.append((f"{name}+nao-like", ref, "nao-like", True))
-    report: dict[str, Any] = {"version": rb.ROBUSTNESS_VERSION, "seeds": rb.DEFAULT_SEEDS, "base_seed": rb.BASE_SEED,
+    seeds = args.seeds or rb.DEFAULT_SEEDS
+    report: dict[str, Any] = {"version": rb.ROBUSTNESS_VERSION, "seeds": seeds, "base_seed": rb.BASE_SEED,
                               "n_cycles": args.cycles or rb.N_CYCLES, "conditions": names or list(rb.CONDITION_NAMES),
                               "workers": args.workers, "load_before": os.getloadavg(), "controllers": {}}
     for name, path, sensors, residual in jobs:
         spec = residual_loader(path) if residual else read_controller(path)
         t0 = time.perf_counter()
-        payload = rb.run_controller(spec, conditions=names, workers=args.workers, sensors=SENSOR_SETTINGS[sensors],
+        payload = rb.run_controller(spec, conditions=names, seeds=seeds, workers=args.workers, sensors=SENSOR_SETTINGS[sensors],
                                     n_cycles=args.cycles or rb.N_CYCLES,
                                     progress=lambda m, _n=name: print(f"[{_n}] {m}", flush=True))
         wall = time.perf_counter() - t0
@@ -132,6 +134,11 @@ def main(argv=None, residual_loader=None) -> int:
                     "gains": dict(zip(spec.gain_names, map(float, spec.gains))), "wall_time_s": wall,
                     "load_after": os.getloadavg(),
                     "tuning": training_compute(spec) if residual else tuning_compute(path)})
+        first = next(iter(report["controllers"].values()), row)["overall"]
+        o = row["overall"]
+        row["against_first"] = {"falls": o["fell"] + o["diverged"], "first_falls": first["fell"] + first["diverged"],
+                                "intervals_disjoint": bool(o["success_low"] > first["success_high"]
+                                                           or o["success_high"] < first["success_low"])}
         report["controllers"][name] = row
         write_json(args.out / "feedback_comparison.json", report)
         (args.out / "feedback_comparison.md").write_text(table(report))

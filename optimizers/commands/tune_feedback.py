@@ -20,19 +20,21 @@ from optimizers.commands._types import positive_int, seed
 
 NAME = "tune-feedback"
 ORDER = 58
-HELP = "sixth stage: tune the feedback gains (phase reset, load, attitude) of a fixed genome (docs/feedback.md)"
+HELP = "sixth stage: tune the feedback gains (attitude, phase reset, load, balance) of a fixed genome (docs/feedback.md)"
 
 
 def configure(ap: argparse.ArgumentParser) -> None:
+    from nao_cpg_env.controllers import FEEDBACK_KIND_NAMES
     from optimizers import registry
 
+    every = ",".join(FEEDBACK_KIND_NAMES)
     ap.add_argument("--gait", choices=GAITS, required=True)
     ap.add_argument("--optimizer", choices=registry.names(), default="cmaes")
     ap.add_argument("--out", type=Path, required=True, metavar="DIR")
     ap.add_argument("--genome", type=Path, default=None, metavar="FILE",
                     help="genome file the gains are tuned for (default: the shipped assets/genomes/<gait>.json)")
-    ap.add_argument("--kinds", default="attitude,phase_reset,load", metavar="A,B,...",
-                    help="feedback kinds to tune together (default: all: attitude,phase_reset,load)")
+    ap.add_argument("--kinds", default=every, metavar="A,B,...",
+                    help=f"feedback kinds to tune together (default: all: {every})")
     ap.add_argument("--evaluations", type=positive_int, default=None,
                     help="candidates to evaluate (default: the optimizer's own budget; keep it small, each "
                          "candidate walks the whole training subset)")

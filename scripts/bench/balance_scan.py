@@ -1,0 +1,88 @@
+"""Scan balance-reflex gains on a few robustness conditions: survival and pace per candidate.
+
+    python scripts/bench/balance_scan.py --conditions push_15N_lateral --seeds 16 \\
+        --candidate k_ankle_roll_rate=0.05 --candidate k_ankle_roll_rate=0.1,k_hip_roll=0.3 \\
+        --out results/balance_scan.json
+
+Every candidate (gains not named are 0; the open loop, all gains 0, is always the first row) walks
+the chosen conditions closed loop, all candidates in one batched run of the robustness benchmark, on
+the feedback tuning's training seeds (from 16000, so a scan never chooses on the benchmark's own
+seeds, 15000 on). Prints and writes, per candidate and condition, walked of runs with the Wilson 95 %
+interval and the median forward distance per cycle and yaw per step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from nao_cpg_env import robustness as rb
+from nao_cpg_env.controller_file import ControllerSpec
+from nao_cpg_env.controllers import gain_layout
+from nao_cpg_env.genomes import resolve_genome
+from nao_cpg_env.jsonio import write_json
+from optimizers.feedback_tuning import TRAINING_BASE_SEED
+
+
+def parse_candidate(text: str, names: tuple[str, ...]) -> dict[str, float]:
+    out = {}
+    for item in filter(None, (p.strip() for p in text.split(","))):
+        name, eq, value = item.partition("=")
+        if not eq or name not in names:
+            raise SystemExit(f"--candidate {text!r}: expected NAME=VALUE,... with NAME one of {', '.join(names)}")
+        out[name] = float(value)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--gait", default="straight", choices=("straight", "circular"))
+    ap.add_argument("--genome", default=None, help="genome file (default: the shipped one of the gait)")
+    ap.add_argument("--candidate", action="append", default=[], metavar="NAME=VALUE,...")
+    ap.add_argument("--conditions", required=True, metavar="A,B,...")
+    ap.add_argument("--seeds", type=int, default=16)
+    ap.add_argument("--base-seed", type=int, default=TRAINING_BASE_SEED)
+    ap.add_argument("--cycles", type=int, default=rb.N_CYCLES)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=Path("results/balance_scan.json"))
+    args = ap.parse_args(argv)
+    names, _ = gain_layout(("balance",))
+    cands = [{}] + [parse_candidate(c, names) for c in args.candidate]
+    conds = [c.strip() for c in args.conditions.split(",") if c.strip()]
+    rb.select_conditions(conds)
+    genome = resolve_genome(args.genome, args.gait)
+    gains = np.zeros((len(cands), len(names)))
+    for i, c in enumerate(cands):
+        for k, v in c.items():
+            gains[i, names.index(k)] = v
+    spec = ControllerSpec(args.gait, genome, ("balance",), gains[0])  # checks every candidate's bounds below
+    for g in gains:
+        ControllerSpec(args.gait, genome, ("balance",), g)
+    source = rb.ControllerControls(spec, genomes=np.tile(genome, (len(cands), 1)), gains=gains)
+    t0 = time.perf_counter()
+    payloads = rb.run_population(source, args.gait, members=len(cands), conditions=conds, seeds=args.seeds,
+                                 base_seed=args.base_seed, n_cycles=args.cycles, workers=args.workers, min_seeds=1)
+    wall = time.perf_counter() - t0
+    rows = []
+    for c, p in zip(cands, payloads):
+        per = {cd["condition"]: {"walked": cd["walked"], "runs": cd["runs"], "success_low": cd["success_low"],
+                                 "success_high": cd["success_high"],
+                                 "forward_per_cycle": cd["figures"].get("forward_per_cycle"),
+                                 "yaw_per_step": cd["figures"].get("yaw_per_step")} for cd in p["conditions"]}
+        rows.append({"gains": c, "conditions": per})
+        print(json.dumps(c) if c else "open loop", "  ".join(
+            f"{n} {v['walked']}/{v['runs']} [{v['success_low']:.2f}, {v['success_high']:.2f}] "
+            f"fwd {v['forward_per_cycle']:.4f} m/cycle, yaw {v['yaw_per_step']:.3f} rad/step"
+            for n, v in per.items()), flush=True)
+    write_json(args.out, {"gait": args.gait, "conditions": conds, "seeds": args.seeds, "base_seed": args.base_seed,
+                          "n_cycles": args.cycles, "wall_time_s": wall, "candidates": rows})
+    print(f"wrote {args.out} ({wall:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -48,8 +48,8 @@ GYRO_NAMES: tuple[str, ...] = ("GyroscopeX", "GyroscopeY", "GyroscopeZ")
 
 _LEFT_HIP = CPG_JOINTS.index("LHipPitch")
 # LEG_JOINTS columns the balance reflex adds to (left, right: NAO's roll and pitch axes have one sign for both legs)
-_HIP_ROLLS, _ANKLE_ROLLS, _ANKLE_PITCHES = ([LEG_JOINTS.index(side + j) for side in "LR"]
-                                            for j in ("HipRoll", "AnkleRoll", "AnklePitch"))
+_HIP_ROLLS, _ANKLE_ROLLS, _ANKLE_PITCHES, _HIP_PITCHES = ([LEG_JOINTS.index(side + j) for side in "LR"]
+                                                          for j in ("HipRoll", "AnkleRoll", "AnklePitch", "HipPitch"))
 
 
 @dataclass(frozen=True)
@@ -449,6 +449,11 @@ BALANCE_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-1.0, 1.0), (-0.2, 0.2)
 #: The attitude the balance reflex acts on is the torso angles' deviation from their running mean, an
 #: exponential average over this many gait periods (so a walker's standing lean and slope are not fed back).
 BALANCE_MEAN_PERIODS: float = 1.0
+#: Foot-placement gains (rad of swing-hip target per rad of torso angle deviation, per rad/s): the swing leg's
+#: hip roll and hip pitch move with the torso's roll and pitch so the foot lands where the body is going
+#: (the stepping strategy); the swing ankle turns back by the same angle so the sole stays parallel.
+STEP_GAIN_NAMES: tuple[str, ...] = ("k_step_roll", "k_step_roll_rate", "k_step_pitch", "k_step_pitch_rate")
+STEP_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-1.0, 1.0), (-0.2, 0.2)) * 2
 #: The hip-pitch oscillators (left, right): the phase reset and the load feedback act on them.
 HIP_PITCH_OSCILLATORS: tuple[str, ...] = ("lhp", "rhp")
 #: A heel strike: a foot's FSR total rising through the walking metrics' loaded-foot force (N); the detector
@@ -472,6 +477,10 @@ FEEDBACK_KINDS: dict[str, FeedbackKind] = {
                             "torso roll and pitch (deviation from their running mean) and their rates straight into "
                             "the hip-roll, ankle-roll and ankle-pitch targets: the hip and ankle strategies "
                             "(Stephens 2007; Faber & Behnke 2007)", (0.0,) * 6),
+    "step": FeedbackKind("step", STEP_GAIN_NAMES, STEP_GAIN_BOUNDS,
+                         "torso roll and pitch (deviation from their running mean) and their rates into the swing "
+                         "leg's hip roll and hip pitch, the swing sole kept parallel: foot placement (Raibert 1986; "
+                         "Stephens 2007)", (0.0,) * 4),
 }
 #: Every feedback kind, in the order their gains are laid out when combined.
 FEEDBACK_KIND_NAMES: tuple[str, ...] = tuple(FEEDBACK_KINDS)
@@ -586,7 +595,10 @@ class FeedbackCPG(OpenLoopCPG):
     - ``balance``, a reflex on the targets rather than the oscillators: with ``d`` the torso angles' deviation
       from their running mean (:data:`BALANCE_MEAN_PERIODS`) and ``w`` the gyro, both hip-roll targets get
       ``k_hip_roll * d_roll + k_hip_roll_rate * w_x``, both ankle-roll targets ``k_ankle_roll * d_roll +
-      k_ankle_roll_rate * w_x`` and both ankle-pitch targets ``k_ankle_pitch * d_pitch + k_ankle_pitch_rate * w_y``.
+      k_ankle_roll_rate * w_x`` and both ankle-pitch targets ``k_ankle_pitch * d_pitch + k_ankle_pitch_rate * w_y``;
+    - ``step`` (foot placement): while one foot is unloaded and the other loaded, that swing leg's hip roll gets
+      ``k_step_roll * d_roll + k_step_roll_rate * w_x`` and its hip pitch ``k_step_pitch * d_pitch +
+      k_step_pitch_rate * w_y``, its ankle roll and pitch the negatives (the sole stays parallel).
 
     Zero gains give :class:`OpenLoopCPG` bit for bit. Sensor dropout: a kind whose readings are not finite
     for a row (NaN from a dropped IMU or FSR frame), or a tick without sensors, does nothing for that row
@@ -637,15 +649,16 @@ class FeedbackCPG(OpenLoopCPG):
             self._attitude_mean[:] = np.nan
 
     def feedback_targets(self, targets: NDArray[np.float64], sensors: Sensors | None) -> NDArray[np.float64]:
-        if "balance" not in self.kinds:
+        reflexes = [k for k in ("balance", "step") if k in self.kinds]
+        if not reflexes:
             return targets
         if sensors is None:
-            self._drop("balance", np.ones(self.n_population, dtype=bool))
+            for k in reflexes:
+                self._drop(k, np.ones(self.n_population, dtype=bool))
             return targets
         self._check_rows(sensors)
         angles, rates = sensors.torso_angles, sensors.gyro[:, :2]
         seen = np.all(np.isfinite(angles), axis=1) & np.all(np.isfinite(rates), axis=1)
-        self._drop("balance", ~seen)
         mean = self._attitude_mean
         first = seen & ~np.isfinite(mean[:, 0])
         mean[first] = angles[first]
@@ -654,12 +667,27 @@ class FeedbackCPG(OpenLoopCPG):
         dev = np.where(seen[:, None], angles - mean, 0.0)
         rates = np.where(seen[:, None], rates, 0.0)
         g = self.gain
-        roll_hip = g["k_hip_roll"] * dev[:, 0] + g["k_hip_roll_rate"] * rates[:, 0]
-        roll_ankle = g["k_ankle_roll"] * dev[:, 0] + g["k_ankle_roll_rate"] * rates[:, 0]
-        pitch_ankle = g["k_ankle_pitch"] * dev[:, 1] + g["k_ankle_pitch_rate"] * rates[:, 1]
         out = targets.copy()
-        for cols, term in ((_HIP_ROLLS, roll_hip), (_ANKLE_ROLLS, roll_ankle), (_ANKLE_PITCHES, pitch_ankle)):
-            out[:, cols] += term[:, None]
+        if "balance" in self.kinds:
+            self._drop("balance", ~seen)
+            roll_hip = g["k_hip_roll"] * dev[:, 0] + g["k_hip_roll_rate"] * rates[:, 0]
+            roll_ankle = g["k_ankle_roll"] * dev[:, 0] + g["k_ankle_roll_rate"] * rates[:, 0]
+            pitch_ankle = g["k_ankle_pitch"] * dev[:, 1] + g["k_ankle_pitch_rate"] * rates[:, 1]
+            for cols, term in ((_HIP_ROLLS, roll_hip), (_ANKLE_ROLLS, roll_ankle), (_ANKLE_PITCHES, pitch_ankle)):
+                out[:, cols] += term[:, None]
+        if "step" in self.kinds:
+            force = self.foot_forces(sensors)
+            ok = seen & np.all(np.isfinite(force), axis=1)
+            self._drop("step", ~ok)
+            loaded = np.where(ok[:, None], force >= HEEL_STRIKE_FORCE, True)
+            swing = ~loaded & loaded[:, ::-1]  # (P, 2): this foot is off the floor, the other one on it
+            roll = g["k_step_roll"] * dev[:, 0] + g["k_step_roll_rate"] * rates[:, 0]
+            pitch = g["k_step_pitch"] * dev[:, 1] + g["k_step_pitch_rate"] * rates[:, 1]
+            roll, pitch = swing * roll[:, None], swing * pitch[:, None]
+            out[:, _HIP_ROLLS] += roll
+            out[:, _ANKLE_ROLLS] -= roll
+            out[:, _HIP_PITCHES] += pitch
+            out[:, _ANKLE_PITCHES] -= pitch
         return out
 
     @staticmethod

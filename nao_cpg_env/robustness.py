@@ -313,6 +313,20 @@ def _push_schedule(cond: Condition, seed: int, dt: float, walk_start: int, n_ste
     return force
 
 
+def push_start_times(condition: str | Condition, seed: int, gait: str, n_cycles: int = N_CYCLES) -> NDArray[np.float64]:
+    """Start times (s from the start of the run, as ``time_to_fall``) of a push condition's pushes for one seed."""
+    from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
+
+    cond = select_conditions([condition])[0]
+    if cond.push_force <= 0:
+        raise ValueError(f"condition {cond.name!r} has no pushes")
+    ev = GenomeWalkEvaluator(gait, n_cycles=n_cycles)
+    force = _push_schedule(cond, seed, ev.dt, ev.walk_start_step, ev.n_steps, ev.spec.period,
+                           2.0 * ev.spec.yaw_per_step / ev.spec.period)
+    on = np.flatnonzero(np.abs(force).sum(axis=1) > 0)
+    return on[np.r_[True, np.diff(on) > 1]] * ev.dt if on.size else np.zeros(0)
+
+
 def _figures_of(ev, traj, j: int, mass: float) -> dict[str, Any]:
     from nao_cpg_env.envs.walking import walking_metrics
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from nao_cpg_env.controllers import (
-    BALANCE_MEAN_PERIODS, FEEDBACK_KIND_NAMES, HEEL_STRIKE_FORCE, AttitudeFeedbackCPG, BalanceReflexCPG,
+    BALANCE_MEAN_PERIODS, FEEDBACK_KIND_NAMES, HEEL_STRIKE_FORCE, STEP_GAIN_NAMES, AttitudeFeedbackCPG, BalanceReflexCPG,
     FeedbackCPG, LoadFeedbackCPG, OpenLoopCPG, PhaseResetCPG, Sensors, gain_layout,
 )
 from nao_cpg_env.envs.closed_loop import SensorModel, evaluate_controllers
@@ -116,7 +116,8 @@ def test_combined_feedback_is_the_sum_of_its_kinds_and_gains_are_laid_out_by_kin
     names, bounds = gain_layout(FEEDBACK_KIND_NAMES)
     assert names == ("k_roll", "k_roll_rate", "k_pitch", "k_pitch_rate", "reset_strength", "reset_phase",
                      "reset_window", "k_load", "k_hip_roll", "k_hip_roll_rate", "k_ankle_roll",
-                     "k_ankle_roll_rate", "k_ankle_pitch", "k_ankle_pitch_rate")
+                     "k_ankle_roll_rate", "k_ankle_pitch", "k_ankle_pitch_rate", "k_step_roll", "k_step_roll_rate",
+                     "k_step_pitch", "k_step_pitch_rate")
     att, load = [1.0, 0.2, -0.9, 0.15], [0.07]
     both = FeedbackCPG(g, att + load, kinds=("load", "attitude"))  # any order given: canonical layout
     s = _sensors(1, _feet(30.0, 10.0), angles=[[0.05, -0.1]], gyro=[[0.3, -0.2, 1.0]])
@@ -140,7 +141,7 @@ def test_attitude_feedback_leaves_the_hip_pitch_oscillators_alone_load_feedback_
 
 def test_fsr_dropout_runs_the_contact_feedback_open_loop_until_the_sensor_returns():
     g = np.tile(default_genome("straight"), (2, 1))
-    gains = [0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 0.5, 0.2] + [0.0] * 6
+    gains = [0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 0.5, 0.2] + [0.0] * 10
     fb, ol = FeedbackCPG(g, gains), OpenLoopCPG(g)
     F = HEEL_STRIKE_FORCE
     seq = [(0.0, 0.0), (2 * F, F)] * 20
@@ -165,7 +166,7 @@ def test_bad_feedback_gains_and_kinds_are_named():
         PhaseResetCPG(g, [1.5, 0.5, 0.1])
     with pytest.raises(ValueError, match="k_load"):
         LoadFeedbackCPG(g, [np.nan])
-    with pytest.raises(ValueError, match="14 entries"):
+    with pytest.raises(ValueError, match="18 entries"):
         FeedbackCPG(g, np.zeros(8))
     with pytest.raises(ValueError, match="6 entries.*k_hip_roll, k_hip_roll_rate"):
         BalanceReflexCPG(g, np.zeros(5))
@@ -221,3 +222,26 @@ def test_balance_reflex_dropout_leaves_that_row_open_loop_for_the_tick():
     assert np.array_equal(a[0], b[0]) and not np.array_equal(a[1], b[1])
     assert fb.dropouts["balance"] == 1
     assert np.array_equal(fb.step(None), ol.step(None)) and fb.dropouts["balance"] == 3
+
+
+def test_foot_placement_moves_only_the_swing_hip_and_keeps_that_sole_parallel():
+    # row 0: left foot in the air, right loaded; row 1: both loaded (double support: no step term)
+    g = np.tile(default_genome("straight"), (2, 1))
+    k = dict(zip(STEP_GAIN_NAMES, [0.0, 0.1, 0.0, -0.05]))
+    ol, fb = OpenLoopCPG(g), FeedbackCPG(g, list(k.values()), kinds=("step",))
+    fsr = np.vstack([_feet(0.0, 40.0), _feet(20.0, 20.0)])
+    gyro = np.array([[0.6, 0.4, 0.0], [0.6, 0.4, 0.0]])
+    a, b = ol.step(None), fb.step(_sensors(2, fsr, angles=np.zeros((2, 2)), gyro=gyro))
+    d = b - a
+    col = {j: LEG_JOINTS.index(j) for j in LEG_JOINTS}
+    roll, pitch = k["k_step_roll_rate"] * 0.6, k["k_step_pitch_rate"] * 0.4
+    expect = np.zeros_like(d)
+    expect[0, col["LHipRoll"]], expect[0, col["LAnkleRoll"]] = roll, -roll
+    expect[0, col["LHipPitch"]], expect[0, col["LAnklePitch"]] = pitch, -pitch
+    np.testing.assert_allclose(d, expect, rtol=0, atol=1e-15)
+    # the swing sole's roll and pitch (hip + ankle, the knee untouched) are the open loop's
+    for j in ("Roll", "Pitch"):
+        assert (b[0, col[f"LHip{j}"]] + b[0, col[f"LAnkle{j}"]]) == pytest.approx(a[0, col[f"LHip{j}"]] + a[0, col[f"LAnkle{j}"]], abs=1e-15)
+    fsr[0] = np.nan  # an FSR dropout: no swing leg is known, no term, counted
+    a, b = ol.step(None), fb.step(_sensors(2, fsr, angles=np.zeros((2, 2)), gyro=gyro))
+    assert np.array_equal(a, b) and fb.dropouts["step"] == 1

@@ -305,6 +305,17 @@ def test_push_schedule_follows_the_seed_and_the_axis():
     assert on.sum() == 3 * round(rb.PUSH_DURATION / dt)
 
 
+def test_push_start_times_lie_one_in_each_push_window_and_refuse_a_condition_without_pushes():
+    t = rb.push_start_times("push_25N_lateral", 15003, "straight", n_cycles=12)
+    # one push per PUSH_EVERY_CYCLES cycles, each at a random phase of the window's first cycle
+    windows = np.floor((t - t[0]) / (rb.PUSH_EVERY_CYCLES * GAIT_PERIOD) + 0.5)
+    assert np.array_equal(windows, np.arange(t.size)) and t.size == 4
+    assert np.all(np.diff(t) > 0) and np.all(np.diff(t) < (rb.PUSH_EVERY_CYCLES + 1) * GAIT_PERIOD)
+    assert not np.array_equal(t, rb.push_start_times("push_25N_lateral", 15004, "straight", n_cycles=12))
+    with pytest.raises(ValueError, match="'nominal' has no pushes"):
+        rb.push_start_times("nominal", 15003, "straight")
+
+
 def test_uneven_floor_bumps_stay_within_the_amplitude_and_the_start_is_flat():
     import mujoco
 

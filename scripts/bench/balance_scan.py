@@ -1,4 +1,4 @@
-"""Scan balance-reflex gains on a few robustness conditions: survival and pace per candidate.
+"""Scan reflex gains (the balance and foot-placement kinds) on a few robustness conditions: survival and pace.
 
     python scripts/bench/balance_scan.py --conditions push_15N_lateral --seeds 16 \\
         --candidate k_ankle_roll_rate=0.05 --candidate k_ankle_roll_rate=0.1,k_hip_roll=0.3 \\
@@ -22,7 +22,7 @@ import numpy as np
 
 from nao_cpg_env import robustness as rb
 from nao_cpg_env.controller_file import ControllerSpec
-from nao_cpg_env.controllers import gain_layout
+from nao_cpg_env.controllers import check_kinds, gain_layout
 from nao_cpg_env.genomes import resolve_genome
 from nao_cpg_env.jsonio import write_json
 from optimizers.feedback_tuning import TRAINING_BASE_SEED
@@ -42,6 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--gait", default="straight", choices=("straight", "circular"))
     ap.add_argument("--genome", default=None, help="genome file (default: the shipped one of the gait)")
+    ap.add_argument("--kinds", default="balance", metavar="A,B", help="feedback kinds whose gains the candidates set")
     ap.add_argument("--candidate", action="append", default=[], metavar="NAME=VALUE,...")
     ap.add_argument("--conditions", required=True, metavar="A,B,...")
     ap.add_argument("--seeds", type=int, default=16)
@@ -50,7 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("results/balance_scan.json"))
     args = ap.parse_args(argv)
-    names, _ = gain_layout(("balance",))
+    kinds = check_kinds([k.strip() for k in args.kinds.split(",") if k.strip()])
+    names, _ = gain_layout(kinds)
     cands = [{}] + [parse_candidate(c, names) for c in args.candidate]
     conds = [c.strip() for c in args.conditions.split(",") if c.strip()]
     rb.select_conditions(conds)
@@ -59,9 +61,9 @@ def main(argv: list[str] | None = None) -> int:
     for i, c in enumerate(cands):
         for k, v in c.items():
             gains[i, names.index(k)] = v
-    spec = ControllerSpec(args.gait, genome, ("balance",), gains[0])  # checks every candidate's bounds below
+    spec = ControllerSpec(args.gait, genome, kinds, gains[0])  # checks every candidate's bounds below
     for g in gains:
-        ControllerSpec(args.gait, genome, ("balance",), g)
+        ControllerSpec(args.gait, genome, kinds, g)
     source = rb.ControllerControls(spec, genomes=np.tile(genome, (len(cands), 1)), gains=gains)
     t0 = time.perf_counter()
     payloads = rb.run_population(source, args.gait, members=len(cands), conditions=conds, seeds=args.seeds,
@@ -78,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{n} {v['walked']}/{v['runs']} [{v['success_low']:.2f}, {v['success_high']:.2f}] "
             f"fwd {v['forward_per_cycle']:.4f} m/cycle, yaw {v['yaw_per_step']:.3f} rad/step"
             for n, v in per.items()), flush=True)
-    write_json(args.out, {"gait": args.gait, "conditions": conds, "seeds": args.seeds, "base_seed": args.base_seed,
+    write_json(args.out, {"gait": args.gait, "kinds": list(kinds), "conditions": conds, "seeds": args.seeds, "base_seed": args.base_seed,
                           "n_cycles": args.cycles, "wall_time_s": wall, "candidates": rows})
     print(f"wrote {args.out} ({wall:.0f} s)")
     return 0

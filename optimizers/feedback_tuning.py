@@ -11,9 +11,11 @@ walked closed loop in one batched run (:func:`nao_cpg_env.robustness.run_populat
 
     mean over the training runs of  0 (walked) | 0.5 + 0.5 (1 - t_fall / t_run) (fell) | 1 (diverged)
     + progress_weight * max(0, |progress / open-loop progress - 1| - PROGRESS_TOLERANCE)  (nominal runs' median)
+    + effort_weight * max(0, CoT / open-loop CoT - 1 - EFFORT_TOLERANCE)                  (nominal runs' median)
 
 progress being the gait's :data:`PROGRESS_FIGURE` (forward m/cycle straight, rad/step circular),
-so that the gains may not buy robustness by walking slower than the issue's +-25 % band. The run
+so that the gains may not buy robustness by walking slower than the issue's +-25 % band, nor by
+working the joints harder (CoT: the walking metrics' cost of transport). The run
 checkpoints after every batch (``DIR/checkpoint.npz``) and resumes exactly; it writes
 ``DIR/controller.json`` (:mod:`nao_cpg_env.controller_file`) and ``DIR/result.json``. See
 ``docs/feedback.md``.
@@ -49,9 +51,14 @@ TRAINING_CYCLES: int = 12
 PROGRESS_TOLERANCE: float = 0.25
 PROGRESS_WEIGHT: float = 4.0
 PROGRESS_FIGURE: dict[str, str] = {"straight": "forward_per_cycle", "circular": "yaw_per_step"}
+#: The cost of transport may exceed the open loop's by this share before it costs anything, and what each unit
+#: of CoT ratio beyond that costs.
+EFFORT_TOLERANCE: float = 0.25
+EFFORT_WEIGHT: float = 1.0
 #: Version 2: 12 training cycles (was 6) and a progress weight of 4 (was 1): version 1's best walkers kept
-#: their feet on the benchmark by hardly walking (docs/feedback.md).
-TUNING_VERSION: str = "2"
+#: their feet on the benchmark by hardly walking. Version 3: the effort term (weight 1, was none): version 2's
+#: best balance gains walked as often as a one-gain reflex at twice its cost of transport (docs/feedback.md).
+TUNING_VERSION: str = "3"
 TUNING_CHECKPOINT: str = "checkpoint.npz"
 
 
@@ -71,6 +78,7 @@ class TrainingSet:
     n_cycles: int = TRAINING_CYCLES
     sensors: str = "ideal"
     progress_weight: float = PROGRESS_WEIGHT
+    effort_weight: float = EFFORT_WEIGHT
 
     def __post_init__(self) -> None:
         rb.select_conditions(list(self.conditions))
@@ -78,8 +86,10 @@ class TrainingSet:
             raise ValueError("the training conditions must include 'nominal' (the progress term is measured there)")
         if self.sensors not in SENSOR_SETTINGS:
             raise ValueError(f"unknown sensor setting {self.sensors!r}; known: {', '.join(SENSOR_SETTINGS)}")
-        if not (np.isfinite(self.progress_weight) and self.progress_weight >= 0):
-            raise ValueError(f"progress_weight must be a finite number >= 0, got {self.progress_weight!r}")
+        for name in ("progress_weight", "effort_weight"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if rb.BASE_SEED <= self.base_seed < rb.BASE_SEED + 1000:
             raise ValueError(f"training seeds from {self.base_seed} overlap the benchmark's ({rb.BASE_SEED} on)")
 
@@ -116,6 +126,7 @@ class FeedbackObjective:
         self.spec = ControllerSpec(gait, self.genome, self.kinds, self.seed_values)
         open_loop = self._payloads(None)[0]
         self.open_loop_progress = self._progress(open_loop)  # set before any score_payload
+        self.open_loop_cot = self._progress(open_loop, "cost_of_transport")
         if not np.isfinite(self.open_loop_progress) or self.open_loop_progress == 0.0:
             raise ValueError(f"the open-loop genome has no {self.progress_figure} on the nominal training runs "
                              "(it does not walk there): nothing to keep the progress of")
@@ -132,8 +143,9 @@ class FeedbackObjective:
                                        sensors=SENSOR_SETTINGS[t.sensors])
         return rb.run_population(source, self.gait, members=gains.shape[0], **kw)
 
-    def _progress(self, payload: dict[str, Any]) -> float:
-        values = [r["figures"][self.progress_figure] for r in payload["runs"]
+    def _progress(self, payload: dict[str, Any], figure: str | None = None) -> float:
+        """Median of ``figure`` (default the progress figure) over the nominal runs that walked (NaN: none did)."""
+        values = [r["figures"][figure or self.progress_figure] for r in payload["runs"]
                   if r["condition"] == "nominal" and r["outcome"] == "walked"]
         return float(np.median(values)) if values else float("nan")
 
@@ -145,7 +157,12 @@ class FeedbackObjective:
         ratio = progress / self.open_loop_progress
         w = self.training.progress_weight
         penalty = w if not np.isfinite(ratio) else w * max(0.0, abs(ratio - 1.0) - PROGRESS_TOLERANCE)
-        return {"objective": falls + penalty, "fall_score": falls, "progress": progress, "progress_ratio": ratio,
+        cot = self._progress(payload, "cost_of_transport")
+        effort = cot / self.open_loop_cot if self.open_loop_cot > 0 else float("nan")
+        e = self.training.effort_weight
+        effort_penalty = 0.0 if e == 0 else (e if not np.isfinite(effort) else e * max(0.0, effort - 1.0 - EFFORT_TOLERANCE))
+        return {"objective": falls + penalty + effort_penalty, "fall_score": falls, "progress": progress,
+                "progress_ratio": ratio, "cost_of_transport": cot, "effort_ratio": effort, "effort_penalty": effort_penalty,
                 "walked": sum(r["outcome"] == "walked" for r in runs), "fell": sum(r["outcome"] == "fell" for r in runs),
                 "diverged": sum(r["outcome"] == "diverged" for r in runs)}
 
@@ -239,6 +256,7 @@ def tune_feedback(out_dir: str | Path, genome_file: str | Path, gait: str, optim
         "seed": int(seed), "training": asdict(training), "objective_definition": "see optimizers/feedback_tuning.py",
         "gain_names": list(objective.gene_names), "gains": dict(zip(objective.gene_names, map(float, best))),
         "best": best_entry, "open_loop": objective.open_loop, "open_loop_progress": objective.open_loop_progress,
+        "open_loop_cost_of_transport": objective.open_loop_cot,
         "evaluations": int(final.evaluations), "training_runs_per_evaluation":
             len(training.conditions) * training.seeds, "wall_time_s": seconds, "baseline_wall_time_s": baseline_seconds,
         "history": [float(h) for h in final.history], "log": objective.log, "command": command,

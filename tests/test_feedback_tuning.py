@@ -62,6 +62,23 @@ def test_the_objective_counts_falls_by_their_time_and_a_lost_pace():
     assert ft.run_score({"outcome": "diverged"}, 10.0) == 1.0
 
 
+def test_the_effort_term_charges_cost_of_transport_beyond_the_band_only():
+    obj = ft.FeedbackObjective.__new__(ft.FeedbackObjective)  # the scoring alone, no physics
+    obj.progress_figure, obj.run_time, obj.training = "forward_per_cycle", 10.0, ft.TrainingSet(effort_weight=2.0)
+    obj.open_loop_progress, obj.open_loop_cot = 0.04, 2.0
+
+    def payload(cot):
+        return {"runs": [{"condition": "nominal", "outcome": "walked",
+                          "figures": {"forward_per_cycle": 0.04, "cost_of_transport": cot}}]}
+
+    assert obj.score_payload(payload(2.0 * (1 + ft.EFFORT_TOLERANCE)))["objective"] == 0.0  # the band's edge
+    hard = obj.score_payload(payload(5.0))
+    assert hard["effort_ratio"] == 2.5 and hard["objective"] == pytest.approx(2.0 * (2.5 - 1 - ft.EFFORT_TOLERANCE))
+    assert hard["fall_score"] == 0.0
+    with pytest.raises(ValueError, match="effort_weight"):
+        ft.TrainingSet(effort_weight=-1.0)
+
+
 def test_bad_training_sets_and_kinds_are_named(tmp_path):
     with pytest.raises(ValueError, match="must include 'nominal'"):
         ft.TrainingSet(conditions=("push_15N_sagittal",))

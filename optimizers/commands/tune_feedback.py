@@ -48,6 +48,9 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--cycles", type=positive_int, default=None, help="gait cycles per training run (default 12)")
     ap.add_argument("--progress-weight", type=float, default=None,
                     help="cost per unit of progress ratio outside +-25 %% of the open loop's (default 4)")
+    ap.add_argument("--effort-weight", type=float, default=None,
+                    help="cost per unit of cost-of-transport ratio beyond 1.25 x the open loop's (default 1; 0 repeats "
+                         "tuning version 2)")
     ap.add_argument("--sensors", choices=("ideal", "nao-like"), default="ideal")
     ap.add_argument("--workers", type=positive_int, default=1, help="physics threads (default 1)")
     ap.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
@@ -66,7 +69,8 @@ def run(args: argparse.Namespace) -> int:
         conditions=defaults.conditions if args.conditions is None else tuple(c.strip() for c in args.conditions.split(",") if c.strip()),
         seeds=args.seeds or defaults.seeds, base_seed=defaults.base_seed if args.base_seed is None else args.base_seed,
         n_cycles=args.cycles or defaults.n_cycles, sensors=args.sensors,
-        progress_weight=defaults.progress_weight if args.progress_weight is None else args.progress_weight)
+        progress_weight=defaults.progress_weight if args.progress_weight is None else args.progress_weight,
+        effort_weight=defaults.effort_weight if args.effort_weight is None else args.effort_weight)
     if args.genome is None:
         from nao_cpg_env.paths import asset_path
 

@@ -47,7 +47,8 @@ TORSO_ANGLE_NAMES: tuple[str, ...] = ("AngleX", "AngleY")
 GYRO_NAMES: tuple[str, ...] = ("GyroscopeX", "GyroscopeY", "GyroscopeZ")
 
 _LEFT_HIP = CPG_JOINTS.index("LHipPitch")
-# LEG_JOINTS columns the balance reflex adds to (left, right: NAO's roll and pitch axes have one sign for both legs)
+# LEG_JOINTS columns the balance and foot-placement reflexes add to (left, right: NAO's roll and pitch axes turn
+# the same way on both legs)
 _HIP_ROLLS, _ANKLE_ROLLS, _ANKLE_PITCHES, _HIP_PITCHES = ([LEG_JOINTS.index(side + j) for side in "LR"]
                                                           for j in ("HipRoll", "AnkleRoll", "AnklePitch", "HipPitch"))
 
@@ -440,9 +441,8 @@ PHASE_RESET_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((0.0, 1.0), (0.0, 1.
 LOAD_GAIN_NAMES: tuple[str, ...] = ("k_load",)
 LOAD_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-0.2, 0.2),)
 #: Balance reflex gains (rad of joint target per rad of torso angle, per rad/s of its rate): torso roll into
-#: both hip rolls (the hip strategy: the swing foot lands wider, the stance hip shifts the pelvis) and both
-#: ankle rolls (the ankle strategy: the stance sole moves the centre of pressure), torso pitch into both ankle
-#: pitches. Bounds as the attitude feedback's, for the same reason (docs/feedback.md, "Gain bounds").
+#: both hip rolls (the hip strategy) and both ankle rolls (the ankle strategy), torso pitch into both ankle
+#: pitches. Bounds as the attitude feedback's, for the same reason (docs/feedback.md).
 BALANCE_GAIN_NAMES: tuple[str, ...] = ("k_hip_roll", "k_hip_roll_rate", "k_ankle_roll", "k_ankle_roll_rate",
                                        "k_ankle_pitch", "k_ankle_pitch_rate")
 BALANCE_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-1.0, 1.0), (-0.2, 0.2)) * 3

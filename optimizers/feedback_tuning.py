@@ -125,8 +125,8 @@ class FeedbackObjective:
         self.progress_figure = PROGRESS_FIGURE[gait]
         self.spec = ControllerSpec(gait, self.genome, self.kinds, self.seed_values)
         open_loop = self._payloads(None)[0]
-        self.open_loop_progress = self._progress(open_loop)  # set before any score_payload
-        self.open_loop_cot = self._progress(open_loop, "cost_of_transport")
+        self.open_loop_progress = self._nominal_median(open_loop, self.progress_figure)  # set before any score_payload
+        self.open_loop_cot = self._nominal_median(open_loop, "cost_of_transport")
         if not np.isfinite(self.open_loop_progress) or self.open_loop_progress == 0.0:
             raise ValueError(f"the open-loop genome has no {self.progress_figure} on the nominal training runs "
                              "(it does not walk there): nothing to keep the progress of")
@@ -143,9 +143,9 @@ class FeedbackObjective:
                                        sensors=SENSOR_SETTINGS[t.sensors])
         return rb.run_population(source, self.gait, members=gains.shape[0], **kw)
 
-    def _progress(self, payload: dict[str, Any], figure: str | None = None) -> float:
-        """Median of ``figure`` (default the progress figure) over the nominal runs that walked (NaN: none did)."""
-        values = [r["figures"][figure or self.progress_figure] for r in payload["runs"]
+    def _nominal_median(self, payload: dict[str, Any], figure: str) -> float:
+        """Median of ``figure`` over the nominal runs that walked (NaN: none did)."""
+        values = [r["figures"][figure] for r in payload["runs"]
                   if r["condition"] == "nominal" and r["outcome"] == "walked"]
         return float(np.median(values)) if values else float("nan")
 
@@ -153,11 +153,11 @@ class FeedbackObjective:
         """The objective and its parts of one candidate's training payload."""
         runs = payload["runs"]
         falls = float(np.mean([run_score(r, self.run_time) for r in runs]))
-        progress = self._progress(payload)
+        progress = self._nominal_median(payload, self.progress_figure)
         ratio = progress / self.open_loop_progress
         w = self.training.progress_weight
         penalty = w if not np.isfinite(ratio) else w * max(0.0, abs(ratio - 1.0) - PROGRESS_TOLERANCE)
-        cot = self._progress(payload, "cost_of_transport")
+        cot = self._nominal_median(payload, "cost_of_transport")
         effort = cot / self.open_loop_cot if self.open_loop_cot > 0 else float("nan")
         e = self.training.effort_weight
         effort_penalty = 0.0 if e == 0 else (e if not np.isfinite(effort) else e * max(0.0, effort - 1.0 - EFFORT_TOLERANCE))

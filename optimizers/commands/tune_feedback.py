@@ -20,7 +20,7 @@ from optimizers.commands._types import positive_int, seed
 
 NAME = "tune-feedback"
 ORDER = 58
-HELP = "sixth stage: tune the feedback gains (attitude, phase reset, load, balance) of a fixed genome (docs/feedback.md)"
+HELP = "sixth stage: tune the feedback gains (attitude, phase reset, load, balance, foot placement) of a fixed genome (docs/feedback.md)"
 
 
 def configure(ap: argparse.ArgumentParser) -> None:

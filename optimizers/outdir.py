@@ -103,6 +103,10 @@ class RunLock:
                 fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
             except FileExistsError:
                 info = self.holder()
+                wait_until = time.monotonic() + 1.0
+                while info == {} and time.monotonic() < wait_until:  # created, its record not written yet
+                    time.sleep(0.01)
+                    info = self.holder()
                 if info is None:
                     continue  # released meanwhile
                 if self._stale(info):

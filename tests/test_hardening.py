@@ -288,6 +288,24 @@ def test_a_second_run_into_a_locked_folder_refuses_and_a_stale_lock_is_taken(tmp
     assert not (tmp_path / LOCK_NAME).exists()
 
 
+def test_a_lock_seen_between_its_creation_and_its_record_names_its_holder(tmp_path):
+    # the holder creates the file and writes its record a moment later: a run arriving in between waits for it
+    import threading
+
+    from optimizers.outdir import LOCK_NAME, OutputBusy, RunLock
+
+    lock = tmp_path / LOCK_NAME
+    lock.touch()
+    record = {"pid": 424242, "host": "elsewhere", "started": "2026-01-01T00:00:00"}
+    writer = threading.Timer(0.2, lambda: lock.write_text(json.dumps(record)))
+    writer.start()
+    try:
+        with pytest.raises(OutputBusy, match="in use by pid 424242 on elsewhere"):
+            RunLock(tmp_path).acquire()
+    finally:
+        writer.join()
+
+
 def _tiny_run(out: Path, **kwargs):
     from optimizers.ga import GASettings
     from optimizers.protocol import RunConfig, run_protocol

@@ -8,7 +8,7 @@ Every candidate (gains not named are 0; the open loop, all gains 0, is always th
 the chosen conditions closed loop, all candidates in one batched run of the robustness benchmark, on
 the feedback tuning's training seeds (from 16000, so a scan never chooses on the benchmark's own
 seeds, 15000 on). Prints and writes, per candidate and condition, walked of runs with the Wilson 95 %
-interval and the median forward distance per cycle and yaw per step.
+interval and the medians of forward distance per cycle, yaw per step and the feet's contact time.
 """
 
 from __future__ import annotations
@@ -74,11 +74,13 @@ def main(argv: list[str] | None = None) -> int:
         per = {cd["condition"]: {"walked": cd["walked"], "runs": cd["runs"], "success_low": cd["success_low"],
                                  "success_high": cd["success_high"],
                                  "forward_per_cycle": cd["figures"].get("forward_per_cycle"),
-                                 "yaw_per_step": cd["figures"].get("yaw_per_step")} for cd in p["conditions"]}
+                                 "yaw_per_step": cd["figures"].get("yaw_per_step"),
+                                 "foot_contact_time": cd["figures"].get("foot_contact_time")} for cd in p["conditions"]}
         rows.append({"gains": c, "conditions": per})
         print(json.dumps(c) if c else "open loop", "  ".join(
             f"{n} {v['walked']}/{v['runs']} [{v['success_low']:.2f}, {v['success_high']:.2f}] "
-            f"fwd {v['forward_per_cycle']:.4f} m/cycle, yaw {v['yaw_per_step']:.3f} rad/step"
+            f"fwd {v['forward_per_cycle']:.4f} m/cycle, yaw {v['yaw_per_step']:.3f} rad/step, "
+            f"feet touching {v['foot_contact_time']:.2f} s"
             for n, v in per.items()), flush=True)
     write_json(args.out, {"gait": args.gait, "kinds": list(kinds), "conditions": conds, "seeds": args.seeds, "base_seed": args.base_seed,
                           "n_cycles": args.cycles, "wall_time_s": wall, "candidates": rows})

@@ -101,11 +101,13 @@ def test_robustness_command_runs_a_controller_file_and_refuses_the_other_gait(tm
     assert len(err) == 1 and "not a 'circular' one" in err[0]
 
 
-def test_the_shipped_feedback_controller_is_the_balance_reflex_on_the_shipped_straight_genome():
-    spec = read_controller(asset_path("genomes", "straight_feedback.json"))
-    assert spec.gait == "straight" and spec.kinds == ("balance",)
-    np.testing.assert_array_equal(spec.genome, default_genome("straight"))
+@pytest.mark.parametrize("gait, other", [("straight", "circular"), ("circular", "straight")])
+def test_the_shipped_feedback_controllers_are_balance_reflexes_on_the_shipped_genomes(gait, other):
+    spec = read_controller(asset_path("genomes", f"{gait}_feedback.json"))
+    assert spec.gait == gait and spec.kinds == ("balance",)
+    np.testing.assert_array_equal(spec.genome, default_genome(gait))
     gains = dict(zip(spec.gain_names, spec.gains))
-    assert gains.pop("k_ankle_roll_rate") > 0 and not any(gains.values())
-    with pytest.raises(ValueError, match="straight"):
-        read_controller(asset_path("genomes", "straight_feedback.json"), gait="circular")
+    assert gains.pop("k_ankle_roll_rate") > 0  # the roll damper both walkers use
+    assert all(gains[k] == 0 for k in gains if k not in ("k_ankle_pitch", "k_hip_roll_rate"))
+    with pytest.raises(ValueError, match=gait):
+        read_controller(asset_path("genomes", f"{gait}_feedback.json"), gait=other)

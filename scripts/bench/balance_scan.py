@@ -22,7 +22,7 @@ import numpy as np
 
 from nao_cpg_env import robustness as rb
 from nao_cpg_env.controller_file import ControllerSpec
-from nao_cpg_env.controllers import check_kinds, gain_layout
+from nao_cpg_env.controllers import check_gains, check_kinds, gain_layout
 from nao_cpg_env.genomes import resolve_genome
 from nao_cpg_env.jsonio import write_json
 from optimizers.feedback_tuning import TRAINING_BASE_SEED
@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("results/balance_scan.json"))
     args = ap.parse_args(argv)
     kinds = check_kinds([k.strip() for k in args.kinds.split(",") if k.strip()])
-    names, _ = gain_layout(kinds)
+    names, bounds = gain_layout(kinds)
     cands = [{}] + [parse_candidate(c, names) for c in args.candidate]
     conds = [c.strip() for c in args.conditions.split(",") if c.strip()]
     rb.select_conditions(conds)
@@ -61,9 +61,8 @@ def main(argv: list[str] | None = None) -> int:
     for i, c in enumerate(cands):
         for k, v in c.items():
             gains[i, names.index(k)] = v
-    spec = ControllerSpec(args.gait, genome, kinds, gains[0])  # checks every candidate's bounds below
-    for g in gains:
-        ControllerSpec(args.gait, genome, kinds, g)
+    gains = check_gains(gains, len(cands), names, bounds)  # a gain out of bounds is named before any walk
+    spec = ControllerSpec(args.gait, genome, kinds, gains[0])
     source = rb.ControllerControls(spec, genomes=np.tile(genome, (len(cands), 1)), gains=gains)
     t0 = time.perf_counter()
     payloads = rb.run_population(source, args.gait, members=len(cands), conditions=conds, seeds=args.seeds,

@@ -40,10 +40,14 @@ def main(argv: list[str] | None = None) -> int:
             starts = rb.push_start_times(run["condition"], run["seed"], gait, n_cycles)
             before = starts[starts < run["time_to_fall"]]
             entry = per_condition.setdefault(run["condition"], {"delay_s": [], "pushes_survived": []})
+            # a fall before the first push has no delay and survived no push: None for both
             entry["delay_s"].append(float(run["time_to_fall"] - before[-1]) if before.size else None)
-            entry["pushes_survived"].append(int(max(before.size - 1, 0)))
+            entry["pushes_survived"].append(int(before.size - 1) if before.size else None)
         for name, e in per_condition.items():
             d = np.array([x for x in e["delay_s"] if x is not None])
+            if d.size == 0:
+                print(f"{path}: {name}: {len(e['delay_s'])} falls, all before the first push")
+                continue
             e.update(falls=len(e["delay_s"]), delay_min_s=float(d.min()), delay_median_s=float(np.median(d)),
                      delay_max_s=float(d.max()), fell_at_first_push=int(sum(p == 0 for p in e["pushes_survived"])))
             print(f"{path}: {name}: {e['falls']} falls, {e['delay_min_s']:.2f} / {e['delay_median_s']:.2f} / "

@@ -29,6 +29,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
+from nao_cpg_env.cpg.network import CPGState
 from nao_cpg_env.networks import paper_network
 from nao_cpg_env.envs.evaluation import CPG_DT, CPG_WARMUP, TRANSITION_TIME, half_cosine_ramp
 from nao_cpg_env.envs.walking import LOAD_THRESHOLD
@@ -204,40 +205,98 @@ class OpenLoopCPG:
         #: CPG steps per control tick when the period is a whole multiple of ``cpg_dt`` (no interpolation), else None.
         self.steps_per_tick: int | None = int(round(ratio)) if abs(ratio - round(ratio)) < 1e-9 and round(ratio) >= 1 else None
         self._warm = None
+        self._cold = True
         self._fresh = False
+        self._adopted: NDArray[np.float64] | None = None
+        self._adopted_state: CPGState | None = None
         self.reset()
 
     def reset(self) -> None:
-        """Back to tick 0: the CPG warmed up to ``cpg_warmup`` (integrated once, then restored from a copy)."""
-        if getattr(self, "_warm", None) is None:
-            self._state = self.net.initial_state(self.n_population)
-            self._phase = PhaseTracker(self.n_population, self.cpg_dt, self.rule.hip_crossing_phase)
-            # CPG sample k (time k * cpg_dt) -> its outputs (P, 8), gait phase (P,) and diverged rows (P,)
-            self._outputs: dict[int, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]] = {}
-            self._k = 0
-            self._diverged = np.zeros(self.n_population, dtype=bool)
-            self._advance_to(self.warmup_steps)
-            self._forget_before(self.warmup_steps - 1)
-            self._warm = copy.deepcopy((self._state, self._phase, self._outputs, self._k, self._diverged))
-        elif self._fresh:  # nothing stepped since the last reset: already at tick 0
-            return
-        self._state, self._phase, self._outputs, self._k, self._diverged = copy.deepcopy(self._warm)
+        """Back to tick 0: the CPG warmed up to ``cpg_warmup`` (integrated once, on first use, then
+        restored from a copy)."""
+        if self._warm is not None and not self._fresh:
+            self._state, self._phase, self._outputs, self._k, self._diverged = copy.deepcopy(self._warm)
         self.tick = 0
         self._fresh = True
+
+    def _warm_up(self) -> None:
+        """Integrate the warm-up (once; every public entry calls this first)."""
+        if not self._cold:
+            return
+        self._cold, fresh = False, self._fresh
+        self._state = self.net.initial_state(self.n_population)
+        self._phase = PhaseTracker(self.n_population, self.cpg_dt, self.rule.hip_crossing_phase)
+        # CPG sample k (time k * cpg_dt) -> its outputs (P, 8), gait phase (P,) and diverged rows (P,)
+        self._outputs: dict[int, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]] = {}
+        self._k = 0
+        self._diverged = np.zeros(self.n_population, dtype=bool)
+        self._advance_to(self.warmup_steps)
+        self._forget_before(self.warmup_steps - 1)
+        self._warm = copy.deepcopy((self._state, self._phase, self._outputs, self._k, self._diverged))
+        self._fresh = fresh  # the warm state is tick 0's
+
+    def adopt_outputs(self, outputs: ArrayLike, warm_state: CPGState | None = None) -> None:
+        """Read CPG samples from ``outputs (P, T, 8)`` instead of integrating them again: the rows' open-loop
+        outputs at samples ``1 .. T`` from the initial state (``CPGNetwork.simulate(genomes, T * cpg_dt,
+        cpg_dt)``, as :class:`~nao_cpg_env.envs.evaluation.GenomeWalkEvaluator` computes them for the fit),
+        finite; the targets are the same. Without ``warm_state`` every sample is read (open loop only; the
+        controller cannot step past sample ``T``). With ``warm_state``, the CPG state at the end of the
+        warm-up (sample ``warmup_steps``), only the warm-up is read and the CPG is integrated on from that
+        state: any controller, feedback included (the warm-up has none). Before the first tick."""
+        if warm_state is None and self.reads_sensors:
+            raise ValueError(f"{type(self).__name__} reads its sensors: only its warm-up can be adopted (give warm_state)")
+        if not self._cold:
+            raise ValueError("adopt_outputs must come before the controller is stepped")
+        y = np.asarray(outputs, dtype=float)
+        shape = (self.n_population, len(self.net.oscillator_names))
+        if y.ndim != 3 or (y.shape[0], y.shape[2]) != shape or y.shape[1] < self.warmup_steps + 1:
+            raise ValueError(f"outputs must have shape ({shape[0]}, T > {self.warmup_steps}, {shape[1]}), got {y.shape}")
+        if warm_state is not None:
+            y = y[:, : self.warmup_steps]
+            x, v = np.asarray(warm_state.x, dtype=float), np.asarray(warm_state.v, dtype=float)
+            n = (self.n_population, len(self.net.neuron_names))
+            if x.shape != n or v.shape != n or not (np.isfinite(x).all() and np.isfinite(v).all()):
+                raise ValueError(f"warm_state must be finite CPG states of shape {n}, got {x.shape} and {v.shape}")
+            self._adopted_state = CPGState(x.copy(), v.copy())
+        if not np.all(np.isfinite(y)):
+            raise ValueError("outputs must be finite (a diverged row cannot be adopted)")
+        self._adopted = y
+
+    @property
+    def warmed_up(self) -> bool:
+        """Whether the warm-up has been integrated (or adopted) yet: it is on the first tick."""
+        return not self._cold
 
     @property
     def diverged(self) -> NDArray[np.bool_]:
         """Rows whose CPG has diverged (their targets are NaN)."""
+        self._warm_up()
         return self._diverged.copy()
 
     def _advance_to(self, k: int, extra_input: NDArray[np.float64] | None = None) -> None:
         """Integrate the CPG until sample ``k`` exists (``extra_input (P, n_neurons)`` added to every
         step's tonic input), keeping each new sample's outputs and phase (the target rule is applied
         to the samples a tick reads, :meth:`_targets`)."""
+        self._warm_up()
         self._fresh = False
         n = k - self._k
         if n <= 0:
             return
+        if self._adopted is not None and (self._k < self._adopted.shape[1] or self._adopted_state is None):
+            last = self._adopted.shape[1]
+            if k > last and self._adopted_state is None:
+                raise ValueError(f"CPG sample {k} is past the adopted outputs (samples 1..{last})")
+            m = min(k, last) - self._k
+            out = self._adopted[:, self._k : self._k + m]
+            phases = np.stack([self._phase.update(out[:, i, _LEFT_HIP]) for i in range(m)], axis=1)
+            self._store_samples(m, out, phases, np.zeros((self.n_population, m), dtype=bool))
+            if self._k < last:
+                return
+            if self._adopted_state is not None:  # the warm-up's end: integrate on from its state
+                self._state = self._adopted_state
+            if k == self._k:
+                return
+            n = k - self._k
         n_out = len(self.net.oscillator_names)
         ys, phases = np.empty((self.n_population, n, n_out)), np.empty((self.n_population, n))
         dead = np.empty((self.n_population, n), dtype=bool)
@@ -297,6 +356,7 @@ class OpenLoopCPG:
     def output(self, k: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """CPG sample ``k``'s raw outputs ``(P, 8)`` (``CPG_JOINTS`` order; 0 for diverged rows) and the gait
         phase the target rule gave it ``(P,)``; samples from the last tick's on are kept."""
+        self._warm_up()
         if k not in self._outputs:
             raise ValueError(f"CPG sample {k} is not kept (kept: {min(self._outputs, default=None)}..{self._k})")
         return self._outputs[k][:2]
@@ -348,6 +408,7 @@ class OpenLoopCPG:
         """Integrate the CPG through the next tick (:meth:`feedback_reset`, :meth:`feedback_input`), the
         targets left to the caller: ``None`` where the tick is a CPG sample (:meth:`sample_of_tick`,
         :meth:`output`), else the tick's targets interpolated between two samples."""
+        self._warm_up()
         n = self.tick
         self._fresh = False
         self.feedback_reset(sensors)
@@ -628,16 +689,26 @@ class FeedbackCPG(OpenLoopCPG):
         self._load_extensor = [names.index(f"{o}_e") for o in HIP_PITCH_OSCILLATORS]
         self.hip_neurons = np.array([names.index(f"{o}_{t}") for o in HIP_PITCH_OSCILLATORS for t in "ef"], dtype=np.intp)
         self.dropouts = {k: 0 for k in self.kinds}
-        self.nominal: NominalCycle | None = None
-        if "phase_reset" in self.kinds:
-            n = int(round(NOMINAL_RECORD_PERIODS * GAIT_PERIOD / self.cpg_dt))
-            self.nominal = record_nominal_cycle(self.net, self.params, self._warm[0], self.cpg_dt, n,
-                                                self.rule.hip_crossing_phase, self.hip_neurons)
+        self._nominal: NominalCycle | None = None
         self.heel_strikes = np.zeros((self.n_population, 2), dtype=int)  # per row: left, right
         self.resets = np.zeros(self.n_population, dtype=int)  # heel strikes that reset (inside the window)
         self._armed = np.zeros((self.n_population, 2), dtype=bool)
         self._balance_rate = self.control_period / (BALANCE_MEAN_PERIODS * GAIT_PERIOD)
         self._attitude_mean = np.full((self.n_population, len(TORSO_ANGLE_NAMES)), np.nan)
+
+    @property
+    def nominal(self) -> NominalCycle | None:
+        """The genome's settled open-loop cycle the phase reset pulls towards (``None`` without that kind)."""
+        self._warm_up()
+        return self._nominal
+
+    def _warm_up(self) -> None:
+        cold = self._cold
+        super()._warm_up()
+        if cold and "phase_reset" in self.kinds:  # recorded from the warm state, once
+            n = int(round(NOMINAL_RECORD_PERIODS * GAIT_PERIOD / self.cpg_dt))
+            self._nominal = record_nominal_cycle(self.net, self.params, self._warm[0], self.cpg_dt, n,
+                                                 self.rule.hip_crossing_phase, self.hip_neurons)
 
     def reset(self) -> None:
         super().reset()

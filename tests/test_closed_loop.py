@@ -44,21 +44,58 @@ def _same(a, b):
             assert x[k] == y[k] or (isinstance(x[k], float) and np.isnan(x[k]) and np.isnan(y[k])), k
 
 
-def test_open_loop_cpg_through_the_seam_is_the_evaluator_bit_for_bit(evaluator, population):
+@pytest.mark.parametrize("share", [False, True])
+def test_open_loop_cpg_through_the_seam_is_the_evaluator_bit_for_bit(evaluator, population, share):
+    # share=False: the controller integrates its CPG online; True: it reads the evaluator's fit outputs
     ref, ref_states = evaluator.evaluate_with_states(population, workers=2)
-    got, states = evaluate_controllers(evaluator, population, lambda g: OpenLoopCPG(g, **_kw(evaluator)), workers=2)
+    got, states = evaluate_controllers(evaluator, population, lambda g: OpenLoopCPG(g, **_kw(evaluator)), workers=2,
+                                       share_open_loop=share)
     _same(ref, got)
     assert np.array_equal(ref_states, states)
 
 
 @pytest.mark.parametrize("lookahead", [1, 73, 1000])
-def test_open_loop_stepped_ahead_in_blocks_is_the_same_walk(evaluator, population, monkeypatch, lookahead):
+@pytest.mark.parametrize("share", [False, True])
+def test_open_loop_stepped_ahead_in_blocks_is_the_same_walk(evaluator, population, monkeypatch, lookahead, share):
     # one chunk at a time; 73 ticks (a chunk is 50): blocks that end inside chunks; the whole run at once
     monkeypatch.setattr(closed_loop, "OPEN_LOOP_LOOKAHEAD_TICKS", lookahead)
     ref, ref_states = evaluator.evaluate_with_states(population, workers=1)
-    got, states = evaluate_controllers(evaluator, population, lambda g: OpenLoopCPG(g, **_kw(evaluator)), workers=1)
+    got, states = evaluate_controllers(evaluator, population, lambda g: OpenLoopCPG(g, **_kw(evaluator)), workers=1,
+                                       share_open_loop=share)
     _same(ref, got)
     assert np.array_equal(ref_states, states)
+
+
+def test_adopted_outputs_are_read_not_integrated_and_bad_ones_are_named(evaluator, population, monkeypatch):
+    kw = _kw(evaluator)
+    n = OpenLoopCPG(population, **kw).warmup_steps + 40
+    outputs = evaluator.net.simulate(population, duration=n * evaluator.cpg_dt, dt=evaluator.cpg_dt)
+    expected = OpenLoopCPG(population, **kw).steps_ahead(40)
+    adopted = OpenLoopCPG(population, **kw)
+    adopted.adopt_outputs(outputs)
+
+    def no_integration(*args, **kwargs):
+        raise AssertionError("an adopting controller integrated its CPG")
+
+    with monkeypatch.context() as m:
+        m.setattr(type(adopted.net), "steps", no_integration)
+        assert np.array_equal(adopted.steps_ahead(40), expected)
+    moved = OpenLoopCPG(population, **kw)
+    moved.adopt_outputs(outputs + 0.1)  # read, not integrated: other outputs give other targets
+    assert not np.array_equal(moved.steps_ahead(40), OpenLoopCPG(population, **kw).steps_ahead(40))
+    adopted.steps_ahead(1)  # tick 40 reads sample n, the last adopted one
+    with pytest.raises(ValueError, match="past the adopted outputs"):
+        adopted.steps_ahead(1)
+    fresh = OpenLoopCPG(population, **kw)
+    with pytest.raises(ValueError, match=r"outputs must have shape \(3, T > "):
+        fresh.adopt_outputs(outputs[:1])
+    with pytest.raises(ValueError, match="finite"):
+        fresh.adopt_outputs(np.where(outputs > 0, np.nan, outputs))
+    with pytest.raises(ValueError, match="reads its sensors"):
+        AttitudeFeedbackCPG(population, np.zeros(len(ATTITUDE_GAIN_NAMES)), **kw).adopt_outputs(outputs)
+    fresh.step(None)
+    with pytest.raises(ValueError, match="before the controller is stepped"):
+        fresh.adopt_outputs(outputs)
 
 
 def test_a_reset_controller_is_not_warmed_up_again_and_a_stepped_one_is_restored(evaluator, population):
@@ -69,13 +106,42 @@ def test_a_reset_controller_is_not_warmed_up_again_and_a_stepped_one_is_restored
     assert c.tick == 0 and np.array_equal(c.step(None), first)
 
 
-def test_zero_gain_feedback_stepped_every_period_is_the_open_loop_bit_for_bit(evaluator, population):
+@pytest.mark.parametrize("share", [False, True])
+def test_zero_gain_feedback_stepped_every_period_is_the_open_loop_bit_for_bit(evaluator, population, share):
     # a sensor-reading controller: one rollout call per control period, sensors read every time
     ref, ref_states = evaluator.evaluate_with_states(population, workers=1)
     zero = lambda g: AttitudeFeedbackCPG(g, np.zeros(len(ATTITUDE_GAIN_NAMES)), **_kw(evaluator))
-    got, states = evaluate_controllers(evaluator, population, zero, workers=2, sensors=SensorModel(delay_ticks=1))
+    got, states = evaluate_controllers(evaluator, population, zero, workers=2, sensors=SensorModel(delay_ticks=1),
+                                       share_open_loop=share)
     _same(ref, got)
     assert np.array_equal(ref_states, states)
+
+
+def test_a_feedback_controller_adopting_the_warm_up_integrates_only_its_ticks(evaluator, population, monkeypatch):
+    kw, gains = _kw(evaluator), np.full(len(ATTITUDE_GAIN_NAMES), 0.1)
+    outputs, diverged, warm = evaluator.open_loop_with_warm_state(population)
+    assert np.array_equal(outputs, evaluator.net.simulate(population, duration=evaluator.cpg_duration, dt=evaluator.cpg_dt))
+    sensors = read_sensors(evaluator.model, mujoco.MjData(evaluator.model))
+    sensors = type(sensors)(*(np.repeat(getattr(sensors, f), 3, axis=0) for f in ("joint_angles", "fsr", "gyro", "torso_angles")),
+                            time=0.0)
+    own = AttitudeFeedbackCPG(population, gains, **kw)
+    expected = [own.step(sensors) for _ in range(5)]
+    blocks = []
+    steps = type(own.net).steps
+
+    def counted(self, state, params, n_steps, *args, **kwargs):
+        blocks.append(n_steps)
+        return steps(self, state, params, n_steps, *args, **kwargs)
+
+    adopted = AttitudeFeedbackCPG(population, gains, **kw)
+    adopted.adopt_outputs(outputs, warm)
+    with monkeypatch.context() as m:
+        m.setattr(type(own.net), "steps", counted)
+        got = [adopted.step(sensors) for _ in range(5)]
+    assert all(np.array_equal(a, b) for a, b in zip(got, expected))
+    assert blocks == [1, 1, 1, 1]  # ticks 1-4 (tick 0 is the warm-up's last sample): no warm-up integrated
+    with pytest.raises(ValueError, match="warm_state must be finite"):
+        AttitudeFeedbackCPG(population, gains, **kw).adopt_outputs(outputs, type(warm)(warm.x[:1], warm.v[:1]))
 
 
 def test_feedback_changes_the_walk(evaluator, population):

@@ -4,9 +4,11 @@ In one run, interleaved (a load change hits all alike), on the same population:
 (a) ``GenomeWalkEvaluator.evaluate`` (today's open-loop path: the CPG simulated whole,
     then ``mujoco.batch`` rollouts in 250-step chunks);
 (b) the same genomes through the seam: :class:`~nao_cpg_env.controllers.OpenLoopCPG`
-    stepped every control period inside the physics (:mod:`nao_cpg_env.envs.closed_loop`);
+    stepped every control period inside the physics (:mod:`nao_cpg_env.envs.closed_loop`),
+    reading the CPG outputs the evaluator integrates for the fit error (``share_open_loop``);
     its results must equal (a)'s bit for bit (checked, reported);
-(c0) closed loop with zero gains: :class:`~nao_cpg_env.controllers.AttitudeFeedbackCPG` reads
+(b1) as (b), the controller integrating its own CPG (``share_open_loop=False``: the CPG twice);
+(c0) closed loop with zero gains (its warm-up read from the evaluator's, as in (b)): :class:`~nao_cpg_env.controllers.AttitudeFeedbackCPG` reads
     the sensors and steps every control period, but its walks are (a)'s, so the physics costs
     the same and the difference is the closed-loop machinery alone;
 (c) closed loop: :class:`~nao_cpg_env.controllers.AttitudeFeedbackCPG` (reads the torso
@@ -96,16 +98,20 @@ def main(argv: list[str] | None = None) -> int:
     checks = {}
     for name, ev in (("default_falls", falls), ("no_falls", timing)):
         ra, sa = ev.evaluate_with_states(pop, workers=args.workers)
-        rb, sb = evaluate_controllers(ev, pop, open_loop, workers=args.workers)
-        same, keys = same_results(ra, rb)
-        checks[name] = {"results_identical": same, "differing_keys": keys,
-                        "final_states_identical": bool(np.array_equal(sa, sb)),
-                        "max_state_difference": float(np.nanmax(np.abs(sa - sb))),
-                        "falls": int(sum(r["fell"] for r in ra))}
+        for share in (True, False):
+            rb, sb = evaluate_controllers(ev, pop, open_loop, workers=args.workers, share_open_loop=share)
+            same, keys = same_results(ra, rb)
+            checks[name if share else f"{name}, own CPG"] = {
+                "results_identical": same, "differing_keys": keys,
+                "final_states_identical": bool(np.array_equal(sa, sb)),
+                "max_state_difference": float(np.nanmax(np.abs(sa - sb))),
+                "falls": int(sum(r["fell"] for r in ra))}
 
     paths = {
         "evaluate (open loop, today)": lambda: timing.evaluate(pop, workers=args.workers),
         "seam, OpenLoopCPG": lambda: evaluate_controllers(timing, pop, open_loop, workers=args.workers),
+        "seam, OpenLoopCPG, its own CPG": lambda: evaluate_controllers(timing, pop, open_loop, workers=args.workers,
+                                                                       share_open_loop=False),
         "seam, AttitudeFeedbackCPG, zero gains": lambda: evaluate_controllers(timing, pop, zero, workers=args.workers),
         "seam, AttitudeFeedbackCPG, ideal sensors": lambda: evaluate_controllers(timing, pop, attitude, workers=args.workers),
         "seam, AttitudeFeedbackCPG, NAO-like sensors": lambda: evaluate_controllers(timing, pop, attitude, workers=args.workers, sensors=NAO_LIKE_SENSORS),

@@ -160,12 +160,25 @@ def evaluator_stepper(evaluator: GenomeWalkEvaluator, controller: Controller,
 
 
 def evaluate_controllers(evaluator: GenomeWalkEvaluator, genomes: ArrayLike, make_controller: ControllerFactory,
-                         workers: int = 1, sensors: "SensorModel | None" = None,
+                         workers: int = 1, sensors: "SensorModel | None" = None, share_open_loop: bool = True,
                          ) -> tuple[list[dict[str, Any]], NDArray[np.float64]]:
     """``evaluator.evaluate_with_states`` with ``make_controller(genomes of the simulated rows)`` stepped
-    inside the physics every control period (``sensors``: a :class:`SensorModel`, default ideal)."""
-    return evaluator.evaluate_with_states(
-        genomes, workers, stepper=lambda rows: evaluator_stepper(evaluator, make_controller(rows), sensors))
+    inside the physics every control period (``sensors``: a :class:`SensorModel`, default ideal).
+
+    ``share_open_loop``: a controller that can (``adopt_outputs``, as
+    :class:`~nao_cpg_env.controllers.OpenLoopCPG` and its feedback kinds) reads the CPG outputs the
+    evaluator has integrated for the fit error instead of integrating them a second time (the same
+    targets): an open-loop one all of them, a sensor-reading one its warm-up; ``False``: each integrates
+    its own."""
+    def stepper(rows: NDArray[np.float64], outputs: NDArray[np.float64], warm_state) -> ControllerStepper:
+        controller = make_controller(rows)
+        if share_open_loop and hasattr(controller, "adopt_outputs") and not getattr(controller, "warmed_up", True) \
+                and abs(getattr(controller, "cpg_dt", -1.0) - evaluator.cpg_dt) < 1e-12 \
+                and abs(getattr(controller, "cpg_warmup", -1.0) - evaluator.cpg_warmup) < 1e-12:
+            controller.adopt_outputs(outputs, None if not controller.reads_sensors else warm_state)
+        return evaluator_stepper(evaluator, controller, sensors)
+
+    return evaluator.evaluate_with_states(genomes, workers, stepper=stepper)
 
 
 @njit(cache=True, fastmath=False)
@@ -219,7 +232,6 @@ class ControllerStepper:
         self.dt = dt
         self.nu = model.nu
         self.layout = SensorLayout(model)
-        self._every = np.arange(self.n_sims)
         self.sensor_model = sensors
         self.stand_ctrl = np.asarray(stand_ctrl, dtype=float)
         self.walk_start_step = int(walk_start_step)
@@ -286,6 +298,7 @@ class ControllerStepper:
         self._pending: tuple[int, Sensors] | None = None  # (tick, the sensors it reads), drawn once
         self.ticks_run = 0
         self._begun = False
+        self._parts: dict[tuple, dict[str, NDArray[np.float64]]] = {}
 
     def begin(self, batch: Batch) -> None:
         """Start at physics step 0 of ``batch`` (reset, its state as it is now): what :meth:`advance` does
@@ -431,10 +444,12 @@ class ControllerStepper:
                 full = control[live, k - start : seg_stop - start].copy()
                 full[..., : self.nu] = ctrl
                 ctrl = full
-            part = {name: np.empty((sim_ids.size, seg_stop - k) + out_shape(out, name, batch)) for name in rec}
+            part = self._buffers(batch, rec, out, sim_ids.size, seg_stop - k)
+            every = sim_ids.size == batch.nsim  # ids are sorted and unique: all of them, in order
             failed_now = np.zeros(sim_ids.size, dtype=bool)
             try:
-                batch.rollout(seg_stop - k, ctrl, control_spec=control_spec, record=rec, ids=sim_ids, out=part)
+                batch.rollout(seg_stop - k, ctrl, control_spec=control_spec, record=rec, ids=None if every else sim_ids,
+                              out=part)
             except SimulationError as err:
                 failed_now = np.isin(sim_ids, err.ids)
                 for i in sim_ids[failed_now]:
@@ -454,15 +469,24 @@ class ControllerStepper:
             self._begun = False
         return raised
 
+    def _buffers(self, batch: Batch, rec: tuple[str, ...], out: dict, n: int, m: int) -> dict[str, NDArray[np.float64]]:
+        """Record arrays of ``n`` simulations over ``m`` steps, reused from call to call (each call's records
+        are copied out before the next)."""
+        key = (rec, n, m)
+        if key not in self._parts:
+            self._parts[key] = {name: np.empty((n, m) + out_shape(out, name, batch)) for name in rec}
+        return self._parts[key]
+
     def _remember(self, sim_ids: NDArray[np.intp], part: dict, n: int) -> None:
         """Keep each simulation's reading of the state one physics step before its current one."""
         before_last = part["qpos"][:, -2] if n >= 2 else self._prev_qpos[sim_ids]
         reading = self.layout.read(part["sensordata"][:, -1], before_last, part["qpos"][:, -1])
-        if sim_ids.size == self.n_sims and np.array_equal(sim_ids, self._every):  # all, in order: replace
+        if sim_ids.size == self.n_sims:  # all (ids are sorted and unique): replace
             self._reading = reading
-        else:
-            for dst, src in zip(self._reading, reading):
-                dst[sim_ids] = src
+            self._prev_qpos = np.array(part["qpos"][:, -1])
+            return
+        for dst, src in zip(self._reading, reading):
+            dst[sim_ids] = src
         self._prev_qpos[sim_ids] = part["qpos"][:, -1]
 
 

@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env import robot
 from nao_cpg_env.networks import paper_network
-from nao_cpg_env.cpg.network import DEFAULT_DT
+from nao_cpg_env.cpg.network import DEFAULT_DT, CPGState
 from nao_cpg_env.envs import rollout
 from nao_cpg_env.envs.gaits import GaitSpec, cpg_phase, gait_spec
 from nao_cpg_env.fit import FitScorer, check_objective, load_periodic_reference
@@ -214,12 +214,14 @@ class GenomeWalkEvaluator:
         return self.evaluate_with_states(genomes, workers)[0]
 
     def evaluate_with_states(self, genomes: ArrayLike, workers: int = 1, *,
-                             stepper: Callable[[NDArray[np.float64]], rollout.Stepper] | None = None,
+                             stepper: Callable[[NDArray[np.float64], NDArray[np.float64], CPGState], rollout.Stepper] | None = None,
                              ) -> tuple[list[dict[str, Any]], NDArray[np.float64]]:
         """:meth:`evaluate`, plus each genome's physics state where its rollout stopped
         (``mjSTATE_INTEGRATION`` rows, ``(P, nstate)``; the stand keyframe's for a failed CPG).
 
-        ``stepper``: ``genomes (n, n_genes) -> rollout.Stepper`` of the simulated rows, which
+        ``stepper``: ``(genomes (n, n_genes), outputs (n, T, 8), warm_state) -> rollout.Stepper`` of the
+        simulated rows (``outputs``: their open-loop CPG's, which the fit error is computed from;
+        ``warm_state``: the CPG state at the end of the warm-up, sample ``cpg_warmup / cpg_dt``), which
         steps the rollouts itself (a closed-loop controller, see
         :func:`nao_cpg_env.envs.closed_loop.evaluate_controllers`) instead of playing the
         open-loop CPG's targets. The fit error stays the genome's open-loop CPG's.
@@ -228,14 +230,18 @@ class GenomeWalkEvaluator:
         if int(workers) != workers or workers < 1:
             raise ValueError(f"workers must be a positive integer, got {workers!r}")
         n_pop = g.shape[0]
-        outputs, cpg_diverged = self.net.simulate(g, duration=self.cpg_duration, dt=self.cpg_dt, return_status=True)
+        if stepper is None:
+            outputs, cpg_diverged = self.net.simulate(g, duration=self.cpg_duration, dt=self.cpg_dt, return_status=True)
+        else:
+            outputs, cpg_diverged, warm_state = self.open_loop_with_warm_state(g)
         fit = self._fit.scores(outputs)
         fit_rmse = self._rmse(outputs, fit)
         ok = ~cpg_diverged & np.all(np.isfinite(outputs), axis=(1, 2))
         traj = None
         sims = np.flatnonzero(ok)
         if sims.size:
-            controls = self._controls(outputs[sims]) if stepper is None else stepper(g[sims])
+            controls = self._controls(outputs[sims]) if stepper is None else \
+                stepper(g[sims], outputs[sims], CPGState(warm_state.x[sims], warm_state.v[sims]))
             traj = rollout.simulate(
                 self.model, self.keyframe, controls, sims.size, self.n_steps, workers=int(workers),
                 min_height=self.min_torso_height, max_tilt=self.max_torso_tilt, window_start=self.walk_start_step,
@@ -249,6 +255,24 @@ class GenomeWalkEvaluator:
             j = row_of.get(p)
             results.append(self._score(p, j, traj, fit, fit_rmse[p], bool(cpg_diverged[p] or not ok[p])))
         return results, states
+
+    def open_loop_with_warm_state(self, genomes: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.bool_], CPGState]:
+        """The CPG outputs ``(P, cpg_steps, 8)`` and divergence ``(P,)`` :meth:`evaluate` computes (the same
+        numbers: integrated as the warm-up, then the rest from its end state), and the CPG state at the end
+        of the warm-up (a closed-loop controller starts its ticks there; the initial state where
+        ``cpg_warmup`` is 0, and for rows that diverged in it)."""
+        n_warm = int(round(self.cpg_warmup / self.cpg_dt))
+        start = self.net.initial_state(genomes.shape[0])
+        if n_warm == 0:
+            outputs, diverged = self.net.simulate(genomes, duration=self.cpg_duration, dt=self.cpg_dt, return_status=True)
+            return outputs, diverged, start
+        head, diverged, warm = self.net.simulate(genomes, duration=n_warm * self.cpg_dt, dt=self.cpg_dt,
+                                                 return_status=True, return_state=True)
+        warm = CPGState(np.where(diverged[:, None], start.x, warm.x), np.where(diverged[:, None], start.v, warm.v))
+        tail, tail_diverged = self.net.simulate(genomes, duration=(self.cpg_steps - n_warm) * self.cpg_dt, dt=self.cpg_dt,
+                                                return_status=True, initial_state=warm)
+        tail[diverged] = np.nan
+        return np.concatenate([head, tail], axis=1), diverged | tail_diverged, warm
 
     def control_sequences(self, genomes: ArrayLike) -> NDArray[np.float64]:
         """The ``ctrl`` every physics step of the rollout applies, ``(P, n_steps, nu)``, as :meth:`evaluate`

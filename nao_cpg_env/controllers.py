@@ -50,8 +50,8 @@ GYRO_NAMES: tuple[str, ...] = ("GyroscopeX", "GyroscopeY", "GyroscopeZ")
 _LEFT_HIP = CPG_JOINTS.index("LHipPitch")
 # LEG_JOINTS columns the balance and foot-placement reflexes add to (left, right: NAO's roll and pitch axes turn
 # the same way on both legs)
-_HIP_ROLLS, _ANKLE_ROLLS, _ANKLE_PITCHES, _HIP_PITCHES = ([LEG_JOINTS.index(side + j) for side in "LR"]
-                                                          for j in ("HipRoll", "AnkleRoll", "AnklePitch", "HipPitch"))
+_HIP_ROLLS, _ANKLE_ROLLS, _ANKLE_PITCHES, _HIP_PITCHES, _KNEE_PITCHES = (
+    [LEG_JOINTS.index(side + j) for side in "LR"] for j in ("HipRoll", "AnkleRoll", "AnklePitch", "HipPitch", "KneePitch"))
 
 
 @dataclass(frozen=True)
@@ -515,6 +515,14 @@ BALANCE_MEAN_PERIODS: float = 1.0
 #: (the stepping strategy); the swing ankle turns back by the same angle so the sole stays parallel.
 STEP_GAIN_NAMES: tuple[str, ...] = ("k_step_roll", "k_step_roll_rate", "k_step_pitch", "k_step_pitch_rate")
 STEP_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-1.0, 1.0), (-0.2, 0.2)) * 2
+#: Swing lift: from the tick a foot is unloaded while the other carries the load, that swing leg's knee flexes
+#: by ``k_lift * sin(pi * t / lift_time)`` (``t`` the time since lift-off; nothing from ``lift_time`` on, so the
+#: leg is the CPG's again for the touch-down; ``lift_time`` 0: no lift) and its hip and ankle pitch by half of
+#: it each the other way: the leg shortens with the sole kept parallel and the swing foot clears the floor by
+#: more (the unloaded leg's flexion of the load-regulated stance-to-swing transition: Duysens, Clarac & Cruse
+#: 2000; Pearson 2004).
+LIFT_GAIN_NAMES: tuple[str, ...] = ("k_lift", "lift_time")
+LIFT_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((0.0, 0.6), (0.0, 1.5))
 #: The hip-pitch oscillators (left, right): the phase reset and the load feedback act on them.
 HIP_PITCH_OSCILLATORS: tuple[str, ...] = ("lhp", "rhp")
 #: A heel strike: a foot's FSR total rising through the walking metrics' loaded-foot force (N); the detector
@@ -542,6 +550,10 @@ FEEDBACK_KINDS: dict[str, FeedbackKind] = {
                          "torso roll and pitch (deviation from their running mean) and their rates into the swing "
                          "leg's hip roll and hip pitch, the swing sole kept parallel: foot placement (Raibert 1986; "
                          "Stephens 2007)", (0.0,) * 4),
+    "lift": FeedbackKind("lift", LIFT_GAIN_NAMES, LIFT_GAIN_BOUNDS,
+                         "the unloaded leg's knee flexes (hip and ankle pitch keep the sole parallel) while the other "
+                         "foot carries the load, a half sine over lift_time from lift-off: swing clearance "
+                         "(Duysens, Clarac & Cruse 2000; Pearson 2004)", (0.0, 0.5)),
 }
 #: Every feedback kind, in the order their gains are laid out when combined.
 FEEDBACK_KIND_NAMES: tuple[str, ...] = tuple(FEEDBACK_KINDS)
@@ -659,7 +671,10 @@ class FeedbackCPG(OpenLoopCPG):
       k_ankle_roll_rate * w_x`` and both ankle-pitch targets ``k_ankle_pitch * d_pitch + k_ankle_pitch_rate * w_y``;
     - ``step`` (foot placement): while one foot is unloaded and the other loaded, that swing leg's hip roll gets
       ``k_step_roll * d_roll + k_step_roll_rate * w_x`` and its hip pitch ``k_step_pitch * d_pitch +
-      k_step_pitch_rate * w_y``, its ankle roll and pitch the negatives (the sole stays parallel).
+      k_step_pitch_rate * w_y``, its ankle roll and pitch the negatives (the sole stays parallel);
+    - ``lift`` (swing clearance): while one foot is unloaded and the other loaded, that swing leg's knee pitch
+      gets ``+k_lift * sin(pi * t / lift_time)`` (``t`` since its lift-off, 0 from ``lift_time`` on) and its hip
+      and ankle pitch minus half of that each (the leg shortens, the sole stays parallel).
 
     Zero gains give :class:`OpenLoopCPG` bit for bit. Sensor dropout: a kind whose readings are not finite
     for a row (NaN from a dropped IMU or FSR frame), or a tick without sensors, does nothing for that row
@@ -695,6 +710,7 @@ class FeedbackCPG(OpenLoopCPG):
         self._armed = np.zeros((self.n_population, 2), dtype=bool)
         self._balance_rate = self.control_period / (BALANCE_MEAN_PERIODS * GAIT_PERIOD)
         self._attitude_mean = np.full((self.n_population, len(TORSO_ANGLE_NAMES)), np.nan)
+        self._swing_time = np.full((self.n_population, 2), -1.0)  # s since each foot's lift-off (-1: not swinging)
 
     @property
     def nominal(self) -> NominalCycle | None:
@@ -718,9 +734,10 @@ class FeedbackCPG(OpenLoopCPG):
             self.resets[:] = 0
             self.dropouts = {k: 0 for k in self.kinds}
             self._attitude_mean[:] = np.nan
+            self._swing_time[:] = -1.0
 
     def feedback_targets(self, targets: NDArray[np.float64], sensors: Sensors | None) -> NDArray[np.float64]:
-        reflexes = [k for k in ("balance", "step") if k in self.kinds]
+        reflexes = [k for k in ("balance", "step", "lift") if k in self.kinds]
         if not reflexes:
             return targets
         if sensors is None:
@@ -759,6 +776,21 @@ class FeedbackCPG(OpenLoopCPG):
             out[:, _ANKLE_ROLLS] -= roll
             out[:, _HIP_PITCHES] += pitch
             out[:, _ANKLE_PITCHES] -= pitch
+        if "lift" in self.kinds:
+            force = self.foot_forces(sensors)
+            ok = np.all(np.isfinite(force), axis=1)
+            self._drop("lift", ~ok)
+            loaded = np.where(ok[:, None], force >= HEEL_STRIKE_FORCE, True)
+            swing = ~loaded & loaded[:, ::-1]
+            since = np.where(self._swing_time >= 0, self._swing_time + self.control_period, 0.0)
+            t = self._swing_time = np.where(swing, since, -1.0)
+            T = np.broadcast_to(g["lift_time"][:, None], t.shape)
+            on = swing & (t < T)  # lift_time 0: never
+            u = np.divide(t, T, out=np.zeros_like(t), where=on)
+            lift = np.where(on, np.sin(np.pi * u), 0.0) * g["k_lift"][:, None]  # (P, 2): the swing leg's flexion
+            out[:, _KNEE_PITCHES] += lift
+            out[:, _HIP_PITCHES] -= 0.5 * lift
+            out[:, _ANKLE_PITCHES] -= 0.5 * lift
         return out
 
     @staticmethod

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from nao_cpg_env.controllers import (
-    BALANCE_MEAN_PERIODS, FEEDBACK_KIND_NAMES, HEEL_STRIKE_FORCE, STEP_GAIN_NAMES, AttitudeFeedbackCPG, BalanceReflexCPG,
+    BALANCE_MEAN_PERIODS, FEEDBACK_KIND_NAMES, HEEL_STRIKE_FORCE, LIFT_GAIN_NAMES, STEP_GAIN_NAMES, AttitudeFeedbackCPG,
+    BalanceReflexCPG,
     FeedbackCPG, LoadFeedbackCPG, OpenLoopCPG, PhaseResetCPG, Sensors, gain_layout,
 )
 from nao_cpg_env.envs.closed_loop import SensorModel, evaluate_controllers
@@ -117,7 +118,7 @@ def test_combined_feedback_is_the_sum_of_its_kinds_and_gains_are_laid_out_by_kin
     assert names == ("k_roll", "k_roll_rate", "k_pitch", "k_pitch_rate", "reset_strength", "reset_phase",
                      "reset_window", "k_load", "k_hip_roll", "k_hip_roll_rate", "k_ankle_roll",
                      "k_ankle_roll_rate", "k_ankle_pitch", "k_ankle_pitch_rate", "k_step_roll", "k_step_roll_rate",
-                     "k_step_pitch", "k_step_pitch_rate")
+                     "k_step_pitch", "k_step_pitch_rate", "k_lift", "lift_time")
     att, load = [1.0, 0.2, -0.9, 0.15], [0.07]
     both = FeedbackCPG(g, att + load, kinds=("load", "attitude"))  # any order given: canonical layout
     s = _sensors(1, _feet(30.0, 10.0), angles=[[0.05, -0.1]], gyro=[[0.3, -0.2, 1.0]])
@@ -141,7 +142,7 @@ def test_attitude_feedback_leaves_the_hip_pitch_oscillators_alone_load_feedback_
 
 def test_fsr_dropout_runs_the_contact_feedback_open_loop_until_the_sensor_returns():
     g = np.tile(default_genome("straight"), (2, 1))
-    gains = [0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 0.5, 0.2] + [0.0] * 10
+    gains = [0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 0.5, 0.2] + [0.0] * 10 + [0.2, 0.5]  # the lift: a swing leg's flexion
     fb, ol = FeedbackCPG(g, gains), OpenLoopCPG(g)
     F = HEEL_STRIKE_FORCE
     seq = [(0.0, 0.0), (2 * F, F)] * 20
@@ -149,7 +150,7 @@ def test_fsr_dropout_runs_the_contact_feedback_open_loop_until_the_sensor_return
         fsr = np.vstack([np.full((1, 8), np.nan), _feet(left, right)])  # row 0: no FSR frames
         a, b = fb.step(_sensors(2, fsr)), ol.step(None)
     assert np.array_equal(a[0], b[0]) and not np.array_equal(a[1], b[1])
-    assert fb.heel_strikes[0].sum() == 0 and fb.dropouts["load"] == 40 and fb.dropouts["phase_reset"] == 40
+    assert fb.heel_strikes[0].sum() == 0 and fb.dropouts["load"] == fb.dropouts["phase_reset"] == fb.dropouts["lift"] == 40
     # the sensor returns loaded: no strike until the foot has been seen unloaded
     fb.step(_sensors(2, np.repeat(_feet(2 * F, 0.0), 2, axis=0)))
     assert fb.heel_strikes[0, 0] == 0
@@ -166,8 +167,10 @@ def test_bad_feedback_gains_and_kinds_are_named():
         PhaseResetCPG(g, [1.5, 0.5, 0.1])
     with pytest.raises(ValueError, match="k_load"):
         LoadFeedbackCPG(g, [np.nan])
-    with pytest.raises(ValueError, match="18 entries"):
+    with pytest.raises(ValueError, match=f"{len(gain_layout(FEEDBACK_KIND_NAMES)[0])} entries"):
         FeedbackCPG(g, np.zeros(8))
+    with pytest.raises(ValueError, match=r"lift_time = 2\.0 .*not in \[0\.0, 1\.5\]"):
+        FeedbackCPG(g, [0.2, 2.0], kinds=("lift",))
     with pytest.raises(ValueError, match="6 entries.*k_hip_roll, k_hip_roll_rate"):
         BalanceReflexCPG(g, np.zeros(5))
     with pytest.raises(ValueError, match="k_ankle_roll_rate"):
@@ -245,3 +248,40 @@ def test_foot_placement_moves_only_the_swing_hip_and_keeps_that_sole_parallel():
     fsr[0] = np.nan  # an FSR dropout: no swing leg is known, no term, counted
     a, b = ol.step(None), fb.step(_sensors(2, fsr, angles=np.zeros((2, 2)), gyro=gyro))
     assert np.array_equal(a, b) and fb.dropouts["step"] == 1
+
+
+def test_swing_lift_is_a_half_sine_from_lift_off_on_the_swing_leg_only_with_the_sole_parallel():
+    # row 0: left foot in the air, right loaded, for 40 ticks; row 1: both loaded (no swing leg, no lift)
+    g = np.tile(default_genome("straight"), (2, 1))
+    k_lift, lift_time = 0.3, 0.25
+    ol, fb = OpenLoopCPG(g), FeedbackCPG(g, [k_lift, lift_time], kinds=("lift",))
+    assert LIFT_GAIN_NAMES == ("k_lift", "lift_time")
+    fsr = np.vstack([_feet(0.0, 40.0), _feet(20.0, 20.0)])
+    col = {j: LEG_JOINTS.index(j) for j in LEG_JOINTS}
+    knee = []
+    for tick in range(40):
+        a, b = ol.step(None), fb.step(_sensors(2, fsr))
+        d = b - a
+        knee.append(d[0, col["LKneePitch"]])
+        assert np.array_equal(a[1], b[1])  # double support: nothing
+        moved = {col["LKneePitch"], col["LHipPitch"], col["LAnklePitch"]}
+        assert np.all(d[0, [i for i in range(len(LEG_JOINTS)) if i not in moved]] == 0.0)
+        for j in ("LHipPitch", "LAnklePitch"):
+            assert d[0, col[j]] == pytest.approx(-0.5 * knee[-1], abs=1e-14)
+        # the sole's pitch against the torso (hip + knee + ankle) is the open loop's
+        pitch = lambda t: t[0, col["LHipPitch"]] + t[0, col["LKneePitch"]] + t[0, col["LAnklePitch"]]
+        assert pitch(b) == pytest.approx(pitch(a), abs=1e-14)
+    t = fb.control_period * np.arange(40)  # lift-off at the first tick
+    expect = np.where(t < lift_time, k_lift * np.sin(np.pi * np.clip(t / lift_time, 0, 1)), 0.0)
+    np.testing.assert_allclose(knee, expect, rtol=0, atol=1e-14)
+    # the foot touches down and lifts again: the half sine starts over; an FSR dropout stops it, counted
+    fb.step(_sensors(2, np.vstack([_feet(20.0, 20.0), _feet(20.0, 20.0)])))
+    ol.step(None)
+    a, b = ol.step(None), fb.step(_sensors(2, fsr))
+    assert b[0, col["LKneePitch"]] == a[0, col["LKneePitch"]]  # t = 0 again: sin(0)
+    a, b = ol.step(None), fb.step(_sensors(2, fsr))
+    assert b[0, col["LKneePitch"]] - a[0, col["LKneePitch"]] == pytest.approx(k_lift * np.sin(np.pi * fb.control_period / lift_time))
+    dropped = fsr.copy()
+    dropped[0, 2] = np.nan
+    a, b = ol.step(None), fb.step(_sensors(2, dropped))
+    assert np.array_equal(a, b) and fb.dropouts["lift"] == 1

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 
 from nao_cpg_env import robustness as rb
@@ -52,6 +51,7 @@ def test_the_search_starts_from_no_feedback():
 
     start = dict(zip(gain_layout(FEEDBACK_KIND_NAMES)[0], ft.neutral_gains(FEEDBACK_KIND_NAMES)))
     assert start.pop("reset_phase") == 0.5 and start.pop("reset_window") == 0.25  # inert while the strength is 0
+    assert start.pop("lift_time") == 0.5  # inert while k_lift is 0
     assert set(start.values()) == {0.0}
 
 

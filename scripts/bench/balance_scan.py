@@ -1,14 +1,16 @@
-"""Scan reflex gains (the balance and foot-placement kinds) on a few robustness conditions: survival and pace.
+"""Scan reflex gains (the balance, foot-placement and swing-lift kinds) on a few robustness conditions: survival, pace, clearance.
 
     python scripts/bench/balance_scan.py --conditions push_15N_lateral --seeds 16 \\
         --candidate k_ankle_roll_rate=0.05 --candidate k_ankle_roll_rate=0.1,k_hip_roll=0.3 \\
         --out results/balance_scan.json
 
-Every candidate (gains not named are 0; the open loop, all gains 0, is always the first row) walks
+Every candidate (gains not named are their kind's neutral ones, 0 but for timing gains; the open loop, all
+neutral, is always the first row) walks
 the chosen conditions closed loop, all candidates in one batched run of the robustness benchmark, on
 the feedback tuning's training seeds (from 16000, so a scan never chooses on the benchmark's own
 seeds, 15000 on). Prints and writes, per candidate and condition, walked of runs with the Wilson 95 %
-interval and the medians of forward distance per cycle, yaw per step and the feet's contact time.
+interval and the medians of forward distance per cycle, yaw per step, the feet's contact time, each foot's
+lowest swing clearance and its slip per cycle.
 """
 
 from __future__ import annotations
@@ -25,7 +27,11 @@ from nao_cpg_env.controller_file import ControllerSpec
 from nao_cpg_env.controllers import check_gains, check_kinds, gain_layout
 from nao_cpg_env.genomes import resolve_genome
 from nao_cpg_env.jsonio import write_json
-from optimizers.feedback_tuning import TRAINING_BASE_SEED
+from optimizers.feedback_tuning import TRAINING_BASE_SEED, neutral_gains
+
+
+def _mm(value: float | None) -> str:
+    return "-" if value is None else f"{value:.1f}"
 
 
 def parse_candidate(text: str, names: tuple[str, ...]) -> dict[str, float]:
@@ -57,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     conds = [c.strip() for c in args.conditions.split(",") if c.strip()]
     rb.select_conditions(conds)
     genome = resolve_genome(args.genome, args.gait)
-    gains = np.zeros((len(cands), len(names)))
+    gains = np.tile(neutral_gains(kinds), (len(cands), 1))  # gains not named: each kind's neutral (open loop)
     for i, c in enumerate(cands):
         for k, v in c.items():
             gains[i, names.index(k)] = v
@@ -74,12 +80,17 @@ def main(argv: list[str] | None = None) -> int:
                                  "success_high": cd["success_high"],
                                  "forward_per_cycle": cd["figures"].get("forward_per_cycle"),
                                  "yaw_per_step": cd["figures"].get("yaw_per_step"),
-                                 "foot_contact_time": cd["figures"].get("foot_contact_time")} for cd in p["conditions"]}
+                                 "foot_contact_time": cd["figures"].get("foot_contact_time"),
+                                 **{f"{k}_{side}": cd["figures"].get(f"{k}_{side}")
+                                    for k in ("clearance_min_mm", "slip_mm_per_cycle") for side in ("left", "right")}}
+               for cd in p["conditions"]}
         rows.append({"gains": c, "conditions": per})
         print(json.dumps(c) if c else "open loop", "  ".join(
             f"{n} {v['walked']}/{v['runs']} [{v['success_low']:.2f}, {v['success_high']:.2f}] "
             f"fwd {v['forward_per_cycle']:.4f} m/cycle, yaw {v['yaw_per_step']:.3f} rad/step, "
-            f"feet touching {v['foot_contact_time']:.2f} s"
+            f"feet touching {v['foot_contact_time']:.2f} s, clearance L/R {_mm(v['clearance_min_mm_left'])}/"
+            f"{_mm(v['clearance_min_mm_right'])} mm, slip L/R {_mm(v['slip_mm_per_cycle_left'])}/"
+            f"{_mm(v['slip_mm_per_cycle_right'])} mm/cycle"
             for n, v in per.items()), flush=True)
     write_json(args.out, {"gait": args.gait, "kinds": list(kinds), "conditions": conds, "seeds": args.seeds, "base_seed": args.base_seed,
                           "n_cycles": args.cycles, "wall_time_s": wall, "candidates": rows})

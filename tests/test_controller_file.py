@@ -111,3 +111,13 @@ def test_the_shipped_feedback_controllers_are_balance_reflexes_on_the_shipped_ge
     assert all(gains[k] == 0 for k in gains if k not in ("k_ankle_pitch", "k_hip_roll_rate"))
     with pytest.raises(ValueError, match=gait):
         read_controller(asset_path("genomes", f"{gait}_feedback.json"), gait=other)
+
+
+def test_the_shipped_lift_controller_is_the_balance_reflex_with_a_swing_lift_on_the_shipped_genome():
+    spec = read_controller(asset_path("genomes", "straight_lift.json"))
+    assert spec.gait == "straight" and spec.kinds == ("balance", "lift")
+    np.testing.assert_array_equal(spec.genome, default_genome("straight"))
+    gains = dict(zip(spec.gain_names, spec.gains))
+    assert gains["k_lift"] > 0 and 0 < gains["lift_time"] < 1.5  # the lift is over within a 1.5 s step
+    with pytest.raises(ValueError, match="straight"):
+        read_controller(asset_path("genomes", "straight_lift.json"), gait="circular")

@@ -520,9 +520,10 @@ STEP_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-1.0, 1.0), (-0.2, 0.2)) *
 #: leg is the CPG's again for the touch-down; ``lift_time`` 0: no lift) and its hip and ankle pitch by half of
 #: it each the other way: the leg shortens with the sole kept parallel and the swing foot clears the floor by
 #: more (the unloaded leg's flexion of the load-regulated stance-to-swing transition: Duysens, Clarac & Cruse
-#: 2000; Pearson 2004).
-LIFT_GAIN_NAMES: tuple[str, ...] = ("k_lift", "lift_time")
-LIFT_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((0.0, 0.6), (0.0, 1.5))
+#: 2000; Pearson 2004). ``lift_gate`` (rad/s): the lift is scaled by ``1 - |GyroscopeX| / lift_gate`` (none at and
+#: past it; 0: never gated), so a torso rolling under a push brings the swing foot down rather than up.
+LIFT_GAIN_NAMES: tuple[str, ...] = ("k_lift", "lift_time", "lift_gate")
+LIFT_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((0.0, 0.6), (0.0, 1.5), (0.0, 2.0))
 #: The hip-pitch oscillators (left, right): the phase reset and the load feedback act on them.
 HIP_PITCH_OSCILLATORS: tuple[str, ...] = ("lhp", "rhp")
 #: A heel strike: a foot's FSR total rising through the walking metrics' loaded-foot force (N); the detector
@@ -553,7 +554,7 @@ FEEDBACK_KINDS: dict[str, FeedbackKind] = {
     "lift": FeedbackKind("lift", LIFT_GAIN_NAMES, LIFT_GAIN_BOUNDS,
                          "the unloaded leg's knee flexes (hip and ankle pitch keep the sole parallel) while the other "
                          "foot carries the load, a half sine over lift_time from lift-off: swing clearance "
-                         "(Duysens, Clarac & Cruse 2000; Pearson 2004)", (0.0, 0.5)),
+                         "(Duysens, Clarac & Cruse 2000; Pearson 2004)", (0.0, 0.5, 0.0)),
 }
 #: Every feedback kind, in the order their gains are laid out when combined.
 FEEDBACK_KIND_NAMES: tuple[str, ...] = tuple(FEEDBACK_KINDS)
@@ -673,8 +674,9 @@ class FeedbackCPG(OpenLoopCPG):
       ``k_step_roll * d_roll + k_step_roll_rate * w_x`` and its hip pitch ``k_step_pitch * d_pitch +
       k_step_pitch_rate * w_y``, its ankle roll and pitch the negatives (the sole stays parallel);
     - ``lift`` (swing clearance): while one foot is unloaded and the other loaded, that swing leg's knee pitch
-      gets ``+k_lift * sin(pi * t / lift_time)`` (``t`` since its lift-off, 0 from ``lift_time`` on) and its hip
-      and ankle pitch minus half of that each (the leg shortens, the sole stays parallel).
+      gets ``+k_lift * sin(pi * t / lift_time)`` (``t`` since its lift-off, 0 from ``lift_time`` on) times
+      ``max(0, 1 - |w_x| / lift_gate)`` (``lift_gate`` 0: 1), and its hip and ankle pitch minus half of that each
+      (the leg shortens, the sole stays parallel).
 
     Zero gains give :class:`OpenLoopCPG` bit for bit. Sensor dropout: a kind whose readings are not finite
     for a row (NaN from a dropped IMU or FSR frame), or a tick without sensors, does nothing for that row
@@ -788,6 +790,10 @@ class FeedbackCPG(OpenLoopCPG):
             on = swing & (t < T)  # lift_time 0: never
             u = np.divide(t, T, out=np.zeros_like(t), where=on)
             lift = np.where(on, np.sin(np.pi * u), 0.0) * g["k_lift"][:, None]  # (P, 2): the swing leg's flexion
+            gate = g["lift_gate"]  # rad/s of torso roll rate at which the lift is gone (0: never gated)
+            w = np.abs(np.where(np.isfinite(sensors.gyro[:, 0]), sensors.gyro[:, 0], 0.0))
+            scale = np.where(gate > 0, np.clip(1.0 - w / np.where(gate > 0, gate, 1.0), 0.0, 1.0), 1.0)
+            lift = lift * scale[:, None]
             out[:, _KNEE_PITCHES] += lift
             out[:, _HIP_PITCHES] -= 0.5 * lift
             out[:, _ANKLE_PITCHES] -= 0.5 * lift

@@ -119,5 +119,6 @@ def test_the_shipped_lift_controller_is_the_balance_reflex_with_a_swing_lift_on_
     np.testing.assert_array_equal(spec.genome, default_genome("straight"))
     gains = dict(zip(spec.gain_names, spec.gains))
     assert gains["k_lift"] > 0 and 0 < gains["lift_time"] < 1.5  # the lift is over within a 1.5 s step
+    assert gains["lift_gate"] > 0  # and it gives way to a roll
     with pytest.raises(ValueError, match="straight"):
         read_controller(asset_path("genomes", "straight_lift.json"), gait="circular")

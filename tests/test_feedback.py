@@ -118,7 +118,7 @@ def test_combined_feedback_is_the_sum_of_its_kinds_and_gains_are_laid_out_by_kin
     assert names == ("k_roll", "k_roll_rate", "k_pitch", "k_pitch_rate", "reset_strength", "reset_phase",
                      "reset_window", "k_load", "k_hip_roll", "k_hip_roll_rate", "k_ankle_roll",
                      "k_ankle_roll_rate", "k_ankle_pitch", "k_ankle_pitch_rate", "k_step_roll", "k_step_roll_rate",
-                     "k_step_pitch", "k_step_pitch_rate", "k_lift", "lift_time")
+                     "k_step_pitch", "k_step_pitch_rate", "k_lift", "lift_time", "lift_gate")
     att, load = [1.0, 0.2, -0.9, 0.15], [0.07]
     both = FeedbackCPG(g, att + load, kinds=("load", "attitude"))  # any order given: canonical layout
     s = _sensors(1, _feet(30.0, 10.0), angles=[[0.05, -0.1]], gyro=[[0.3, -0.2, 1.0]])
@@ -142,7 +142,7 @@ def test_attitude_feedback_leaves_the_hip_pitch_oscillators_alone_load_feedback_
 
 def test_fsr_dropout_runs_the_contact_feedback_open_loop_until_the_sensor_returns():
     g = np.tile(default_genome("straight"), (2, 1))
-    gains = [0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 0.5, 0.2] + [0.0] * 10 + [0.2, 0.5]  # the lift: a swing leg's flexion
+    gains = [0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 0.5, 0.2] + [0.0] * 10 + [0.2, 0.5, 0.0]  # the lift: a swing leg's flexion
     fb, ol = FeedbackCPG(g, gains), OpenLoopCPG(g)
     F = HEEL_STRIKE_FORCE
     seq = [(0.0, 0.0), (2 * F, F)] * 20
@@ -170,7 +170,7 @@ def test_bad_feedback_gains_and_kinds_are_named():
     with pytest.raises(ValueError, match=f"{len(gain_layout(FEEDBACK_KIND_NAMES)[0])} entries"):
         FeedbackCPG(g, np.zeros(8))
     with pytest.raises(ValueError, match=r"lift_time = 2\.0 .*not in \[0\.0, 1\.5\]"):
-        FeedbackCPG(g, [0.2, 2.0], kinds=("lift",))
+        FeedbackCPG(g, [0.2, 2.0, 0.0], kinds=("lift",))
     with pytest.raises(ValueError, match="6 entries.*k_hip_roll, k_hip_roll_rate"):
         BalanceReflexCPG(g, np.zeros(5))
     with pytest.raises(ValueError, match="k_ankle_roll_rate"):
@@ -254,8 +254,8 @@ def test_swing_lift_is_a_half_sine_from_lift_off_on_the_swing_leg_only_with_the_
     # row 0: left foot in the air, right loaded, for 40 ticks; row 1: both loaded (no swing leg, no lift)
     g = np.tile(default_genome("straight"), (2, 1))
     k_lift, lift_time = 0.3, 0.25
-    ol, fb = OpenLoopCPG(g), FeedbackCPG(g, [k_lift, lift_time], kinds=("lift",))
-    assert LIFT_GAIN_NAMES == ("k_lift", "lift_time")
+    ol, fb = OpenLoopCPG(g), FeedbackCPG(g, [k_lift, lift_time, 0.0], kinds=("lift",))
+    assert LIFT_GAIN_NAMES == ("k_lift", "lift_time", "lift_gate")
     fsr = np.vstack([_feet(0.0, 40.0), _feet(20.0, 20.0)])
     col = {j: LEG_JOINTS.index(j) for j in LEG_JOINTS}
     knee = []
@@ -285,3 +285,20 @@ def test_swing_lift_is_a_half_sine_from_lift_off_on_the_swing_leg_only_with_the_
     dropped[0, 2] = np.nan
     a, b = ol.step(None), fb.step(_sensors(2, dropped))
     assert np.array_equal(a, b) and fb.dropouts["lift"] == 1
+
+
+def test_the_lift_gate_scales_the_lift_down_linearly_with_the_torso_roll_rate():
+    g = default_genome("straight")[None]
+    k_lift, lift_time, gate = 0.3, 0.25, 0.8
+    fsr = _feet(0.0, 40.0)
+    knee = LEG_JOINTS.index("LKneePitch")
+    lifts = {}
+    for w in (0.0, 0.2, 0.8, -1.5):
+        ol, fb = OpenLoopCPG(g), FeedbackCPG(g, [k_lift, lift_time, gate], kinds=("lift",))
+        for _ in range(6):
+            a, b = ol.step(None), fb.step(_sensors(1, fsr, gyro=[[w, 0.0, 0.0]]))
+        lifts[w] = b[0, knee] - a[0, knee]
+    full = k_lift * np.sin(np.pi * 5 * 0.01 / lift_time)  # tick 5 after lift-off
+    assert lifts[0.0] == pytest.approx(full, abs=1e-14)
+    assert lifts[0.2] == pytest.approx(full * (1 - 0.2 / gate), abs=1e-14)
+    assert lifts[0.8] == 0.0 and lifts[-1.5] == 0.0  # at and past the gate, either way: no lift

@@ -219,6 +219,11 @@ class OpenLoopCPG:
         self.tick = 0
         self._fresh = True
 
+    def warm_up(self) -> None:
+        """Integrate (or read, :meth:`adopt_outputs`) the CPG's warm-up now rather than on the first tick (a
+        robot's first control cycle must not pay for it); a no-op once done."""
+        self._warm_up()
+
     def _warm_up(self) -> None:
         """Integrate the warm-up (once; every public entry calls this first)."""
         if not self._cold:

@@ -347,3 +347,20 @@ def test_record_without_a_walk_starts_nothing_and_still_writes_a_reference(tmp_p
     np.testing.assert_allclose(ref.angles[0], robot.stand_pose_vector(), atol=0.05)  # it stood still
     with pytest.raises(ValueError, match="csv"):
         record(fake, 1.0, tmp_path / "x.txt", "none")
+
+
+def test_the_deployed_controller_is_warmed_up_before_the_first_control_cycle(monkeypatch):
+    blend = ONE_CYCLE.controller(genome(), robot.stand_pose_vector())
+    assert blend.controller.warmed_up
+    net_type = type(blend.controller.net)
+
+    def no_integration(*args, **kwargs):
+        raise AssertionError("the first control cycle integrated the CPG's warm-up")
+
+    # the first tick reads the warm-up's last sample: nothing left to integrate
+    monkeypatch.setattr(net_type, "steps", no_integration)
+    blend.step(None)
+    cold = OpenLoopCPG(genome())
+    assert not cold.warmed_up
+    with pytest.raises(AssertionError, match="warm-up"):
+        cold.step(None)

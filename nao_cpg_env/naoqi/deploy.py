@@ -99,8 +99,9 @@ class DeployConfig:
         return int(round((self.transition_time + self.n_cycles * GAIT_PERIOD) / self.control_period))
 
     def controller(self, genome: ArrayLike, start_pose: ArrayLike) -> StartBlend:
-        return StartBlend(OpenLoopCPG(genome, self.gait, control_period=self.control_period), start_pose,
-                          self.transition_time)
+        cpg = OpenLoopCPG(genome, self.gait, control_period=self.control_period)
+        cpg.warm_up()  # before the robot moves, not in its first control cycle
+        return StartBlend(cpg, start_pose, self.transition_time)
 
     def command_filter(self) -> CommandFilter:
         return CommandFilter(self.control_period, margin=self.range_margin, velocity_fraction=self.velocity_fraction)
@@ -291,7 +292,7 @@ def deploy(session: Session, genome: ArrayLike, config: DeployConfig = DeployCon
     subscriber = memory.subscriber(keys.FALL_EVENT)
     subscriber.signal.connect(fall)
     rows: list[list[float]] = []
-    controller = config.controller(genome, robot.stand_pose_vector())  # warmed up before the robot moves
+    controller = config.controller(genome, robot.stand_pose_vector())  # warmed up (DeployConfig.controller)
     filt = config.command_filter()
     period = config.control_period
     tick, t0, max_late, last_command, start_pose = 0, clock.now(), 0.0, None, []

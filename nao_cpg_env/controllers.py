@@ -771,11 +771,10 @@ class FeedbackCPG(OpenLoopCPG):
             for cols, term in ((_HIP_ROLLS, roll_hip), (_ANKLE_ROLLS, roll_ankle), (_ANKLE_PITCHES, pitch_ankle)):
                 out[:, cols] += term[:, None]
         if "step" in self.kinds:
-            force = self.foot_forces(sensors)
-            ok = seen & np.all(np.isfinite(force), axis=1)
+            swing, fsr_ok = self.swing_legs(sensors)
+            ok = seen & fsr_ok
             self._drop("step", ~ok)
-            loaded = np.where(ok[:, None], force >= HEEL_STRIKE_FORCE, True)
-            swing = ~loaded & loaded[:, ::-1]  # (P, 2): this foot is off the floor, the other one on it
+            swing = swing & ok[:, None]
             roll = g["k_step_roll"] * dev[:, 0] + g["k_step_roll_rate"] * rates[:, 0]
             pitch = g["k_step_pitch"] * dev[:, 1] + g["k_step_pitch_rate"] * rates[:, 1]
             roll, pitch = swing * roll[:, None], swing * pitch[:, None]
@@ -784,11 +783,8 @@ class FeedbackCPG(OpenLoopCPG):
             out[:, _HIP_PITCHES] += pitch
             out[:, _ANKLE_PITCHES] -= pitch
         if "lift" in self.kinds:
-            force = self.foot_forces(sensors)
-            ok = np.all(np.isfinite(force), axis=1)
+            swing, ok = self.swing_legs(sensors)
             self._drop("lift", ~ok)
-            loaded = np.where(ok[:, None], force >= HEEL_STRIKE_FORCE, True)
-            swing = ~loaded & loaded[:, ::-1]
             since = np.where(self._swing_time >= 0, self._swing_time + self.control_period, 0.0)
             t = self._swing_time = np.where(swing, since, -1.0)
             T = np.broadcast_to(g["lift_time"][:, None], t.shape)
@@ -803,6 +799,15 @@ class FeedbackCPG(OpenLoopCPG):
             out[:, _HIP_PITCHES] -= 0.5 * lift
             out[:, _ANKLE_PITCHES] -= 0.5 * lift
         return out
+
+    @classmethod
+    def swing_legs(cls, sensors: Sensors) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """``(swing (P, 2), ok (P,))``: each foot off the floor (FSR total under :data:`HEEL_STRIKE_FORCE`) while
+        the other is on it, left then right; ``ok``: the row's FSR frames are all finite (else no swing leg)."""
+        force = cls.foot_forces(sensors)
+        ok = np.all(np.isfinite(force), axis=1)
+        loaded = np.where(ok[:, None], force >= HEEL_STRIKE_FORCE, True)
+        return ~loaded & loaded[:, ::-1], ok
 
     @staticmethod
     def foot_forces(sensors: Sensors) -> NDArray[np.float64]:

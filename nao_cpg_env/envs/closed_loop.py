@@ -172,11 +172,10 @@ def evaluate_controllers(evaluator: GenomeWalkEvaluator, genomes: ArrayLike, mak
     its own."""
     def stepper(rows: NDArray[np.float64], outputs: NDArray[np.float64], warm_state) -> ControllerStepper:
         controller = make_controller(rows)
-        if share_open_loop and hasattr(controller, "adopt_outputs") and not getattr(controller, "warmed_up", True) \
-                and abs(getattr(controller, "cpg_dt", -1.0) - evaluator.cpg_dt) < 1e-12 \
-                and abs(getattr(controller, "cpg_warmup", -1.0) - evaluator.cpg_warmup) < 1e-12:
-            controller.adopt_outputs(outputs, None if not controller.reads_sensors else warm_state)
-        return evaluator_stepper(evaluator, controller, sensors)
+        made = evaluator_stepper(evaluator, controller, sensors)  # checks the controller's cpg_dt and warm-up
+        if share_open_loop and hasattr(controller, "adopt_outputs") and not controller.warmed_up:
+            controller.adopt_outputs(outputs, warm_state if controller.reads_sensors else None)
+        return made
 
     return evaluator.evaluate_with_states(genomes, workers, stepper=stepper)
 

@@ -30,7 +30,7 @@ from nao_cpg_env.jsonio import write_json
 from optimizers.feedback_tuning import TRAINING_BASE_SEED, neutral_gains
 
 
-def _mm(value: float | None, digits: int = 1) -> str:
+def _fmt(value: float | None, digits: int = 1) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 
 
@@ -89,10 +89,10 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(c) if c else "open loop", "  ".join(
             f"{n} {v['walked']}/{v['runs']} [{v['success_low']:.2f}, {v['success_high']:.2f}] "
             f"fwd {v['forward_per_cycle']:.4f} m/cycle, yaw {v['yaw_per_step']:.3f} rad/step, "
-            f"drift {_mm(v['lateral_drift_per_metre'], 3)}/m, "
-            f"feet touching {v['foot_contact_time']:.2f} s, clearance L/R {_mm(v['clearance_min_mm_left'])}/"
-            f"{_mm(v['clearance_min_mm_right'])} mm, slip L/R {_mm(v['slip_mm_per_cycle_left'])}/"
-            f"{_mm(v['slip_mm_per_cycle_right'])} mm/cycle"
+            f"drift {_fmt(v['lateral_drift_per_metre'], 3)}/m, "
+            f"feet touching {v['foot_contact_time']:.2f} s, clearance L/R {_fmt(v['clearance_min_mm_left'])}/"
+            f"{_fmt(v['clearance_min_mm_right'])} mm, slip L/R {_fmt(v['slip_mm_per_cycle_left'])}/"
+            f"{_fmt(v['slip_mm_per_cycle_right'])} mm/cycle"
             for n, v in per.items()), flush=True)
     write_json(args.out, {"gait": args.gait, "kinds": list(kinds), "conditions": conds, "seeds": args.seeds, "base_seed": args.base_seed,
                           "n_cycles": args.cycles, "wall_time_s": wall, "candidates": rows})

@@ -32,6 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from nao_cpg_env.cpg.network import CPGState
 from nao_cpg_env.networks import paper_network
 from nao_cpg_env.envs.evaluation import CPG_DT, CPG_WARMUP, TRANSITION_TIME, half_cosine_ramp
+from nao_cpg_env.envs.gaits import gait_spec
 from nao_cpg_env.envs.walking import LOAD_THRESHOLD
 from nao_cpg_env.joints import CPG_JOINTS, LEG_JOINTS
 from nao_cpg_env.paper import GAIT_PERIOD
@@ -50,8 +51,10 @@ GYRO_NAMES: tuple[str, ...] = ("GyroscopeX", "GyroscopeY", "GyroscopeZ")
 _LEFT_HIP = CPG_JOINTS.index("LHipPitch")
 # LEG_JOINTS columns the balance and foot-placement reflexes add to (left, right: NAO's roll and pitch axes turn
 # the same way on both legs)
-_HIP_ROLLS, _ANKLE_ROLLS, _ANKLE_PITCHES, _HIP_PITCHES, _KNEE_PITCHES = (
-    [LEG_JOINTS.index(side + j) for side in "LR"] for j in ("HipRoll", "AnkleRoll", "AnklePitch", "HipPitch", "KneePitch"))
+_HIP_ROLLS, _ANKLE_ROLLS, _ANKLE_PITCHES, _HIP_PITCHES, _KNEE_PITCHES, _HIP_YAW_PITCHES = (
+    [LEG_JOINTS.index(side + j) for side in "LR"]
+    for j in ("HipRoll", "AnkleRoll", "AnklePitch", "HipPitch", "KneePitch", "HipYawPitch"))
+_OUTWARD = np.array([1.0, -1.0])  # the roll that turns each leg (left, right) away from the other
 
 
 @dataclass(frozen=True)
@@ -529,6 +532,16 @@ STEP_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-1.0, 1.0), (-0.2, 0.2)) *
 #: past it; 0: never gated), so a torso rolling under a push brings the swing foot down rather than up.
 LIFT_GAIN_NAMES: tuple[str, ...] = ("k_lift", "lift_time", "lift_gate")
 LIFT_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((0.0, 0.6), (0.0, 1.5), (0.0, 2.0))
+#: Steering: ``e`` the heading error (the integrated GyroscopeZ minus the gait's target yaw rate, from the
+#: controller's start) and ``r`` the yaw-rate error; while one foot carries the load alone, HipYawPitch (one
+#: motor for both legs) gets ``sigma * (k_heading * e + k_heading_rate * r)``, ``sigma`` +1 on the left stance
+#: and -1 on the right (the stance hip turns the pelvis on the planted foot, as the circular gait's profile
+#: does), and the swing leg's hip roll ``lateral_trim`` (its ankle roll the negative: the sole stays level), so
+#: every step lands that far to the side and a walker that crabs sideways is trimmed back onto its course;
+#: ``step_width`` turns each swing hip outward (left +, right -: NAO's roll axes turn the same way on both legs),
+#: so the feet land further apart and do not touch.
+STEER_GAIN_NAMES: tuple[str, ...] = ("k_heading", "k_heading_rate", "lateral_trim", "step_width")
+STEER_GAIN_BOUNDS: tuple[tuple[float, float], ...] = ((-1.0, 1.0), (-0.2, 0.2), (-0.05, 0.05), (-0.05, 0.1))
 #: The hip-pitch oscillators (left, right): the phase reset and the load feedback act on them.
 HIP_PITCH_OSCILLATORS: tuple[str, ...] = ("lhp", "rhp")
 #: A heel strike: a foot's FSR total rising through the walking metrics' loaded-foot force (N); the detector
@@ -560,6 +573,10 @@ FEEDBACK_KINDS: dict[str, FeedbackKind] = {
                          "the unloaded leg's knee flexes (hip and ankle pitch keep the sole parallel) while the other "
                          "foot carries the load, a half sine over lift_time from lift-off: swing clearance "
                          "(Duysens, Clarac & Cruse 2000; Pearson 2004)", (0.0, 0.5, 0.0)),
+    "steer": FeedbackKind("steer", STEER_GAIN_NAMES, STEER_GAIN_BOUNDS,
+                          "the integrated yaw rate's error against the gait's into the stance hip's HipYawPitch, and "
+                          "a lateral trim of every swing foot: course holding (Raibert 1986; Collins & Kuo 2013)",
+                          (0.0, 0.0, 0.0, 0.0)),
 }
 #: Every feedback kind, in the order their gains are laid out when combined.
 FEEDBACK_KIND_NAMES: tuple[str, ...] = tuple(FEEDBACK_KINDS)
@@ -681,7 +698,12 @@ class FeedbackCPG(OpenLoopCPG):
     - ``lift`` (swing clearance): while one foot is unloaded and the other loaded, that swing leg's knee pitch
       gets ``+k_lift * sin(pi * t / lift_time)`` (``t`` since its lift-off, 0 from ``lift_time`` on) times
       ``max(0, 1 - |w_x| / lift_gate)`` (``lift_gate`` 0: 1), and its hip and ankle pitch minus half of that each
-      (the leg shortens, the sole stays parallel).
+      (the leg shortens, the sole stays parallel);
+    - ``steer`` (course holding): with ``e = integral(w_z - yaw_rate) dt`` since the start (``yaw_rate`` the gait's
+      target, 0 for straight walking) and ``sigma`` +1 while only the left foot is loaded, -1 while only the
+      right, both HipYawPitch targets get ``sigma * (k_heading * e + k_heading_rate * (w_z - yaw_rate))``, and the
+      swing leg's hip roll ``lateral_trim`` plus ``step_width`` outward (``+`` left, ``-`` right; its ankle roll the
+      negative).
 
     Zero gains give :class:`OpenLoopCPG` bit for bit. Sensor dropout: a kind whose readings are not finite
     for a row (NaN from a dropped IMU or FSR frame), or a tick without sensors, does nothing for that row
@@ -718,6 +740,9 @@ class FeedbackCPG(OpenLoopCPG):
         self._balance_rate = self.control_period / (BALANCE_MEAN_PERIODS * GAIT_PERIOD)
         self._attitude_mean = np.full((self.n_population, len(TORSO_ANGLE_NAMES)), np.nan)
         self._swing_time = np.full((self.n_population, 2), -1.0)  # s since each foot's lift-off (-1: not swinging)
+        spec = gait_spec(self.gait)
+        self.target_yaw_rate = 2.0 * spec.yaw_per_step / spec.period  # rad/s the gait's heading turns at
+        self.heading_error = np.zeros(self.n_population)  # rad: the integrated yaw-rate error (steer)
 
     @property
     def nominal(self) -> NominalCycle | None:
@@ -742,9 +767,10 @@ class FeedbackCPG(OpenLoopCPG):
             self.dropouts = {k: 0 for k in self.kinds}
             self._attitude_mean[:] = np.nan
             self._swing_time[:] = -1.0
+            self.heading_error[:] = 0.0
 
     def feedback_targets(self, targets: NDArray[np.float64], sensors: Sensors | None) -> NDArray[np.float64]:
-        reflexes = [k for k in ("balance", "step", "lift") if k in self.kinds]
+        reflexes = [k for k in ("balance", "step", "lift", "steer") if k in self.kinds]
         if not reflexes:
             return targets
         if sensors is None:
@@ -798,6 +824,20 @@ class FeedbackCPG(OpenLoopCPG):
             out[:, _KNEE_PITCHES] += lift
             out[:, _HIP_PITCHES] -= 0.5 * lift
             out[:, _ANKLE_PITCHES] -= 0.5 * lift
+        if "steer" in self.kinds:
+            swing, fsr_ok = self.swing_legs(sensors)
+            rate = sensors.gyro[:, 2] - self.target_yaw_rate
+            ok = fsr_ok & np.isfinite(rate)
+            self._drop("steer", ~ok)
+            rate = np.where(ok, rate, 0.0)
+            self.heading_error += rate * self.control_period
+            swing = swing & ok[:, None]
+            sigma = swing[:, 1].astype(float) - swing[:, 0]  # the right foot in the air: the left one stands
+            turn = sigma * (g["k_heading"] * self.heading_error + g["k_heading_rate"] * rate)
+            out[:, _HIP_YAW_PITCHES] += turn[:, None]
+            trim = swing * (g["lateral_trim"][:, None] + g["step_width"][:, None] * _OUTWARD)
+            out[:, _HIP_ROLLS] += trim
+            out[:, _ANKLE_ROLLS] -= trim
         return out
 
     @classmethod

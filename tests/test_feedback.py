@@ -8,12 +8,14 @@ import numpy as np
 import pytest
 
 from nao_cpg_env.controllers import (
-    BALANCE_MEAN_PERIODS, FEEDBACK_KIND_NAMES, HEEL_STRIKE_FORCE, LIFT_GAIN_NAMES, STEP_GAIN_NAMES, AttitudeFeedbackCPG,
+    BALANCE_MEAN_PERIODS, FEEDBACK_KIND_NAMES, HEEL_STRIKE_FORCE, LIFT_GAIN_NAMES, STEER_GAIN_NAMES, STEP_GAIN_NAMES,
+    AttitudeFeedbackCPG,
     BalanceReflexCPG,
     FeedbackCPG, LoadFeedbackCPG, OpenLoopCPG, PhaseResetCPG, Sensors, gain_layout,
 )
 from nao_cpg_env.envs.closed_loop import SensorModel, evaluate_controllers
 from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
+from nao_cpg_env.envs.gaits import gait_spec
 from nao_cpg_env.genomes import default_genome
 from nao_cpg_env.joints import CPG_JOINTS, LEG_JOINTS
 
@@ -118,7 +120,8 @@ def test_combined_feedback_is_the_sum_of_its_kinds_and_gains_are_laid_out_by_kin
     assert names == ("k_roll", "k_roll_rate", "k_pitch", "k_pitch_rate", "reset_strength", "reset_phase",
                      "reset_window", "k_load", "k_hip_roll", "k_hip_roll_rate", "k_ankle_roll",
                      "k_ankle_roll_rate", "k_ankle_pitch", "k_ankle_pitch_rate", "k_step_roll", "k_step_roll_rate",
-                     "k_step_pitch", "k_step_pitch_rate", "k_lift", "lift_time", "lift_gate")
+                     "k_step_pitch", "k_step_pitch_rate", "k_lift", "lift_time", "lift_gate", "k_heading",
+                     "k_heading_rate", "lateral_trim", "step_width")
     att, load = [1.0, 0.2, -0.9, 0.15], [0.07]
     both = FeedbackCPG(g, att + load, kinds=("load", "attitude"))  # any order given: canonical layout
     s = _sensors(1, _feet(30.0, 10.0), angles=[[0.05, -0.1]], gyro=[[0.3, -0.2, 1.0]])
@@ -142,7 +145,7 @@ def test_attitude_feedback_leaves_the_hip_pitch_oscillators_alone_load_feedback_
 
 def test_fsr_dropout_runs_the_contact_feedback_open_loop_until_the_sensor_returns():
     g = np.tile(default_genome("straight"), (2, 1))
-    gains = [0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 0.5, 0.2] + [0.0] * 10 + [0.2, 0.5, 0.0]  # the lift: a swing leg's flexion
+    gains = [0.0, 0.0, 0.0, 0.0, 1.0, 0.5, 0.5, 0.2] + [0.0] * 10 + [0.2, 0.5, 0.0] + [0.3, 0.0, 0.01, 0.02]  # lift, steer
     fb, ol = FeedbackCPG(g, gains), OpenLoopCPG(g)
     F = HEEL_STRIKE_FORCE
     seq = [(0.0, 0.0), (2 * F, F)] * 20
@@ -150,7 +153,7 @@ def test_fsr_dropout_runs_the_contact_feedback_open_loop_until_the_sensor_return
         fsr = np.vstack([np.full((1, 8), np.nan), _feet(left, right)])  # row 0: no FSR frames
         a, b = fb.step(_sensors(2, fsr)), ol.step(None)
     assert np.array_equal(a[0], b[0]) and not np.array_equal(a[1], b[1])
-    assert fb.heel_strikes[0].sum() == 0 and fb.dropouts["load"] == fb.dropouts["phase_reset"] == fb.dropouts["lift"] == 40
+    assert fb.heel_strikes[0].sum() == 0 and fb.dropouts["load"] == fb.dropouts["phase_reset"] == fb.dropouts["lift"] == fb.dropouts["steer"] == 40
     # the sensor returns loaded: no strike until the foot has been seen unloaded
     fb.step(_sensors(2, np.repeat(_feet(2 * F, 0.0), 2, axis=0)))
     assert fb.heel_strikes[0, 0] == 0
@@ -302,3 +305,52 @@ def test_the_lift_gate_scales_the_lift_down_linearly_with_the_torso_roll_rate():
     assert lifts[0.0] == pytest.approx(full, abs=1e-14)
     assert lifts[0.2] == pytest.approx(full * (1 - 0.2 / gate), abs=1e-14)
     assert lifts[0.8] == 0.0 and lifts[-1.5] == 0.0  # at and past the gate, either way: no lift
+
+
+def test_steering_turns_the_stance_hip_by_the_integrated_heading_error_and_places_the_swing_foot():
+    # row 0: only the right foot loaded (left swing), row 1: only the left loaded, row 2: double support
+    g = np.tile(default_genome("straight"), (3, 1))
+    assert STEER_GAIN_NAMES == ("k_heading", "k_heading_rate", "lateral_trim", "step_width")
+    k_h, k_r, trim, width = -0.5, 0.1, 0.02, 0.03
+    ol, fb = OpenLoopCPG(g), FeedbackCPG(g, [k_h, k_r, trim, width], kinds=("steer",))
+    assert fb.target_yaw_rate == 0.0  # straight walking holds its heading
+    fsr = np.vstack([_feet(0.0, 40.0), _feet(40.0, 0.0), _feet(20.0, 20.0)])
+    col = {j: LEG_JOINTS.index(j) for j in LEG_JOINTS}
+    hyp = [col["LHipYawPitch"], col["RHipYawPitch"]]
+    wz = np.array([0.3, -0.2, 0.5])  # rad/s, constant
+    for tick in range(1, 26):
+        a, b = ol.step(None), fb.step(_sensors(3, fsr, gyro=np.c_[np.zeros(3), np.zeros(3), wz]))
+        d = b - a
+        e = wz * tick * fb.control_period  # the heading error, integrated analytically
+        np.testing.assert_allclose(fb.heading_error, e, rtol=1e-12)
+        sigma = np.array([-1.0, 1.0, 0.0])  # right stance, left stance, neither alone
+        turn = sigma * (k_h * e + k_r * wz)
+        np.testing.assert_allclose(d[:, hyp], np.c_[turn, turn], rtol=1e-12, atol=1e-15)  # one motor: both the same
+        expect = np.zeros_like(d)
+        expect[:, hyp] = d[:, hyp]
+        # the swing foot lands trim to the left and width outward; its sole stays level
+        expect[0, col["LHipRoll"]], expect[0, col["LAnkleRoll"]] = trim + width, -(trim + width)
+        expect[1, col["RHipRoll"]], expect[1, col["RAnkleRoll"]] = trim - width, -(trim - width)
+        np.testing.assert_allclose(d, expect, rtol=0, atol=1e-15)
+    # a gyro or FSR dropout: no term and no integration that tick, counted
+    gyro = np.c_[np.zeros(3), np.zeros(3), wz]
+    gyro[0, 2] = np.nan
+    dropped = fsr.copy()
+    dropped[1, 0] = np.nan
+    before = fb.heading_error.copy()
+    a, b = ol.step(None), fb.step(_sensors(3, dropped, gyro=gyro))
+    assert np.array_equal(a[:2], b[:2]) and fb.dropouts["steer"] == 2
+    assert np.array_equal(fb.heading_error[:2], before[:2]) and fb.heading_error[2] > before[2]
+    fb.reset()
+    assert np.all(fb.heading_error == 0.0)
+
+
+def test_steering_on_the_circular_gait_holds_the_gaits_own_turn_rate():
+    spec = gait_spec("circular")
+    g = default_genome("circular")[None]
+    fb = FeedbackCPG(g, [1.0, 0.0, 0.0, 0.0], gait="circular", kinds=("steer",))
+    assert fb.target_yaw_rate == pytest.approx(2.0 * spec.yaw_per_step / spec.period) and fb.target_yaw_rate < 0
+    ol = OpenLoopCPG(g, gait="circular")
+    for _ in range(10):  # turning exactly at the gait's rate: no heading error, no term
+        a, b = ol.step(None), fb.step(_sensors(1, _feet(40.0, 0.0), gyro=[[0.0, 0.0, fb.target_yaw_rate]]))
+    assert fb.heading_error[0] == pytest.approx(0.0, abs=1e-15) and np.allclose(a, b, rtol=0, atol=1e-15)

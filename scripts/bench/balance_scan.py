@@ -9,8 +9,8 @@ neutral, is always the first row) walks
 the chosen conditions closed loop, all candidates in one batched run of the robustness benchmark, on
 the feedback tuning's training seeds (from 16000, so a scan never chooses on the benchmark's own
 seeds, 15000 on). Prints and writes, per candidate and condition, walked of runs with the Wilson 95 %
-interval and the medians of forward distance per cycle, yaw per step, lateral drift per metre, the feet's
-contact time, each foot's lowest swing clearance and its slip per cycle.
+interval and the medians of forward distance per cycle, yaw per step, lateral drift per metre, the path between
+cycle starts, the feet's contact time, each stance foot's pivot, each foot's lowest swing clearance and its slip per cycle.
 """
 
 from __future__ import annotations
@@ -82,14 +82,16 @@ def main(argv: list[str] | None = None) -> int:
                                  "yaw_per_step": cd["figures"].get("yaw_per_step"),
                                  "foot_contact_time": cd["figures"].get("foot_contact_time"),
                                  "lateral_drift_per_metre": cd["figures"].get("lateral_drift_per_metre"),
+                                 "cycle_chord_per_cycle": cd["figures"].get("cycle_chord_per_cycle"),
                                  **{f"{k}_{side}": cd["figures"].get(f"{k}_{side}")
-                                    for k in ("clearance_min_mm", "slip_mm_per_cycle") for side in ("left", "right")}}
+                                    for k in ("clearance_min_mm", "slip_mm_per_cycle", "stance_pivot") for side in ("left", "right")}}
                for cd in p["conditions"]}
         rows.append({"gains": c, "conditions": per})
         print(json.dumps(c) if c else "open loop", "  ".join(
             f"{n} {v['walked']}/{v['runs']} [{v['success_low']:.2f}, {v['success_high']:.2f}] "
             f"fwd {v['forward_per_cycle']:.4f} m/cycle, yaw {v['yaw_per_step']:.3f} rad/step, "
-            f"drift {_fmt(v['lateral_drift_per_metre'], 3)}/m, "
+            f"drift {_fmt(v['lateral_drift_per_metre'], 3)}/m, path {_fmt(v['cycle_chord_per_cycle'], 4)} m/cycle, "
+            f"pivot L/R {_fmt(v['stance_pivot_left'], 3)}/{_fmt(v['stance_pivot_right'], 3)} rad, "
             f"feet touching {v['foot_contact_time']:.2f} s, clearance L/R {_fmt(v['clearance_min_mm_left'])}/"
             f"{_fmt(v['clearance_min_mm_right'])} mm, slip L/R {_fmt(v['slip_mm_per_cycle_left'])}/"
             f"{_fmt(v['slip_mm_per_cycle_right'])} mm/cycle"

@@ -24,7 +24,8 @@ def genome_file(tmp_path):
 
 
 def test_a_controller_file_round_trips_with_its_genome_by_file_and_hash(tmp_path, genome_file):
-    gains = np.linspace(0.01, 0.15, N_ALL)
+    lo, hi = np.array(gain_layout(FEEDBACK_KIND_NAMES)[1]).T
+    gains = lo + (hi - lo) * np.linspace(0.1, 0.9, N_ALL)  # every gain a different value inside its bounds
     spec = ControllerSpec("straight", default_genome("straight"), FEEDBACK_KIND_NAMES, gains)
     path = write_controller(tmp_path / "c.json", spec, genome_file=genome_file)
     data = json.loads(path.read_text())
@@ -122,3 +123,25 @@ def test_the_shipped_lift_controller_is_the_balance_reflex_with_a_swing_lift_on_
     assert gains["lift_gate"] > 0  # and it gives way to a roll
     with pytest.raises(ValueError, match="straight"):
         read_controller(asset_path("genomes", "straight_lift.json"), gait="circular")
+
+
+def test_the_shipped_steering_controller_is_the_lift_controller_with_a_course_hold_on_the_shipped_genome():
+    lift = read_controller(asset_path("genomes", "straight_lift.json"))
+    spec = read_controller(asset_path("genomes", "straight_steer.json"))
+    assert spec.gait == "straight" and spec.kinds == ("balance", "lift", "steer")
+    np.testing.assert_array_equal(spec.genome, default_genome("straight"))
+    gains = dict(zip(spec.gain_names, spec.gains))
+    assert {k: gains[k] for k in lift.gain_names} == dict(zip(lift.gain_names, lift.gains))  # the lift walker's reflexes
+    assert gains["k_heading"] < 0 and gains["step_width"] > 0  # a heading hold and feet set apart
+    with pytest.raises(ValueError, match="straight"):
+        read_controller(asset_path("genomes", "straight_steer.json"), gait="circular")
+
+
+def test_the_shipped_circular_steering_controller_is_the_circular_reflex_with_the_feet_set_apart():
+    reflex = read_controller(asset_path("genomes", "circular_feedback.json"))
+    spec = read_controller(asset_path("genomes", "circular_steer.json"))
+    assert spec.gait == "circular" and spec.kinds == ("balance", "steer")
+    np.testing.assert_array_equal(spec.genome, default_genome("circular"))
+    gains = dict(zip(spec.gain_names, spec.gains))
+    assert {k: gains[k] for k in reflex.gain_names} == dict(zip(reflex.gain_names, reflex.gains))
+    assert gains["step_width"] > 0 and gains["k_heading"] == gains["k_heading_rate"] == gains["lateral_trim"] == 0

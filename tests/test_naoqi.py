@@ -18,7 +18,11 @@ from nao_cpg_env.genomes import read_genome
 from nao_cpg_env.joints import LEG_JOINTS
 from nao_cpg_env.nao_facts import joint_fact
 from nao_cpg_env.naoqi import keys
-from nao_cpg_env.naoqi.deploy import CommandStream, DeployConfig, command_stream, deploy, sim_first
+from nao_cpg_env.controller_file import read_controller
+from nao_cpg_env.controllers import FEEDBACK_KIND_NAMES, gain_layout
+from nao_cpg_env.naoqi.deploy import (
+    CommandStream, DeployConfig, check_controller, command_stream, deploy, sim_first, sim_first_closed_loop,
+)
 from nao_cpg_env.naoqi.fake import FakeSession, Faults
 from nao_cpg_env.naoqi.safety import CommandFilter, joint_limits, velocity_limits
 from nao_cpg_env.reference import load_reference
@@ -313,8 +317,10 @@ def test_cli_bad_input_is_one_line(tmp_path, capsys):
     g = str(ROOT / "assets/genomes/straight.json")
     assert main(["deploy", "--genome", g, "--out", str(tmp_path)]) == 2
     assert "--ip" in capsys.readouterr().err
-    assert main(["deploy", "--dry-run", "--genome", g, "--feedback", "x.json"]) == 2
-    assert "feedback" in capsys.readouterr().err
+    assert main(["deploy", "--dry-run", "--controller", str(ROOT / "assets/genomes/straight_steer.json"),
+                 "--gait", "circular"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "straight_steer.json is a 'straight' controller" in err[0]
     assert main(["deploy", "--dry-run", "--genome", str(tmp_path / "none.json")]) == 2
 
 
@@ -364,3 +370,66 @@ def test_the_deployed_controller_is_warmed_up_before_the_first_control_cycle(mon
     assert not cold.warmed_up
     with pytest.raises(AssertionError, match="warm-up"):
         cold.step(None)
+
+
+# --------------------------------------------------------------- feedback controllers
+def _feedback_config(spec_file: str, **kw) -> tuple[np.ndarray, DeployConfig]:
+    spec = read_controller(ROOT / "assets" / "genomes" / spec_file)
+    return spec.genome, DeployConfig(gait=spec.gait, feedback_kinds=spec.kinds, feedback_gains=tuple(spec.gains), **kw)
+
+
+def test_a_zero_gain_feedback_controller_checked_closed_loop_sends_the_open_loop_commands():
+    names, _ = gain_layout(FEEDBACK_KIND_NAMES)
+    zero = DeployConfig(n_cycles=1, feedback_kinds=FEEDBACK_KIND_NAMES, feedback_gains=(0.0,) * len(names))
+    stream, verdict = sim_first_closed_loop(genome(), zero)
+    # every detector ran on the model's sensors and did nothing: the open loop's stream, bit for bit
+    np.testing.assert_array_equal(stream.commands, command_stream(genome(), ONE_CYCLE).commands)
+    assert verdict.accepted and not verdict.fell
+    with pytest.raises(ValueError, match="depend on the robot's sensors"):
+        command_stream(genome(), zero)
+
+
+def test_the_closed_loop_check_answers_the_sensors_and_refuses_a_walk_that_falls():
+    g, steer = _feedback_config("straight_steer.json", n_cycles=1)
+    stream, verdict = check_controller(g, steer)
+    assert verdict.accepted and stream.commands.shape == (steer.n_ticks, 12)
+    hyp = LEG_JOINTS.index("LHipYawPitch")
+    open_loop = command_stream(g, ONE_CYCLE).commands
+    assert np.abs(stream.commands[:, hyp] - open_loop[:, hyp]).max() > 1e-3  # the heading hold turned the stance hip
+    # the same controller with its heading hold reversed turns the robot over (docs/feedback.md)
+    gains = dict(zip(gain_layout(steer.feedback_kinds)[0], steer.feedback_gains), k_heading=1.0, k_heading_rate=0.2)
+    wrong = DeployConfig(n_cycles=3, feedback_kinds=steer.feedback_kinds, feedback_gains=tuple(gains.values()))
+    _, refused = check_controller(g, wrong)
+    assert not refused.accepted and refused.fell and "falls" in refused.reasons[0]
+
+
+def test_a_feedback_controller_walks_the_fake_robot_on_its_sensors(tmp_path):
+    g, steer = _feedback_config("straight_steer.json", n_cycles=1)
+    fake = FakeSession()
+    report = deploy(fake, g, steer, log_path=tmp_path / "log.csv")
+    assert report.stop_reason == "completed" and report.ticks_sent == steer.n_ticks
+    assert report.verdict["accepted"]  # checked again from the measured pose, closed loop
+    sent = np.array([c.args[1] for c in fake.calls_to("setAngles")])[1:-1]
+    open_loop = robot.leg_targets_to_ctrl(command_stream(g, ONE_CYCLE, start_pose=report.start_pose).commands)
+    assert sent.shape == open_loop.shape and not np.allclose(sent, open_loop)  # it answered the fake's sensors
+    _assert_crouched_and_limp(fake)
+    assert not fake.fallen and fake.data.qpos[0] > 0.01
+
+
+def test_bad_feedback_settings_in_a_deploy_config_are_named():
+    with pytest.raises(ValueError, match="unknown feedback kind 'tilt'"):
+        DeployConfig(feedback_kinds=("tilt",), feedback_gains=(0.1,))
+    with pytest.raises(ValueError, match="k_lift"):
+        DeployConfig(feedback_kinds=("lift",), feedback_gains=(0.1,))  # three gains expected
+    with pytest.raises(ValueError, match="lateral_trim"):
+        DeployConfig(feedback_kinds=("steer",), feedback_gains=(0.0, 0.0, 0.5, 0.0))  # out of bounds
+
+
+def test_cli_dry_run_of_a_controller_file_checks_it_closed_loop(tmp_path, capsys):
+    from optimizers.commands import main
+
+    rc = main(["deploy", "--dry-run", "--controller", str(ROOT / "assets/genomes/straight_steer.json"), "--cycles", "1",
+               "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert rc == 0 and "sim first: ACCEPTED" in out and "closed loop on the model's sensors (balance, lift, steer)" in out
+    assert load_reference(tmp_path / "straight_steer_commands.csv").angles.shape == (ONE_CYCLE.n_ticks, 12)

@@ -1,6 +1,6 @@
 """Run a CPG genome on a NAO through NAOqi, after simulating the same command stream in MuJoCo.
 
-The pipeline (docs/deploy.md):
+The pipeline (docs/deploy.md), for the open-loop CPG:
 
 1. :func:`command_stream`: the controller (:class:`~nao_cpg_env.controllers.OpenLoopCPG`
    in a :class:`~nao_cpg_env.controllers.StartBlend` from the model's stand pose) stepped at
@@ -18,6 +18,13 @@ The pipeline (docs/deploy.md):
    second sim-first refusal) stops
    the CPG, sends ``Crouch`` and lowers the stiffness. Every tick's command and sensors are
    logged (a CSV the reference loader reads: its joint columns are ALMemory sensor keys).
+
+A feedback controller (``DeployConfig.feedback_kinds`` and ``feedback_gains``, from a controller file)
+reads the robot's sensors, so its commands are not known in advance: :func:`sim_first_closed_loop`
+steps it inside the MuJoCo check on the model's sensors (NAOqi's names and units), each command
+reached one control period after the sensors it answers, and judges that walk as :func:`sim_first`
+does; :func:`check_controller` picks the check a config needs. On the robot the same check runs again
+from the measured pose before anything moves, and the controller then answers the robot's own sensors.
 """
 
 from __future__ import annotations
@@ -33,7 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env import robot
-from nao_cpg_env.controllers import CONTROL_PERIOD_V5, OpenLoopCPG, StartBlend
+from nao_cpg_env.controllers import CONTROL_PERIOD_V5, FeedbackCPG, OpenLoopCPG, Sensors, StartBlend, check_gains, gain_layout
 from nao_cpg_env.envs.evaluation import SETTLE_TIME, TRANSITION_TIME, half_cosine_ramp
 from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT, fall_index, quat_tilt, walking_metrics
 from nao_cpg_env.joints import LEG_JOINTS
@@ -81,8 +88,16 @@ class DeployConfig:
     max_saturated_fraction: float = MAX_SATURATED_FRACTION
     max_saturated_run: float = MAX_SATURATED_RUN
     sender: str = "almotion"
+    #: Sensory feedback (a controller file's kinds and gains, in ``gain_layout`` order); none: the open loop.
+    feedback_kinds: tuple[str, ...] = ()
+    feedback_gains: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
+        if self.feedback_kinds or self.feedback_gains:
+            names, bounds = gain_layout(self.feedback_kinds)  # ValueError naming an unknown kind
+            gains = check_gains(np.asarray(self.feedback_gains, dtype=float), 1, names, bounds)[0]
+            object.__setattr__(self, "feedback_kinds", tuple(self.feedback_kinds))
+            object.__setattr__(self, "feedback_gains", tuple(float(g) for g in gains))
         if int(self.n_cycles) != self.n_cycles or self.n_cycles < 1:
             raise ValueError(f"n_cycles must be a positive integer, got {self.n_cycles!r}")
         for name in ("control_period", "max_torso_angle", "max_late_periods"):
@@ -98,8 +113,17 @@ class DeployConfig:
         """Control ticks of the blend plus ``n_cycles`` gait cycles."""
         return int(round((self.transition_time + self.n_cycles * GAIT_PERIOD) / self.control_period))
 
+    @property
+    def closed_loop(self) -> bool:
+        """Whether the controller reads the sensors (a feedback controller)."""
+        return bool(self.feedback_kinds)
+
     def controller(self, genome: ArrayLike, start_pose: ArrayLike) -> StartBlend:
-        cpg = OpenLoopCPG(genome, self.gait, control_period=self.control_period)
+        if self.closed_loop:
+            cpg = FeedbackCPG(genome, np.array(self.feedback_gains), self.gait, kinds=self.feedback_kinds,
+                              control_period=self.control_period)
+        else:
+            cpg = OpenLoopCPG(genome, self.gait, control_period=self.control_period)
         cpg.warm_up()  # before the robot moves, not in its first control cycle
         return StartBlend(cpg, start_pose, self.transition_time)
 
@@ -131,7 +155,11 @@ class CommandStream:
 
 def command_stream(genome: ArrayLike, config: DeployConfig = DeployConfig(),
                    start_pose: ArrayLike | None = None) -> CommandStream:
-    """The commands a deployment sends, from ``start_pose`` (default: the model's stand pose)."""
+    """The commands an open-loop deployment sends, from ``start_pose`` (default: the model's stand pose);
+    a feedback controller's depend on its sensors (:func:`sim_first_closed_loop`)."""
+    if config.closed_loop:
+        raise ValueError("a feedback controller's commands depend on the robot's sensors: they are made by "
+                         "sim_first_closed_loop (or check_controller), not known in advance")
     pose = robot.stand_pose_vector() if start_pose is None else np.asarray(start_pose, dtype=float)
     ctrl = config.controller(genome, pose)
     filt = config.command_filter()
@@ -185,15 +213,86 @@ def sim_first(stream: CommandStream, config: DeployConfig = DeployConfig(),
     the settle pause then holds the stream's first command.
     """
     model = robot.load_model() if model is None else model
+    dt = float(model.opt.timestep)
+    ctrl_stream = robot.leg_targets_to_ctrl(stream.commands)
+
+    def ctrl_at(r: int, data: mujoco.MjData) -> NDArray[np.float64]:
+        u = r * dt / config.control_period
+        i = min(int(np.floor(u + 1e-9)), ctrl_stream.shape[0] - 1)
+        j = min(i + 1, ctrl_stream.shape[0] - 1)
+        w = min(max(u - i, 0.0), 1.0)
+        return (1 - w) * ctrl_stream[i] + w * ctrl_stream[j]
+
+    return _simulate_and_judge(model, config, ctrl_stream[0], int(round(stream.time[-1] / dt)) + 1, ctrl_at,
+                               float(stream.time[-1]))
+
+
+def sim_first_closed_loop(genome: ArrayLike, config: DeployConfig, start_pose: ArrayLike | None = None,
+                          model: mujoco.MjModel | None = None) -> tuple[CommandStream, SimVerdict]:
+    """The sim-first check of a feedback controller: ``config``'s controller stepped every control period
+    on the model's sensors (joint angles, FSRs in N, gyrometer, AngleX/AngleY: what ``read_sensors`` gives
+    on the robot), through the command filter, each command reached linearly over the period after the
+    sensors it answers (a one-period delay, as on the robot); from ``start_pose`` as :func:`sim_first`.
+    Returns the commands it sent (the robot's will differ with its own sensors) and the verdict; a
+    diverging CPG is a refusal."""
+    from nao_cpg_env.envs.closed_loop import read_sensors as model_sensors
+
+    model = robot.load_model() if model is None else model
+    dt = float(model.opt.timestep)
+    pose = robot.stand_pose_vector(model) if start_pose is None else np.asarray(start_pose, dtype=float)
+    ctrl = config.controller(genome, pose)
+    filt = config.command_filter()
+    filt.reset(pose)
+    n = config.n_ticks
+    targets, commands = np.full((n, len(LEG_JOINTS)), np.nan), np.full((n, len(LEG_JOINTS)), np.nan)
+    state = {"tick": -1, "from": None, "to": robot.leg_targets_to_ctrl(pose), "diverged": None}
+
+    def ctrl_at(r: int, data: mujoco.MjData) -> NDArray[np.float64]:
+        t = r * dt
+        tick = min(int(np.floor(t / config.control_period + 1e-9)), n - 1)
+        while state["tick"] < tick and state["diverged"] is None:  # a new control cycle: read, answer
+            k = state["tick"] = state["tick"] + 1
+            sim = model_sensors(model, data, k * config.control_period)  # NAOqi has no joint velocities, no quaternion
+            target = ctrl.step(Sensors(sim.joint_angles, sim.fsr, sim.gyro, sim.torso_angles, sim.time))[0]
+            if not np.all(np.isfinite(target)):
+                state["diverged"] = k
+                break
+            targets[k], commands[k] = target, filt(target)
+            state["from"], state["to"] = state["to"], robot.leg_targets_to_ctrl(commands[k])
+        w = min(max(t / config.control_period - state["tick"], 0.0), 1.0)
+        return (1 - w) * state["from"] + w * state["to"]
+
+    verdict = _simulate_and_judge(model, config, robot.leg_targets_to_ctrl(pose), int(round((n - 1) * config.control_period / dt)) + 1,
+                                  ctrl_at, (n - 1) * config.control_period)
+    if state["diverged"] is not None:
+        verdict.accepted = False
+        verdict.reasons.append(f"the CPG diverges (non-finite targets at {state['diverged'] * config.control_period:.2f} s)")
+    sent = np.isfinite(commands).all(axis=1)
+    stream = CommandStream(np.arange(n)[sent] * config.control_period, commands[sent], targets[sent],
+                           filt.counts.clipped, filt.counts.rate_limited)
+    return stream, verdict
+
+
+def check_controller(genome: ArrayLike, config: DeployConfig = DeployConfig(), start_pose: ArrayLike | None = None,
+                     model: mujoco.MjModel | None = None) -> tuple[CommandStream, SimVerdict]:
+    """The command stream and sim-first verdict of ``config``'s controller from ``start_pose``: the open
+    loop's stream and :func:`sim_first`, or :func:`sim_first_closed_loop` for a feedback controller."""
+    if config.closed_loop:
+        return sim_first_closed_loop(genome, config, start_pose, model)
+    stream = command_stream(genome, config, start_pose)
+    return stream, sim_first(stream, config, model)
+
+
+def _simulate_and_judge(model: mujoco.MjModel, config: DeployConfig, first: NDArray[np.float64], walk: int,
+                        ctrl_at: Callable[[int, mujoco.MjData], NDArray[np.float64]], duration: float) -> SimVerdict:
+    """From the stand keyframe: blend to ``first``, settle on it, then ``walk`` physics steps of
+    ``ctrl_at(step, data)``; the fall and torque-saturation verdict of that walk."""
     data = mujoco.MjData(model)
     robot.reset_to_stand(model, data)
     dt = float(model.opt.timestep)
     stand_ctrl = data.ctrl.copy()
-    ctrl_stream = robot.leg_targets_to_ctrl(stream.commands)
-    first = ctrl_stream[0]
     blend = 0 if np.array_equal(first, stand_ctrl) else int(round(START_POSE_BLEND / dt))
     pre = blend + int(round(config.settle_time / dt))
-    walk = int(round(stream.time[-1] / dt)) + 1
     limit = np.abs(model.actuator_forcerange).min(axis=1) * (1 - 1e-6)
     pos = np.empty((walk + 1, 3))
     quat = np.empty((walk + 1, 4))
@@ -208,11 +307,7 @@ def sim_first(stream: CommandStream, config: DeployConfig = DeployConfig(),
         elif k < pre:
             data.ctrl[:] = first
         else:
-            u = (k - pre) * dt / config.control_period
-            i = min(int(np.floor(u + 1e-9)), ctrl_stream.shape[0] - 1)
-            j = min(i + 1, ctrl_stream.shape[0] - 1)
-            w = min(max(u - i, 0.0), 1.0)
-            data.ctrl[:] = (1 - w) * ctrl_stream[i] + w * ctrl_stream[j]
+            data.ctrl[:] = ctrl_at(k - pre, data)
         mujoco.mj_step(model, data)
         if k >= pre - 1:
             r = k - pre + 1
@@ -234,7 +329,7 @@ def sim_first(stream: CommandStream, config: DeployConfig = DeployConfig(),
         reasons.append(f"torque saturated {100 * fraction:.1f} % > {100 * config.max_saturated_fraction:.1f} % of the walk")
     if longest * dt > config.max_saturated_run:
         reasons.append(f"a motor at its torque limit for {longest * dt:.2f} s > {config.max_saturated_run:.2f} s")
-    return SimVerdict(not reasons, k_fall >= 0, k_fall * dt if k_fall >= 0 else float(stream.time[-1]), fraction,
+    return SimVerdict(not reasons, k_fall >= 0, k_fall * dt if k_fall >= 0 else duration, fraction,
                       config.max_saturated_fraction, longest * dt, config.max_saturated_run, m.forward_distance, m.lateral_drift, m.yaw, m.mean_tilt, reasons)
 
 
@@ -278,7 +373,7 @@ def deploy(session: Session, genome: ArrayLike, config: DeployConfig = DeployCon
     ``reconnect``: called to get a new session when the connection is lost, to send ``Crouch``.
     """
     if verdict is None:
-        verdict = sim_first(command_stream(genome, config), config)
+        verdict = check_controller(genome, config)[1]
     if not verdict.accepted:
         raise ValueError(f"refused to deploy: {verdict.summary()}")
     clock = clock_of(session)
@@ -304,8 +399,8 @@ def deploy(session: Session, genome: ArrayLike, config: DeployConfig = DeployCon
             clock.sleep_until(clock.now() + config.settle_time)
             start = read_sensors(memory)
             start_pose = start.joint_angles[0].tolist()
-            exact = sim_first(command_stream(genome, config, start_pose=start.joint_angles[0]), config)
-            if not exact.accepted:  # the stream from where the robot really stands
+            exact = check_controller(genome, config, start_pose=start.joint_angles[0])[1]
+            if not exact.accepted:  # the stream (or the closed loop's walk) from where the robot really stands
                 raise StopRun("sim first", exact.summary())
             verdict = exact
             controller.reset(start.joint_angles[0])

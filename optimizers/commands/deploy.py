@@ -1,8 +1,9 @@
-"""Run a CPG genome on a NAO through NAOqi, after the sim-first check.
+"""Run a CPG genome (open loop) or a feedback controller on a NAO through NAOqi, after the sim-first check.
 
 The command stream (the CPG online at the control period, the target rule, joint-range
 clipping and velocity limits) is simulated in MuJoCo first and refused if the robot falls
-or a motor sits at its torque limit too long. ``--dry-run`` stops there: it prints the
+or a motor sits at its torque limit too long; a feedback controller is stepped inside that
+simulation on the model's sensors (its commands depend on them). ``--dry-run`` stops there: it prints the
 verdict and writes the stream. Otherwise the robot goes to StandInit (stiffness ramp),
 blends into the CPG and walks; a fall, Ctrl-C, a lost connection or a missed deadline
 stops the CPG, sends it to Crouch and lowers its stiffness. Needs the ``qi`` package for a
@@ -18,16 +19,18 @@ from optimizers.commands._types import finite_float, int_range, positive_float, 
 
 NAME = "deploy"
 ORDER = 80
-HELP = "run a genome on a real NAO through NAOqi (sim-first check; --dry-run: check and write the commands only)"
+HELP = "run a genome or a feedback controller on a real NAO through NAOqi (sim-first check; --dry-run: check only)"
 
 
 def configure(parser: argparse.ArgumentParser) -> None:
     from nao_cpg_env.paper import GAITS
 
-    parser.add_argument("--genome", required=True, help="genome JSON (e.g. assets/genomes/straight.json)")
-    parser.add_argument("--feedback", default=None, help="feedback-controller file (not available yet)")
+    parser.add_argument("--genome", "--controller", dest="genome", required=True, metavar="FILE",
+                        help="genome JSON (the open-loop CPG, e.g. assets/genomes/straight.json) or a controller "
+                             "file (a genome with feedback gains, e.g. assets/genomes/straight_steer.json: it "
+                             "reads the robot's FSRs and inertial unit every control period)")
     parser.add_argument("--gait", choices=GAITS, default=None,
-                        help="gait of the genome (default: the genome file's 'topology')")
+                        help="gait of the genome (default: the file's; a mismatch is an error)")
     parser.add_argument("--ip", default=None, help="the robot's address (not needed with --dry-run)")
     parser.add_argument("--port", type=int_range(1, 65535), default=9559, help="NAOqi port (default 9559)")
     parser.add_argument("--dry-run", action="store_true", help="sim-first check and command stream only, no robot")
@@ -52,7 +55,7 @@ def configure(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", default="results/deploy", help="folder for the command stream, verdict and log")
 
 
-def _config(args: argparse.Namespace, gait: str):
+def _config(args: argparse.Namespace, gait: str, feedback: dict | None = None):
     from nao_cpg_env.controllers import CONTROL_PERIOD_V5, CONTROL_PERIOD_V6
     from nao_cpg_env.naoqi.deploy import DeployConfig
 
@@ -62,28 +65,7 @@ def _config(args: argparse.Namespace, gait: str):
              "max_saturated_fraction": args.max_saturated_fraction,
              "max_saturated_run": args.max_saturated_run}
     return DeployConfig(gait=gait, control_period=period, sender=args.sender,
-                        **{k: v for k, v in given.items() if v is not None})
-
-
-def genome_gait(path: str, gait: str | None) -> str:
-    """The gait of a genome file: ``gait`` if given, else its ``topology`` entry."""
-    import json
-    from pathlib import Path
-
-    if gait is not None:
-        return gait
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"no genome file at {p}")
-    try:
-        topology = json.loads(p.read_text()).get("topology")
-    except (json.JSONDecodeError, AttributeError):
-        raise UserError(f"{p}: not a genome JSON file") from None
-    from nao_cpg_env.paper import GAITS
-
-    if topology not in GAITS:
-        raise UserError(f"{p}: its 'topology' is {topology!r}; give --gait (one of {', '.join(GAITS)})")
-    return topology
+                        **{k: v for k, v in given.items() if v is not None}, **(feedback or {}))
 
 
 def _connect(ip: str, port: int):
@@ -101,26 +83,24 @@ def run(args: argparse.Namespace) -> int:
 
     from nao_cpg_env.jsonio import write_json
 
-    if args.feedback is not None:
-        raise UserError("--feedback: feedback controllers are not built yet; deploy the open-loop genome "
-                        "without --feedback")
     if not args.dry_run and not args.fake and not args.ip:
         raise UserError("give the robot's address with --ip, or --dry-run to check without a robot")
-    gait = genome_gait(args.genome, args.gait)
-    from nao_cpg_env.genomes import read_genome
-    from nao_cpg_env.naoqi.deploy import command_stream, deploy, sim_first
+    from nao_cpg_env.controller_file import read_controller
+    from nao_cpg_env.naoqi.deploy import check_controller, deploy
 
-    genome = read_genome(args.genome, gait)
-    config = _config(args, gait)
+    spec = read_controller(args.genome, args.gait)  # a genome file is the open loop; errors name the file
+    genome = spec.genome
+    config = _config(args, spec.gait, {"feedback_kinds": spec.kinds, "feedback_gains": tuple(spec.gains)})
     out = Path(args.out)
     stem = Path(args.genome).stem
-    stream = command_stream(genome, config)
+    stream, verdict = check_controller(genome, config)
     stream_path = stream.write_csv(out / f"{stem}_commands.csv")
-    verdict = sim_first(stream, config)
     write_json(out / f"{stem}_sim_first.json", verdict.as_dict())
     print(verdict.summary())
+    what = (f"closed loop on the model's sensors ({', '.join(spec.kinds)}): the robot's will differ with its own; "
+            if spec.closed_loop else "")
     print(f"command stream: {stream_path} ({stream.commands.shape[0]} commands every "
-          f"{1000 * config.control_period:g} ms; {stream.clipped} clipped to the joint ranges, "
+          f"{1000 * config.control_period:g} ms; {what}{stream.clipped} clipped to the joint ranges, "
           f"{stream.rate_limited} rate-limited)")
     if args.dry_run or not verdict.accepted:
         return 0 if verdict.accepted else 1

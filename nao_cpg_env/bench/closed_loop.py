@@ -134,11 +134,13 @@ def main(argv: list[str] | None = None) -> int:
     steps = args.population * timing.n_steps
     base = best["evaluate (open loop, today)"]
     # the same round's (a) over each path's time: a load change within the run hits both alike
-    ratio = {name: float(np.median(np.array(rounds["evaluate (open loop, today)"]) / np.array(t)))
-             for name, t in rounds.items()}
+    per_round = {name: np.array(rounds["evaluate (open loop, today)"]) / np.array(t) for name, t in rounds.items()}
+    ratio = {name: float(np.median(r)) for name, r in per_round.items()}
+    spread = {name: [float(np.min(r)), float(np.percentile(r, 25)), float(np.percentile(r, 75)), float(np.max(r))]
+              for name, r in per_round.items()}
     rows = {name: {"seconds": t, "physics_steps_per_second": steps / t, "throughput_vs_evaluate": base / t,
-                   "median_round_ratio": ratio[name], "round_seconds": rounds[name],
-                   "failed_rollouts": failed[name]} for name, t in best.items()}
+                   "median_round_ratio": ratio[name], "round_ratio_min_q1_q3_max": spread[name],
+                   "round_seconds": rounds[name], "failed_rollouts": failed[name]} for name, t in best.items()}
 
     print(f"{args.population} genomes x {timing.n_steps} physics steps ({args.n_cycles} cycles), {args.workers} threads, "
           f"best of {args.repeats} (load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs"
@@ -146,7 +148,9 @@ def main(argv: list[str] | None = None) -> int:
           + ")")
     for name, r in rows.items():
         print(f"  {name:45s} {r['seconds']:7.2f} s  {r['physics_steps_per_second']:9.0f} steps/s  x{r['throughput_vs_evaluate']:.3f}"
-              f"  (median of rounds x{r['median_round_ratio']:.3f}; {r['failed_rollouts']} failed rollouts)")
+              f"  (rounds: median x{r['median_round_ratio']:.3f}, quartiles {r['round_ratio_min_q1_q3_max'][1]:.3f}-"
+              f"{r['round_ratio_min_q1_q3_max'][2]:.3f}, all {r['round_ratio_min_q1_q3_max'][0]:.3f}-"
+              f"{r['round_ratio_min_q1_q3_max'][3]:.3f}; {r['failed_rollouts']} failed rollouts)")
     for name, c in checks.items():
         print(f"  seam open loop == evaluate ({name}, {c['falls']} falls): results {c['results_identical']}, "
               f"final states {c['final_states_identical']}")

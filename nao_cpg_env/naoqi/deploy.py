@@ -235,9 +235,10 @@ def sim_first_closed_loop(genome: ArrayLike, config: DeployConfig, start_pose: A
     sensors it answers (a one-period delay, as on the robot); from ``start_pose`` as :func:`sim_first`.
     Returns the commands it sent (the robot's will differ with its own sensors) and the verdict; a
     diverging CPG is a refusal."""
-    from nao_cpg_env.envs.closed_loop import read_sensors as model_sensors
+    from nao_cpg_env.envs.closed_loop import SensorLayout
 
     model = robot.load_model() if model is None else model
+    layout = SensorLayout(model)
     dt = float(model.opt.timestep)
     pose = robot.stand_pose_vector(model) if start_pose is None else np.asarray(start_pose, dtype=float)
     ctrl = config.controller(genome, pose)
@@ -245,15 +246,16 @@ def sim_first_closed_loop(genome: ArrayLike, config: DeployConfig, start_pose: A
     filt.reset(pose)
     n = config.n_ticks
     targets, commands = np.full((n, len(LEG_JOINTS)), np.nan), np.full((n, len(LEG_JOINTS)), np.nan)
-    state = {"tick": -1, "from": None, "to": robot.leg_targets_to_ctrl(pose), "diverged": None}
+    hold = robot.leg_targets_to_ctrl(pose)
+    state = {"tick": -1, "from": hold, "to": hold, "diverged": None}
 
     def ctrl_at(r: int, data: mujoco.MjData) -> NDArray[np.float64]:
         t = r * dt
         tick = min(int(np.floor(t / config.control_period + 1e-9)), n - 1)
         while state["tick"] < tick and state["diverged"] is None:  # a new control cycle: read, answer
             k = state["tick"] = state["tick"] + 1
-            sim = model_sensors(model, data, k * config.control_period)  # NAOqi has no joint velocities, no quaternion
-            target = ctrl.step(Sensors(sim.joint_angles, sim.fsr, sim.gyro, sim.torso_angles, sim.time))[0]
+            joints, fsr, gyro, angles, _, _ = layout.read(data.sensordata[None, :], data.qpos[None, :])
+            target = ctrl.step(Sensors(joints, fsr, gyro, angles, k * config.control_period))[0]  # what NAOqi reports
             if not np.all(np.isfinite(target)):
                 state["diverged"] = k
                 break
@@ -262,7 +264,7 @@ def sim_first_closed_loop(genome: ArrayLike, config: DeployConfig, start_pose: A
         w = min(max(t / config.control_period - state["tick"], 0.0), 1.0)
         return (1 - w) * state["from"] + w * state["to"]
 
-    verdict = _simulate_and_judge(model, config, robot.leg_targets_to_ctrl(pose), int(round((n - 1) * config.control_period / dt)) + 1,
+    verdict = _simulate_and_judge(model, config, hold, int(round((n - 1) * config.control_period / dt)) + 1,
                                   ctrl_at, (n - 1) * config.control_period)
     if state["diverged"] is not None:
         verdict.accepted = False

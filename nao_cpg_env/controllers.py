@@ -789,6 +789,8 @@ class FeedbackCPG(OpenLoopCPG):
         rates = np.where(seen[:, None], rates, 0.0)
         g = self.gain
         out = targets.copy()
+        if {"step", "lift", "steer"} & set(self.kinds):  # the kinds that act on the swing leg
+            swing_now, fsr_ok = self.swing_legs(sensors)
         if "balance" in self.kinds:
             self._drop("balance", ~seen)
             roll_hip = g["k_hip_roll"] * dev[:, 0] + g["k_hip_roll_rate"] * rates[:, 0]
@@ -797,10 +799,9 @@ class FeedbackCPG(OpenLoopCPG):
             for cols, term in ((_HIP_ROLLS, roll_hip), (_ANKLE_ROLLS, roll_ankle), (_ANKLE_PITCHES, pitch_ankle)):
                 out[:, cols] += term[:, None]
         if "step" in self.kinds:
-            swing, fsr_ok = self.swing_legs(sensors)
             ok = seen & fsr_ok
             self._drop("step", ~ok)
-            swing = swing & ok[:, None]
+            swing = swing_now & ok[:, None]
             roll = g["k_step_roll"] * dev[:, 0] + g["k_step_roll_rate"] * rates[:, 0]
             pitch = g["k_step_pitch"] * dev[:, 1] + g["k_step_pitch_rate"] * rates[:, 1]
             roll, pitch = swing * roll[:, None], swing * pitch[:, None]
@@ -809,7 +810,7 @@ class FeedbackCPG(OpenLoopCPG):
             out[:, _HIP_PITCHES] += pitch
             out[:, _ANKLE_PITCHES] -= pitch
         if "lift" in self.kinds:
-            swing, ok = self.swing_legs(sensors)
+            swing, ok = swing_now, fsr_ok
             self._drop("lift", ~ok)
             since = np.where(self._swing_time >= 0, self._swing_time + self.control_period, 0.0)
             t = self._swing_time = np.where(swing, since, -1.0)
@@ -825,13 +826,12 @@ class FeedbackCPG(OpenLoopCPG):
             out[:, _HIP_PITCHES] -= 0.5 * lift
             out[:, _ANKLE_PITCHES] -= 0.5 * lift
         if "steer" in self.kinds:
-            swing, fsr_ok = self.swing_legs(sensors)
             rate = sensors.gyro[:, 2] - self.target_yaw_rate
             ok = fsr_ok & np.isfinite(rate)
             self._drop("steer", ~ok)
             rate = np.where(ok, rate, 0.0)
             self.heading_error += rate * self.control_period
-            swing = swing & ok[:, None]
+            swing = swing_now & ok[:, None]
             sigma = swing[:, 1].astype(float) - swing[:, 0]  # the right foot in the air: the left one stands
             turn = sigma * (g["k_heading"] * self.heading_error + g["k_heading_rate"] * rate)
             out[:, _HIP_YAW_PITCHES] += turn[:, None]

@@ -12,10 +12,14 @@ walked closed loop in one batched run (:func:`nao_cpg_env.robustness.run_populat
     mean over the training runs of  0 (walked) | 0.5 + 0.5 (1 - t_fall / t_run) (fell) | 1 (diverged)
     + progress_weight * max(0, |progress / open-loop progress - 1| - PROGRESS_TOLERANCE)  (nominal runs' median)
     + effort_weight * max(0, CoT / open-loop CoT - 1 - EFFORT_TOLERANCE)                  (nominal runs' median)
+    + quality_weight * gait_quality_cost(nominal medians)   (how far outside the walker targets; 0 by default)
 
 progress being the gait's :data:`PROGRESS_FIGURE` (forward m/cycle straight, rad/step circular),
 so that the gains may not buy robustness by walking slower than the issue's +-25 % band, nor by
-working the joints harder (CoT: the walking metrics' cost of transport). The run
+working the joints harder (CoT: the walking metrics' cost of transport). ``quality_weight`` > 0 also
+scores the nominal walk against the walker targets (drift, clearance, slip, saturation, ...: the
+robustness benchmark's ``gait_quality_cost``), so that gains are chosen on the gait, not only on
+staying up. The run
 checkpoints after every batch (``DIR/checkpoint.npz``) and resumes exactly; it writes
 ``DIR/controller.json`` (:mod:`nao_cpg_env.controller_file`) and ``DIR/result.json``. See
 ``docs/feedback.md``.
@@ -58,7 +62,11 @@ EFFORT_WEIGHT: float = 1.0
 #: Version 2: 12 training cycles (was 6) and a progress weight of 4 (was 1): version 1's best walkers kept
 #: their feet on the benchmark by hardly walking. Version 3: the effort term (weight 1, was none): version 2's
 #: best balance gains walked as often as a one-gain reflex at twice its cost of transport (docs/feedback.md).
-TUNING_VERSION: str = "3"
+#: Version 4: the gait-quality term (``quality_weight``, 0 by default: version 3's objective, the same scores).
+TUNING_VERSION: str = "4"
+#: What a nominal walk that cannot be scored against the walker targets (none of its runs walked or fell)
+#: costs per target: the benchmark's cap of one target's distance.
+QUALITY_COST_UNSCORED: float = rb.TARGET_COST_CAP
 TUNING_CHECKPOINT: str = "checkpoint.npz"
 
 
@@ -79,6 +87,7 @@ class TrainingSet:
     sensors: str = "ideal"
     progress_weight: float = PROGRESS_WEIGHT
     effort_weight: float = EFFORT_WEIGHT
+    quality_weight: float = 0.0
 
     def __post_init__(self) -> None:
         rb.select_conditions(list(self.conditions))
@@ -86,7 +95,7 @@ class TrainingSet:
             raise ValueError("the training conditions must include 'nominal' (the progress term is measured there)")
         if self.sensors not in SENSOR_SETTINGS:
             raise ValueError(f"unknown sensor setting {self.sensors!r}; known: {', '.join(SENSOR_SETTINGS)}")
-        for name in ("progress_weight", "effort_weight"):
+        for name in ("progress_weight", "effort_weight", "quality_weight"):
             value = getattr(self, name)
             if not (np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
@@ -161,8 +170,15 @@ class FeedbackObjective:
         effort = cot / self.open_loop_cot if self.open_loop_cot > 0 else float("nan")
         e = self.training.effort_weight
         effort_penalty = 0.0 if e == 0 else (e if not np.isfinite(effort) else e * max(0.0, effort - 1.0 - EFFORT_TOLERANCE))
-        return {"objective": falls + penalty + effort_penalty, "fall_score": falls, "progress": progress,
+        q, quality = self.training.quality_weight, float("nan")
+        if q:
+            quality = next(c["gait_quality_cost"] for c in payload["conditions"] if c["condition"] == "nominal")
+            if not np.isfinite(quality):
+                quality = QUALITY_COST_UNSCORED * len(rb.WALKER_TARGETS[self.gait])
+        quality_penalty = q * quality if q else 0.0
+        return {"objective": falls + penalty + effort_penalty + quality_penalty, "fall_score": falls, "progress": progress,
                 "progress_ratio": ratio, "cost_of_transport": cot, "effort_ratio": effort, "effort_penalty": effort_penalty,
+                "gait_quality_cost": float(quality), "quality_penalty": quality_penalty,
                 "walked": sum(r["outcome"] == "walked" for r in runs), "fell": sum(r["outcome"] == "fell" for r in runs),
                 "diverged": sum(r["outcome"] == "diverged" for r in runs)}
 

@@ -79,6 +79,29 @@ def test_the_effort_term_charges_cost_of_transport_beyond_the_band_only():
         ft.TrainingSet(effort_weight=-1.0)
 
 
+def test_the_quality_term_charges_the_nominal_walks_distance_outside_the_walker_targets():
+    obj = ft.FeedbackObjective.__new__(ft.FeedbackObjective)  # the scoring alone, no physics
+    obj.progress_figure, obj.run_time, obj.gait = "forward_per_cycle", 10.0, "straight"
+    obj.open_loop_progress, obj.open_loop_cot = 0.04, 2.0
+
+    def payload(quality):
+        return {"runs": [{"condition": "nominal", "outcome": "walked",
+                          "figures": {"forward_per_cycle": 0.04, "cost_of_transport": 2.0}}],
+                "conditions": [{"condition": "push_15N_lateral", "gait_quality_cost": 50.0},
+                               {"condition": "nominal", "gait_quality_cost": quality}]}
+
+    obj.training = ft.TrainingSet()  # weight 0 by default: version 3's objective, the figure not even read
+    assert obj.score_payload(payload(1.5))["objective"] == 0.0
+    obj.training = ft.TrainingSet(quality_weight=2.0)
+    scored = obj.score_payload(payload(1.5))
+    assert scored["objective"] == 3.0 and scored["quality_penalty"] == 3.0 and scored["gait_quality_cost"] == 1.5
+    assert obj.score_payload(payload(0.0))["objective"] == 0.0  # every target met
+    unscored = obj.score_payload(payload(float("nan")))  # no nominal run walked or fell: every target at the cap
+    assert unscored["objective"] == 2.0 * rb.TARGET_COST_CAP * len(rb.WALKER_TARGETS["straight"])
+    with pytest.raises(ValueError, match="quality_weight"):
+        ft.TrainingSet(quality_weight=float("nan"))
+
+
 def test_bad_training_sets_and_kinds_are_named(tmp_path):
     with pytest.raises(ValueError, match="must include 'nominal'"):
         ft.TrainingSet(conditions=("push_15N_sagittal",))

@@ -51,6 +51,10 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--effort-weight", type=float, default=None,
                     help="cost per unit of cost-of-transport ratio beyond 1.25 x the open loop's (default 1; 0 repeats "
                          "tuning version 2)")
+    ap.add_argument("--quality-weight", type=float, default=None,
+                    help="cost per unit of the nominal walk's distance outside the walker targets (the benchmark's "
+                         "gait_quality_cost: drift, clearance, slip, saturation, ...; default 0: tuning version 3's "
+                         "objective)")
     ap.add_argument("--sensors", choices=("ideal", "nao-like"), default="ideal")
     ap.add_argument("--workers", type=positive_int, default=1, help="physics threads (default 1)")
     ap.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
@@ -70,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
         seeds=args.seeds or defaults.seeds, base_seed=defaults.base_seed if args.base_seed is None else args.base_seed,
         n_cycles=args.cycles or defaults.n_cycles, sensors=args.sensors,
         progress_weight=defaults.progress_weight if args.progress_weight is None else args.progress_weight,
-        effort_weight=defaults.effort_weight if args.effort_weight is None else args.effort_weight)
+        effort_weight=defaults.effort_weight if args.effort_weight is None else args.effort_weight,
+        quality_weight=defaults.quality_weight if args.quality_weight is None else args.quality_weight)
     if args.genome is None:
         from nao_cpg_env.paths import asset_path
 

@@ -59,6 +59,9 @@ PROGRESS_FIGURE: dict[str, str] = {"straight": "forward_per_cycle", "circular": 
 #: of CoT ratio beyond that costs.
 EFFORT_TOLERANCE: float = 0.25
 EFFORT_WEIGHT: float = 1.0
+#: What each unit of the nominal walk's gait-quality cost (its distance outside the walker targets) costs:
+#: 0 by default (version 3's objective); ``--quality-weight`` sets it.
+QUALITY_WEIGHT: float = 0.0
 #: Version 2: 12 training cycles (was 6) and a progress weight of 4 (was 1): version 1's best walkers kept
 #: their feet on the benchmark by hardly walking. Version 3: the effort term (weight 1, was none): version 2's
 #: best balance gains walked as often as a one-gain reflex at twice its cost of transport (docs/feedback.md).
@@ -87,7 +90,7 @@ class TrainingSet:
     sensors: str = "ideal"
     progress_weight: float = PROGRESS_WEIGHT
     effort_weight: float = EFFORT_WEIGHT
-    quality_weight: float = 0.0
+    quality_weight: float = QUALITY_WEIGHT
 
     def __post_init__(self) -> None:
         rb.select_conditions(list(self.conditions))

@@ -12,7 +12,7 @@ writes the objective and its parts per controller.
 from __future__ import annotations
 
 import argparse
-import json
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +25,7 @@ from optimizers import feedback_tuning as ft
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controller", action="append", required=True, metavar="FILE", help="controller file (repeatable)")
-    ap.add_argument("--quality-weight", type=float, default=ft.TrainingSet().quality_weight)
+    ap.add_argument("--quality-weight", type=float, default=ft.QUALITY_WEIGHT)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", type=Path, default=Path("results/score_feedback.json"))
     args = ap.parse_args(argv)
@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name}: objective {r['objective']:.4f} (falls {r['fall_score']:.4f}, {r['walked']} walked / "
               f"{r['fell']} fell; progress x{r['progress_ratio']:.3f}, effort x{r['effort_ratio']:.3f}, "
               f"gait quality cost {r.get('gait_quality_cost', float('nan')):.3f})")
-    write_json(args.out, {"training": json.loads(json.dumps(training.__dict__, default=list)), "controllers": rows})
+    write_json(args.out, {"training": asdict(training), "controllers": rows})
     print(f"wrote {args.out}")
     return 0
 

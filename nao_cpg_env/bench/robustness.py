@@ -139,14 +139,14 @@ def compare_sub_batches(controller: Path, sizes: list[int], seeds: int, workers:
     interleaved ``repeats`` times: wall times, the CPU time the host stole, and whether the results agree."""
     from nao_cpg_env import robustness as rb
 
-    gait, genome = rb.load_controller(controller)
+    spec = _controller_spec(controller)
     default, runs = rb.SUB_BATCH, {n: [] for n in sizes}
     try:
         for _ in range(repeats):
             for n in sizes:
                 rb.SUB_BATCH = n
                 steal0, t0 = cpu_steal_seconds(), time.perf_counter()
-                payload = rb.run_robustness(genome, gait, seeds=seeds, workers=workers)
+                payload = rb.run_controller(spec, seeds=seeds, workers=workers)
                 wall = time.perf_counter() - t0
                 runs[n].append({"wall_time_s": wall, **steal_report(steal0, wall), "conditions": payload["conditions"]})
                 print(f"  SUB_BATCH {n:4d}: {wall:6.1f} s  (host steal {100 * (runs[n][-1]['cpu_steal_fraction'] or 0):.0f} %)", flush=True)
@@ -161,6 +161,13 @@ def compare_sub_batches(controller: Path, sizes: list[int], seeds: int, workers:
             **worst}
 
 
+def _controller_spec(path: Path):
+    """A genome file (the open loop) or a controller file (a feedback controller, stepped closed loop)."""
+    from nao_cpg_env.controller_file import read_controller
+
+    return read_controller(path)
+
+
 def _report(payload: dict, path: Path) -> int:
     """Print an A/B payload, write it as JSON to ``path``."""
     from nao_cpg_env.jsonio import write_json
@@ -173,7 +180,9 @@ def _report(payload: dict, path: Path) -> int:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--controller", type=Path, action="append", help="genome JSON (repeatable; default both shipped)")
+    ap.add_argument("--controller", type=Path, action="append",
+                    help="genome JSON or controller file (a feedback controller: closed loop; repeatable; default both "
+                         "shipped genomes)")
     ap.add_argument("--out", type=Path, default=Path("results/robustness"))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seeds", type=int, default=None)
@@ -204,10 +213,11 @@ def main(argv=None) -> int:
     report = {"version": rb.ROBUSTNESS_VERSION, "seeds": seeds, "workers": args.workers, "load_before": os.getloadavg(),
               "seeds_to_separate_80_from_95": rb.seeds_to_separate(), "controllers": {}}
     for path in controllers:
-        gait, genome = rb.load_controller(path)
+        spec = _controller_spec(path)
+        gait, genome = spec.gait, spec.genome
         base_before = mj_step_loop_rate(gait, genome)
         steal0, t0 = cpu_steal_seconds(), time.perf_counter()
-        payload = rb.run_robustness(genome, gait, seeds=seeds, workers=args.workers)
+        payload = rb.run_controller(spec, seeds=seeds, workers=args.workers)
         wall = time.perf_counter() - t0
         steal = steal_report(steal0, wall)
         base_after = mj_step_loop_rate(gait, genome)
@@ -219,7 +229,7 @@ def main(argv=None) -> int:
         (out / "robustness.md").write_text(rb.table_markdown(payload))
         rb.plot_success(payload, out / "robustness.png")
         baseline = 0.5 * (base_before + base_after)
-        entry = {"gait": gait, "wall_time_s": wall, "physics_steps_upper_bound": steps,
+        entry = {"gait": gait, "closed_loop": spec.closed_loop, "wall_time_s": wall, "physics_steps_upper_bound": steps,
                  "steps_per_s": steps / wall, "mj_step_loop_steps_per_s": baseline,
                  "ratio_to_one_mj_step_loop": steps / wall / baseline, **steal,
                  "overall": payload["overall"]}
@@ -227,7 +237,7 @@ def main(argv=None) -> int:
         print(rb.table_markdown(payload))
         print(json.dumps(entry, indent=1))
     if args.batch_sizes:
-        gait, genome = rb.load_controller(controllers[0])
+        gait, genome = rb.load_controller(controllers[0])  # the physics alone: the open loop's genome
         report["batch_throughput_steps_per_s"] = sizes = batch_throughput(gait, genome)
         print("mujoco.batch, physics steps/s by batch size:")
         for name, rate in sizes.items():

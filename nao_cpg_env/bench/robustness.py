@@ -139,7 +139,9 @@ def compare_sub_batches(controller: Path, sizes: list[int], seeds: int, workers:
     interleaved ``repeats`` times: wall times, the CPU time the host stole, and whether the results agree."""
     from nao_cpg_env import robustness as rb
 
-    spec = _controller_spec(controller)
+    from nao_cpg_env.controller_file import read_controller
+
+    spec = read_controller(controller)  # a genome file: the open loop; a controller file: closed loop
     default, runs = rb.SUB_BATCH, {n: [] for n in sizes}
     try:
         for _ in range(repeats):
@@ -159,13 +161,6 @@ def compare_sub_batches(controller: Path, sizes: list[int], seeds: int, workers:
             "wall_time_s": {str(n): [r["wall_time_s"] for r in rs] for n, rs in runs.items()},
             "cpu_steal_fraction": {str(n): [r["cpu_steal_fraction"] for r in rs] for n, rs in runs.items()},
             **worst}
-
-
-def _controller_spec(path: Path):
-    """A genome file (the open loop) or a controller file (a feedback controller, stepped closed loop)."""
-    from nao_cpg_env.controller_file import read_controller
-
-    return read_controller(path)
 
 
 def _report(payload: dict, path: Path) -> int:
@@ -195,6 +190,7 @@ def main(argv=None) -> int:
                     help="instead: time the first controller with each of these SUB_BATCH values, interleaved (e.g. 16,128)")
     args = ap.parse_args(argv)
     from nao_cpg_env import robustness as rb
+    from nao_cpg_env.controller_file import read_controller
     from nao_cpg_env.jsonio import write_json
 
     controllers = args.controller or [Path("assets/genomes/straight.json"), Path("assets/genomes/circular.json")]
@@ -213,7 +209,7 @@ def main(argv=None) -> int:
     report = {"version": rb.ROBUSTNESS_VERSION, "seeds": seeds, "workers": args.workers, "load_before": os.getloadavg(),
               "seeds_to_separate_80_from_95": rb.seeds_to_separate(), "controllers": {}}
     for path in controllers:
-        spec = _controller_spec(path)
+        spec = read_controller(path)  # a genome file: the open loop; a controller file: closed loop
         gait, genome = spec.gait, spec.genome
         base_before = mj_step_loop_rate(gait, genome)
         steal0, t0 = cpu_steal_seconds(), time.perf_counter()

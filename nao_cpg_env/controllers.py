@@ -575,7 +575,8 @@ FEEDBACK_KINDS: dict[str, FeedbackKind] = {
                          "(Duysens, Clarac & Cruse 2000; Pearson 2004)", (0.0, 0.5, 0.0)),
     "steer": FeedbackKind("steer", STEER_GAIN_NAMES, STEER_GAIN_BOUNDS,
                           "the integrated yaw rate's error against the gait's into the stance hip's HipYawPitch, and "
-                          "a lateral trim of every swing foot: course holding (Raibert 1986; Collins & Kuo 2013)",
+                          "a lateral trim and a step width of every swing foot: course holding (Raibert 1986; "
+                          "Collins & Kuo 2013)",
                           (0.0, 0.0, 0.0, 0.0)),
 }
 #: Every feedback kind, in the order their gains are laid out when combined.

@@ -18,9 +18,12 @@ What a seed varies (the physics is deterministic, so a seed must change somethin
 - the uneven floor: its bump layout.
 
 Success per condition is the share of non-diverged runs that walk, with the Wilson 95 %
-interval (:func:`wilson_interval`). All conditions of a model share one batched
-rollout (:func:`nao_cpg_env.envs.rollout.simulate`, per-simulation model fields); the
-uneven floor and the 1 ms timestep are models of their own. :func:`run_population` walks a
+interval (:func:`wilson_interval`). All conditions of a model share batched
+rollouts (:func:`nao_cpg_env.envs.rollout.simulate`, per-simulation model fields); the
+uneven floor and the 1 ms timestep are models of their own. An open-loop source walks its
+sub-batches one after the other, each on all the physics threads; a closed-loop one walks
+them side by side, one physics thread each (:func:`_run_jobs`). A run's results do not
+depend on which runs share its sub-batch (tested). :func:`run_population` walks a
 whole population that way (one simulation per member, condition and seed; the members share
 the seeds), :func:`run_robustness` one controller; a run's ctrl comes from a
 :class:`ControlSource` (:class:`GenomeControls`: the genomes' open-loop CPG targets). See
@@ -67,6 +70,12 @@ IDENTIFIED_SERVO: dict[str, float] = {"kp": 21.1, "damping": 1.084, "armature": 
 #: (``bench_robustness.py --batch-sizes``), but the whole default set showed no measurable gain from
 #: 128 (``--sub-batches 16,128``), so 16 keeps the memory small.
 SUB_BATCH: int = 16
+#: A closed-loop source's sub-batches (:func:`_run_jobs`) are larger: its Python step is paid once per control
+#: tick and sub-batch, so fewer, larger sub-batches cost less (``bench_robustness.py --sub-batches``).
+CLOSED_LOOP_SUB_BATCH: int = 64
+#: What one control tick's Python step costs, in physics steps of one simulation (about 0.35 ms against 11 us
+#: on the machine of docs/robustness.md): it weighs the closed-loop sub-batches when the longest go first.
+TICK_COST_STEPS: float = 30.0
 #: Confidence level of the success intervals.
 CONFIDENCE: float = 0.95
 
@@ -352,6 +361,11 @@ class ControlSource(Protocol):
     run's control delay applied) or a :class:`~nao_cpg_env.envs.rollout.Stepper` (closed loop).
     """
 
+    #: ``True``: :meth:`chunk` depends only on its runs (not on state :meth:`prepare` keeps), so the
+    #: sub-batches of every group may walk side by side (a closed-loop source, whose Python step per tick
+    #: then overlaps another sub-batch's physics); it then also has a ``control_period``.
+    closed_loop: bool
+
     def prepare(self, ev, members: Sequence[int]) -> dict[int, str]: ...
 
     def chunk(self, ev, runs: Sequence[_Run]): ...
@@ -361,6 +375,8 @@ class GenomeControls:
     """The open-loop source: each member genome's CPG targets as the evaluator feeds them
     (:meth:`~nao_cpg_env.envs.evaluation.GenomeWalkEvaluator.control_sequences`), computed once per
     model group; a run's control delay shifts its member's sequence (the stand ctrl before)."""
+
+    closed_loop: bool = False  # chunk reads the group's sequences prepare keeps
 
     def __init__(self, genomes: ArrayLike):
         self.genomes = np.atleast_2d(np.asarray(genomes, dtype=float))
@@ -396,11 +412,15 @@ class ControllerControls:
     :class:`~nao_cpg_env.controller_file.ControllerSpec`'s kinds), stepped every control period inside
     the sub-batch's physics (:class:`~nao_cpg_env.envs.closed_loop.ControllerStepper`) with ``sensors``
     (a :class:`~nao_cpg_env.envs.closed_loop.SensorModel`, default ideal); a run's control delay delays
-    its ctrl as it delays an open-loop walk's. ``genomes (P, n_genes)`` / ``gains (P, n_gains)``: default
+    its ctrl as it delays an open-loop walk's, and its seed keys its sensor noise. ``genomes (P, n_genes)`` / ``gains (P, n_gains)``: default
     the spec's own, one member."""
+
+    #: Its sub-batches walk side by side (:func:`_run_jobs`): each one's chunk depends only on its runs.
+    closed_loop: bool = True
 
     def __init__(self, spec, genomes: ArrayLike | None = None, gains: ArrayLike | None = None, sensors=None):
         self.spec, self.sensors = spec, sensors
+        self.control_period = float(spec.control_period)
         self.genomes = np.atleast_2d(spec.genome if genomes is None else np.asarray(genomes, dtype=float))
         g = spec.gains if gains is None else np.asarray(gains, dtype=float)
         self.gains = np.broadcast_to(np.atleast_2d(g), (self.genomes.shape[0], spec.gains.size)) if spec.kinds else None
@@ -420,7 +440,8 @@ class ControllerControls:
         kw = dict(cpg_dt=ev.cpg_dt, cpg_warmup=ev.cpg_warmup)
         controller = self.spec.make(self.genomes[rows], None if self.gains is None else self.gains[rows], **kw)
         delays = np.array([int(round(r.condition.delay / ev.dt)) for r in runs])
-        return evaluator_stepper(ev, controller, self.sensors, ctrl_delay_steps=delays)
+        # a run's sensor noise is keyed by its seed: the same whatever shares its sub-batch (members share it)
+        return evaluator_stepper(ev, controller, self.sensors, ctrl_delay_steps=delays, noise_keys=[r.seed for r in runs])
 
 
 def run_controller(spec, *, conditions: Sequence[str | Condition] | None = None, seeds: int = DEFAULT_SEEDS,
@@ -446,69 +467,150 @@ def run_controller(spec, *, conditions: Sequence[str | Condition] | None = None,
     return payload
 
 
-def _run_group(gait: str, source: ControlSource, runs: list[_Run], n_cycles: int, workers: int,
-               progress: Callable[[str], None] | None) -> list[dict[str, Any]]:
-    """Walk the runs of one model group ('plane', 'uneven', 'timestep') in sub-batches; one record
-    per run (with its ``member``), in the order of ``runs``."""
+@dataclass
+class _Group:
+    """One model group's shared pieces: its base model, evaluator, yaw rate and the members that cannot walk."""
+
+    name: str
+    base_model: Any
+    ev: Any
+    yaw_rate: float
+    cannot_walk: dict[int, str]
+
+
+def _prepare_group(gait: str, source: ControlSource, runs: list[_Run], n_cycles: int) -> _Group:
+    from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
+
+    base_model = _spec(timestep=runs[0].condition.timestep).compile()
+    ev = GenomeWalkEvaluator(gait, n_cycles=n_cycles, model=base_model)
+    cannot_walk = source.prepare(ev, sorted({r.member for r in runs}))
+    return _Group(runs[0].condition.group, base_model, ev, 2.0 * ev.spec.yaw_per_step / ev.spec.period, cannot_walk)
+
+
+def split_evenly(items: Sequence[int], most: int) -> list[list[int]]:
+    """``items`` in order, cut into the fewest chunks of at most ``most`` whose sizes differ by one at most."""
+    n = len(items)
+    k = -(-n // most) if n else 0
+    cuts = [round(i * n / k) for i in range(k + 1)] if k else [0]
+    return [list(items[a:b]) for a, b in zip(cuts[:-1], cuts[1:])]
+
+
+def _prepare_chunk(g: _Group, chunk: list[_Run], nthread: int):
+    """The batch (condition fields set), start positions, push schedule and masses of one sub-batch."""
     from mujoco.batch import Batch
 
     from nao_cpg_env import robot
+
+    n, base_model, ev = len(chunk), g.base_model, g.ev
+    batch = Batch(base_model, nsim=n, nthread=min(nthread, n))
+    if g.name == "uneven":
+        batch.set_models([_spec(uneven_seed=r.seed).compile() for r in chunk])
+        masses = [float(np.sum(base_model.body_mass))] * n
+    else:
+        masses = [_apply_condition(batch, i, r.condition, base_model) for i, r in enumerate(chunk)]
+        if any(r.condition.mass_scale != 1.0 or r.condition.torso_mass_delta or r.condition.identified_servo
+               for r in chunk):
+            batch.set_const()
+    qpos0 = np.tile(base_model.key(robot.STAND_KEYFRAME).qpos, (n, 1))
+    legs = slice(robot.LEG_QPOS_START, base_model.nq)
+    for i, r in enumerate(chunk):
+        qpos0[i, legs] += np.random.default_rng([r.seed, 0]).uniform(-INITIAL_NOISE, INITIAL_NOISE, base_model.nq - robot.LEG_QPOS_START)
+    push_forces = None
+    if any(r.condition.push_force > 0 for r in chunk):
+        push_forces = np.stack([_push_schedule(r.condition, r.seed, ev.dt, ev.walk_start_step, ev.n_steps,
+                                               ev.spec.period, g.yaw_rate) if r.condition.push_force > 0
+                                else np.zeros((ev.n_steps, 3)) for r in chunk])
+    return batch, qpos0, push_forces, masses
+
+
+def _walk_chunk(g: _Group, chunk: list[_Run], controls, prepared, workers: int) -> list[dict[str, Any]]:
+    """Walk one prepared sub-batch; one record per run, in order."""
     from nao_cpg_env.envs import rollout
-    from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
 
-    group = runs[0].condition.group
-    timestep = runs[0].condition.timestep
-    base_spec = _spec(timestep=timestep)
-    base_model = base_spec.compile()
-    ev = GenomeWalkEvaluator(gait, n_cycles=n_cycles, model=base_model)
-    cannot_walk = source.prepare(ev, sorted({r.member for r in runs}))
-    yaw_rate = 2.0 * ev.spec.yaw_per_step / ev.spec.period
-    records: dict[int, dict[str, Any]] = {}
-    for i, r in enumerate(runs):
-        if r.member in cannot_walk:
-            records[i] = {"condition": r.condition.name, "seed": r.seed, "member": r.member, "outcome": "diverged",
-                          "time_to_fall": None, "failure": cannot_walk[r.member], "cannot_walk": True}
+    batch, qpos0, push_forces, masses = prepared
+    ev = g.ev
+    traj = rollout.simulate(g.base_model, ev.keyframe, controls, len(chunk), ev.n_steps, workers=workers,
+                            batch=batch, window_start=ev.walk_start_step, initial_qpos=qpos0,
+                            pushes=None if push_forces is None else (lambda ids, a, b: push_forces[ids, a:b]))
+    out = []
+    for i, r in enumerate(chunk):
+        outcome = "diverged" if traj.failed[i] else "fell" if traj.fall_step[i] >= 0 else "walked"
+        rec = {"condition": r.condition.name, "seed": r.seed, "member": r.member, "outcome": outcome,
+               "time_to_fall": float((traj.fall_step[i] + 1) * ev.dt) if outcome == "fell" else None,
+               "failure": traj.failure[i]}
+        if outcome != "diverged":
+            rec["figures"] = _figures_of(ev, traj, i, masses[i])
+        out.append(rec)
+    return out
+
+
+def _unwalkable(g: _Group, runs: list[_Run]) -> dict[int, dict[str, Any]]:
+    return {i: {"condition": r.condition.name, "seed": r.seed, "member": r.member, "outcome": "diverged",
+                "time_to_fall": None, "failure": g.cannot_walk[r.member], "cannot_walk": True}
+            for i, r in enumerate(runs) if r.member in g.cannot_walk}
+
+
+def _run_group(gait: str, source: ControlSource, runs: list[_Run], n_cycles: int, workers: int,
+               progress: Callable[[str], None] | None) -> list[dict[str, Any]]:
+    """Walk the runs of one model group ('plane', 'uneven', 'timestep') in sub-batches of at most
+    :data:`SUB_BATCH`, one after the other, each on ``workers`` threads; one record per run (with its
+    ``member``), in the order of ``runs``."""
+    g = _prepare_group(gait, source, runs, n_cycles)
+    records = _unwalkable(g, runs)
     todo = [i for i in range(len(runs)) if i not in records]
-    for lo in range(0, len(todo), SUB_BATCH):
-        rows = todo[lo : lo + SUB_BATCH]
+    done = 0
+    for rows in split_evenly(todo, SUB_BATCH):
         chunk = [runs[i] for i in rows]
-        n = len(chunk)
         if progress:
-            progress(f"{group}: runs {lo + 1}-{lo + n} of {len(todo)} ({', '.join(sorted({r.condition.name for r in chunk}))})")
-        if group == "uneven":
-            models = [_spec(uneven_seed=r.seed).compile() for r in chunk]
-            batch = Batch(base_model, nsim=n, nthread=min(workers, n))
-            batch.set_models(models)
-            masses = [float(np.sum(base_model.body_mass))] * n
-        else:
-            batch = Batch(base_model, nsim=n, nthread=min(workers, n))
-            masses = [_apply_condition(batch, i, r.condition, base_model) for i, r in enumerate(chunk)]
-            if any(r.condition.mass_scale != 1.0 or r.condition.torso_mass_delta or r.condition.identified_servo
-                   for r in chunk):
-                batch.set_const()
-        qpos0 = np.tile(base_model.key(robot.STAND_KEYFRAME).qpos, (n, 1))
-        legs = slice(robot.LEG_QPOS_START, base_model.nq)
-        for i, r in enumerate(chunk):
-            qpos0[i, legs] += np.random.default_rng([r.seed, 0]).uniform(-INITIAL_NOISE, INITIAL_NOISE, base_model.nq - robot.LEG_QPOS_START)
-
-        push_forces = None
-        if any(r.condition.push_force > 0 for r in chunk):
-            push_forces = np.stack([_push_schedule(r.condition, r.seed, ev.dt, ev.walk_start_step, ev.n_steps,
-                                                   ev.spec.period, yaw_rate) if r.condition.push_force > 0
-                                    else np.zeros((ev.n_steps, 3)) for r in chunk])
-
-        traj = rollout.simulate(base_model, ev.keyframe, source.chunk(ev, chunk), n, ev.n_steps, workers=workers,
-                                batch=batch, window_start=ev.walk_start_step, initial_qpos=qpos0,
-                                pushes=None if push_forces is None else (lambda ids, a, b: push_forces[ids, a:b]))
-        for i, (row, r) in enumerate(zip(rows, chunk)):
-            outcome = "diverged" if traj.failed[i] else "fell" if traj.fall_step[i] >= 0 else "walked"
-            rec = {"condition": r.condition.name, "seed": r.seed, "member": r.member, "outcome": outcome,
-                   "time_to_fall": float((traj.fall_step[i] + 1) * ev.dt) if outcome == "fell" else None,
-                   "failure": traj.failure[i]}
-            if outcome != "diverged":
-                rec["figures"] = _figures_of(ev, traj, i, masses[i])
-            records[row] = rec
+            progress(f"{g.name}: runs {done + 1}-{done + len(chunk)} of {len(todo)} ({', '.join(sorted({r.condition.name for r in chunk}))})")
+        done += len(chunk)
+        prepared = _prepare_chunk(g, chunk, workers)
+        records.update(zip(rows, _walk_chunk(g, chunk, source.chunk(g.ev, chunk), prepared, workers)))
     return [records[i] for i in range(len(runs))]
+
+
+def _run_jobs(gait: str, source: ControlSource, groups: list[list[_Run]], n_cycles: int, workers: int,
+              progress: Callable[[str], None] | None) -> list[list[dict[str, Any]]]:
+    """Walk the runs of every model group as sub-batches of at most :data:`CLOSED_LOOP_SUB_BATCH` on a pool of
+    ``workers`` threads, each sub-batch one physics thread (a closed-loop controller's Python step of one
+    sub-batch overlaps another's physics); the longest first. Records per group, in the order of its runs."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import numba
+
+    prepared_groups = [_prepare_group(gait, source, runs, n_cycles) for runs in groups]
+    records = [_unwalkable(g, runs) for g, runs in zip(prepared_groups, groups)]
+    parts = [(k, rows) for k, runs in enumerate(groups)
+             for rows in split_evenly([i for i in range(len(runs)) if i not in records[k]], CLOSED_LOOP_SUB_BATCH)]
+    while len(parts) < workers and parts and max(len(r) for _, r in parts) > 1:  # no thread left idle
+        k, rows = parts.pop(max(range(len(parts)), key=lambda j: len(parts[j][1])))
+        parts += [(k, half) for half in split_evenly(rows, -(-len(rows) // 2))]
+    jobs = []
+    for k, rows in parts:
+        ev = prepared_groups[k].ev
+        jobs.append((len(rows) * ev.n_steps + TICK_COST_STEPS * ev.n_steps * ev.dt / source.control_period, k, rows))
+    jobs.sort(key=lambda j: -j[0])
+    total = len(jobs)
+
+    def walk(job_index: int, k: int, rows: list[int]):
+        numba.set_num_threads(1)  # thread-local: this thread's CPG kernels run serially
+        g, chunk = prepared_groups[k], [groups[k][i] for i in rows]
+        if progress:
+            progress(f"{g.name}: sub-batch {job_index + 1} of {total}, {len(chunk)} runs "
+                     f"({', '.join(sorted({r.condition.name for r in chunk}))})")
+        return k, rows, _walk_chunk(g, chunk, source.chunk(g.ev, chunk), _prepare_chunk(g, chunk, 1), 1)
+
+    with ThreadPoolExecutor(max_workers=min(workers, total) or 1) as pool:
+        futures = [pool.submit(walk, j, k, rows) for j, (_, k, rows) in enumerate(jobs)]
+        try:
+            for f in futures:
+                k, rows, recs = f.result()
+                records[k].update(zip(rows, recs))
+        except BaseException:
+            for f in futures:  # the sub-batches not started yet do not start
+                f.cancel()
+            raise
+    return [[rec[i] for i in range(len(runs))] for rec, runs in zip(records, groups)]
 
 
 #: Figures summarised per condition (median over its non-diverged runs).
@@ -605,10 +707,13 @@ def run_population(genomes: ArrayLike | ControlSource, gait: str, *, conditions:
         source, n_members = GenomeControls(g), g.shape[0]
     conds = select_conditions(conditions)
     runs = [_Run(c, int(base_seed) + i, m) for c in conds for i in range(int(seeds)) for m in range(int(n_members))]
+    groups = [g for g in ([r for r in runs if r.condition.group == name] for name in ("plane", "uneven", "timestep")) if g]
     results: list[dict[str, Any]] = []
-    for group in ("plane", "uneven", "timestep"):
-        group_runs = [r for r in runs if r.condition.group == group]
-        if group_runs:
+    if getattr(source, "closed_loop", False):
+        for recs in _run_jobs(gait, source, groups, int(n_cycles), int(workers), progress):
+            results += recs
+    else:
+        for group_runs in groups:
             results += _run_group(gait, source, group_runs, int(n_cycles), int(workers), progress)
     out = []
     for m in range(int(n_members)):

@@ -307,3 +307,16 @@ def test_naocpg_env_steps_a_controller_inside_its_physics():
     assert moved != ref_reward
     with pytest.raises(ValueError, match="controller must be a callable"):
         NaoCPGEnv("straight", controller="attitude")
+
+
+def test_keyed_sensor_noise_is_standard_normal_and_a_simulations_own():
+    from nao_cpg_env.envs.closed_loop import keyed_normals
+
+    z = keyed_normals(3, np.arange(400), 17, 0, 250)
+    assert abs(z.mean()) < 0.01 and abs(z.std() - 1.0) < 0.01
+    assert abs(np.corrcoef(z[:, 0], z[:, 1])[0, 1]) < 0.05 and abs(np.corrcoef(z[:-1, 0], z[1:, 0])[0, 1]) < 0.15
+    # the draws of key 5 do not depend on the keys beside it, and change with the tick, channel and seed
+    alone = keyed_normals(3, [5], 17, 12, 8)[0]
+    assert np.array_equal(keyed_normals(3, [9, 5, 2], 17, 12, 8)[1], alone)
+    for other in (keyed_normals(3, [5], 18, 12, 8), keyed_normals(3, [5], 17, 13, 8), keyed_normals(4, [5], 17, 12, 8)):
+        assert not np.any(other[0] == alone)

@@ -145,3 +145,32 @@ def test_the_shipped_circular_steering_controller_is_the_circular_reflex_with_th
     gains = dict(zip(spec.gain_names, spec.gains))
     assert {k: gains[k] for k in reflex.gain_names} == dict(zip(reflex.gain_names, reflex.gains))
     assert gains["step_width"] > 0 and gains["k_heading"] == gains["k_heading_rate"] == gains["lateral_trim"] == 0
+
+
+def test_split_evenly_keeps_order_and_sizes_within_one():
+    for n in (0, 1, 5, 16, 17, 105, 210):
+        for most in (1, 16, 64):
+            parts = rb.split_evenly(list(range(n)), most)
+            assert [i for p in parts for i in p] == list(range(n))
+            sizes = [len(p) for p in parts]
+            assert all(0 < s <= most for s in sizes) and (not sizes or max(sizes) - min(sizes) <= 1)
+            assert len(parts) == -(-n // most)
+
+
+def test_closed_loop_sub_batches_on_threads_walk_as_one_sequential_batch(monkeypatch):
+    # a run's records do not depend on which runs share its sub-batch, how many threads walk them or in
+    # which order the sub-batches finish: three model groups, pushes and delays, two members, noisy sensors
+    from nao_cpg_env.envs.closed_loop import NAO_LIKE_SENSORS
+
+    g = default_genome("straight")
+    spec = ControllerSpec("straight", g, ("balance", "steer"), [0, 0, 0, 0.1, 0, 0.05, -0.5, 0, 0.01, 0.05])
+    source = lambda: rb.ControllerControls(spec, genomes=np.stack([g, g]), gains=np.stack([spec.gains, 0 * spec.gains]),
+                                           sensors=NAO_LIKE_SENSORS)
+    kw = dict(conditions=["nominal", "delay_10ms", "push_15N_lateral", "timestep_1ms", "uneven_5mm"], seeds=2,
+              min_seeds=1, n_cycles=1, members=2)
+    monkeypatch.setattr(rb, "CLOSED_LOOP_SUB_BATCH", 1000)
+    one = rb.run_population(source(), "straight", workers=1, **kw)
+    monkeypatch.setattr(rb, "CLOSED_LOOP_SUB_BATCH", 3)
+    pool = rb.run_population(source(), "straight", workers=2, **kw)
+    assert [p["runs"] for p in pool] == [p["runs"] for p in one]
+    assert pool[0]["runs"] != pool[1]["runs"]  # the members differ: the gains are in the loop

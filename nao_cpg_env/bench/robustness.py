@@ -73,9 +73,10 @@ _AB_WORKER = """
 import json, sys, time
 from pathlib import Path
 from nao_cpg_env import robustness as rb
-gait, genome = rb.load_controller(Path(sys.argv[1]))
+from nao_cpg_env.controller_file import read_controller
+spec = read_controller(Path(sys.argv[1]))  # a genome file: the open loop; a controller file: closed loop
 t0 = time.perf_counter()
-payload = rb.run_robustness(genome, gait, seeds=int(sys.argv[2]), workers=int(sys.argv[3]))
+payload = rb.run_controller(spec, seeds=int(sys.argv[2]), workers=int(sys.argv[3]))
 print(json.dumps({"wall_time_s": time.perf_counter() - t0, "overall": payload["overall"],
                   "conditions": payload["conditions"]}, default=str))
 """
@@ -142,22 +143,23 @@ def compare_sub_batches(controller: Path, sizes: list[int], seeds: int, workers:
     from nao_cpg_env.controller_file import read_controller
 
     spec = read_controller(controller)  # a genome file: the open loop; a controller file: closed loop
-    default, runs = rb.SUB_BATCH, {n: [] for n in sizes}
+    knob = "CLOSED_LOOP_SUB_BATCH" if spec.closed_loop else "SUB_BATCH"  # the size this path cuts its runs by
+    default, runs = getattr(rb, knob), {n: [] for n in sizes}
     try:
         for _ in range(repeats):
             for n in sizes:
-                rb.SUB_BATCH = n
+                setattr(rb, knob, n)
                 steal0, t0 = cpu_steal_seconds(), time.perf_counter()
                 payload = rb.run_controller(spec, seeds=seeds, workers=workers)
                 wall = time.perf_counter() - t0
                 runs[n].append({"wall_time_s": wall, **steal_report(steal0, wall), "conditions": payload["conditions"]})
-                print(f"  SUB_BATCH {n:4d}: {wall:6.1f} s  (host steal {100 * (runs[n][-1]['cpu_steal_fraction'] or 0):.0f} %)", flush=True)
+                print(f"  {knob} {n:4d}: {wall:6.1f} s  (host steal {100 * (runs[n][-1]['cpu_steal_fraction'] or 0):.0f} %)", flush=True)
     finally:
-        rb.SUB_BATCH = default
+        setattr(rb, knob, default)
     first = runs[sizes[0]][0]["conditions"]
     worst = max((_largest_difference(first, r["conditions"]) for rs in runs.values() for r in rs),
                 key=lambda d: d["max_relative_difference"])
-    return {"controller": str(controller),
+    return {"controller": str(controller), "sub_batch_setting": knob,
             "wall_time_s": {str(n): [r["wall_time_s"] for r in rs] for n, rs in runs.items()},
             "cpu_steal_fraction": {str(n): [r["cpu_steal_fraction"] for r in rs] for n, rs in runs.items()},
             **worst}

@@ -46,7 +46,8 @@ class SensorModel:
     """What the controller sees of the simulator's sensors.
 
     Gaussian noise (standard deviations, SI units: rad, N, rad/s, rad) is drawn per
-    reading from ``seed``; ``delay_ticks`` control periods of delay (0: this period's
+    reading from ``seed``, the simulation's key and the tick (:func:`keyed_normals`: a simulation's
+    noise does not depend on which simulations share its batch); ``delay_ticks`` control periods of delay (0: this period's
     reading, 1: the previous period's, as on a robot whose sensor read and command
     write fall in different DCM cycles). The defaults are ideal sensors. The simulator-only
     channels (joint velocities, the torso quaternion) are delayed but get no noise.
@@ -79,6 +80,42 @@ NAO_LIKE_SENSORS = SensorModel(joint_noise=float(np.deg2rad(0.1)), fsr_noise=0.5
                                angle_noise=float(np.deg2rad(0.5)), delay_ticks=1, seed=0)
 #: The sensor settings a command can name.
 SENSOR_SETTINGS: dict[str, SensorModel] = {"ideal": IDEAL_SENSORS, "nao-like": NAO_LIKE_SENSORS}
+
+
+#: Where each noisy channel's draws start in a simulation's stream of one tick (joints, FSRs, gyro, angles).
+_NOISE_CHANNELS: tuple[int, ...] = (0, 12, 20, 23)
+
+
+def keyed_normals(seed: int, keys: ArrayLike, tick: int, first_channel: int, width: int) -> NDArray[np.float64]:
+    """Standard normal draws ``(len(keys), width)``: entry ``(i, j)`` is a function of ``seed``, ``keys[i]``,
+    ``tick`` and channel ``first_channel + j`` only (a counter-based generator: SplitMix64 hashes, Box-Muller),
+    so a simulation keyed ``k`` gets the same noise whatever else is in its batch."""
+    k = np.ascontiguousarray(np.asarray(keys, dtype=np.int64).reshape(-1))
+    out = np.empty((k.size, int(width)))
+    _keyed_normals(np.uint64(int(seed) % 2**64), k.view(np.uint64), np.uint64(int(tick) % 2**64), int(first_channel), out)
+    return out
+
+
+@njit(cache=True)
+def _splitmix(x):
+    z = x + np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
+
+
+@njit(cache=True, fastmath=False)
+def _keyed_normals(seed, keys, tick, first_channel, out):
+    scale = 1.0 / 9007199254740992.0  # 2**-53
+    for i in range(out.shape[0]):
+        base = _splitmix(_splitmix(seed) ^ keys[i])
+        base = _splitmix(base ^ tick)
+        for j in range(out.shape[1]):
+            h = _splitmix(base ^ np.uint64(2 * (first_channel + j)))
+            g = _splitmix(h ^ np.uint64(1))
+            u1 = (float(h >> np.uint64(11)) + 0.5) * scale  # in (0, 1)
+            u2 = float(g >> np.uint64(11)) * scale
+            out[i, j] = math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
 
 
 def torso_angles(quat: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -140,7 +177,8 @@ ControllerFactory = Callable[[NDArray[np.float64]], Controller]
 
 
 def evaluator_stepper(evaluator: GenomeWalkEvaluator, controller: Controller,
-                      sensors: "SensorModel | None" = None, ctrl_delay_steps: ArrayLike | None = None) -> "ControllerStepper":
+                      sensors: "SensorModel | None" = None, ctrl_delay_steps: ArrayLike | None = None,
+                      noise_keys: ArrayLike | None = None) -> "ControllerStepper":
     """A :class:`ControllerStepper` of ``controller`` on ``evaluator``'s schedule (settle, blend, rate
     limit; with ``control_period == cpg_dt`` its interpolation weights are the evaluator's, so the
     open-loop CPG gives ``evaluate``'s ctrl exactly)."""
@@ -156,7 +194,8 @@ def evaluator_stepper(evaluator: GenomeWalkEvaluator, controller: Controller,
         schedule = (sch["cpg_index"] - key0, sch["cpg_weight"])
     return ControllerStepper(controller, evaluator.model, stand_ctrl=sch["stand_ctrl"], walk_start_step=sch["walk_start_step"],
                              blend=sch["blend"], sensors=IDEAL_SENSORS if sensors is None else sensors,
-                             schedule=schedule, max_step=sch["max_step"], ctrl_delay_steps=ctrl_delay_steps)
+                             schedule=schedule, max_step=sch["max_step"], ctrl_delay_steps=ctrl_delay_steps,
+                             noise_keys=noise_keys)
 
 
 def evaluate_controllers(evaluator: GenomeWalkEvaluator, genomes: ArrayLike, make_controller: ControllerFactory,
@@ -213,12 +252,15 @@ class ControllerStepper:
     at step ``k`` is the one computed for ``k - d`` (the stand ctrl before the start), as the robustness
     benchmark's delay conditions delay an open-loop walk; the sensors are not delayed (that is the
     :class:`SensorModel`'s ``delay_ticks``).
+    ``noise_keys (n_sims,)``: integers keying each simulation's sensor noise (:func:`keyed_normals`; default
+    ``0 .. n_sims - 1``); simulations with the same key read the same noise.
     """
 
     def __init__(self, controller: Controller, model: mujoco.MjModel, *, stand_ctrl: NDArray[np.float64],
                  walk_start_step: int, blend: NDArray[np.float64], sensors: SensorModel = IDEAL_SENSORS,
                  schedule: tuple[NDArray[np.intp], NDArray[np.float64]] | None = None,
-                 max_step: NDArray[np.float64] | None = None, ctrl_delay_steps: ArrayLike | None = None):
+                 max_step: NDArray[np.float64] | None = None, ctrl_delay_steps: ArrayLike | None = None,
+                 noise_keys: ArrayLike | None = None):
         dt = float(model.opt.timestep)
         ratio = controller.control_period / dt
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
@@ -240,6 +282,10 @@ class ControllerStepper:
         if delay.shape != (self.n_sims,) or np.any(delay < 0) or not np.all(delay == np.round(delay)):
             raise ValueError(f"ctrl_delay_steps must be {self.n_sims} whole numbers of steps >= 0, got {ctrl_delay_steps!r}")
         self.ctrl_delay_steps = delay.astype(int)
+        keys = np.arange(self.n_sims) if noise_keys is None else np.asarray(noise_keys)
+        if keys.shape != (self.n_sims,) or not np.all(keys == np.round(keys)):
+            raise ValueError(f"noise_keys must be {self.n_sims} integers, got {noise_keys!r}")
+        self.noise_keys = keys.astype(np.int64)
         n_steps = self.blend.size
         k = np.arange(n_steps)
         #: The default schedule (linear within each period) can be grown past its end (:meth:`ensure_steps`).
@@ -283,7 +329,6 @@ class ControllerStepper:
 
     def reset(self) -> None:
         self.controller.reset()
-        self.rng = np.random.default_rng(self.sensor_model.seed)
         self.commands: dict[int, NDArray[np.float64]] = {}  # command index -> ctrl (n_sims, nu)
         self.next_tick = 0
         self._reading: tuple | None = None  # per simulation: the sensors of the state one step before its current one
@@ -334,9 +379,10 @@ class ControllerStepper:
         joints, fsr, gyro, angles, velocities, quat = (np.array(a, dtype=float) for a in reading)
         m = self.sensor_model
         if not m.ideal:
-            for arr, sd in ((joints, m.joint_noise), (fsr, m.fsr_noise), (gyro, m.gyro_noise), (angles, m.angle_noise)):
+            for arr, sd, first in zip((joints, fsr, gyro, angles), (m.joint_noise, m.fsr_noise, m.gyro_noise, m.angle_noise),
+                                      _NOISE_CHANNELS):
                 if sd > 0:
-                    arr += sd * self.rng.standard_normal(arr.shape)
+                    arr += sd * keyed_normals(m.seed, self.noise_keys, tick, first, arr.shape[1])
         now = Sensors(joints, fsr, gyro, angles, time=tick * self.controller.control_period,
                       joint_velocities=velocities, torso_quaternion=quat)
         self.history.append(now)

@@ -574,6 +574,7 @@ def _run_jobs(gait: str, source: ControlSource, groups: list[list[_Run]], n_cycl
     """Walk the runs of every model group as sub-batches of at most :data:`CLOSED_LOOP_SUB_BATCH` on a pool of
     ``workers`` threads, each sub-batch one physics thread (a closed-loop controller's Python step of one
     sub-batch overlaps another's physics); the longest first. Records per group, in the order of its runs."""
+    import threading
     from concurrent.futures import ThreadPoolExecutor
 
     import numba
@@ -592,13 +593,17 @@ def _run_jobs(gait: str, source: ControlSource, groups: list[list[_Run]], n_cycl
     jobs.sort(key=lambda j: -j[0])
     total = len(jobs)
 
+    setting_up = threading.Lock()  # model compiles and batch set-up one at a time; the walks side by side
+
     def walk(job_index: int, k: int, rows: list[int]):
         numba.set_num_threads(1)  # thread-local: this thread's CPG kernels run serially
         g, chunk = prepared_groups[k], [groups[k][i] for i in rows]
         if progress:
             progress(f"{g.name}: sub-batch {job_index + 1} of {total}, {len(chunk)} runs "
                      f"({', '.join(sorted({r.condition.name for r in chunk}))})")
-        return k, rows, _walk_chunk(g, chunk, source.chunk(g.ev, chunk), _prepare_chunk(g, chunk, 1), 1)
+        with setting_up:
+            prepared, controls = _prepare_chunk(g, chunk, 1), source.chunk(g.ev, chunk)
+        return k, rows, _walk_chunk(g, chunk, controls, prepared, 1)
 
     with ThreadPoolExecutor(max_workers=min(workers, total) or 1) as pool:
         futures = [pool.submit(walk, j, k, rows) for j, (_, k, rows) in enumerate(jobs)]

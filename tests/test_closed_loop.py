@@ -11,8 +11,8 @@ from nao_cpg_env import robot
 from nao_cpg_env.controllers import (
     ATTITUDE_GAIN_BOUNDS, ATTITUDE_GAIN_NAMES, AttitudeFeedbackCPG, OpenLoopCPG, Sensors,
 )
-from nao_cpg_env.envs import closed_loop
-from nao_cpg_env.envs.closed_loop import SensorModel, evaluate_controllers, evaluator_stepper, read_sensors, torso_angles
+from nao_cpg_env.envs import closed_loop, rollout
+from nao_cpg_env.envs.closed_loop import NAO_LIKE_SENSORS, SensorModel, evaluate_controllers, evaluator_stepper, read_sensors, torso_angles
 from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
 from nao_cpg_env.genomes import default_genome
 from nao_cpg_env.joints import LEG_JOINTS
@@ -275,7 +275,6 @@ def test_bad_sensor_model_and_control_period_are_named(evaluator):
 
 
 def test_pushes_reach_the_simulations_a_stepper_drives(evaluator, population):
-    from nao_cpg_env.envs import rollout
 
     ev, g = evaluator, population[:2]
     force = np.zeros((2, ev.n_steps, 3))
@@ -320,3 +319,16 @@ def test_keyed_sensor_noise_is_standard_normal_and_a_simulations_own():
     assert np.array_equal(keyed_normals(3, [9, 5, 2], 17, 12, 8)[1], alone)
     for other in (keyed_normals(3, [5], 18, 12, 8), keyed_normals(3, [5], 17, 13, 8), keyed_normals(4, [5], 17, 12, 8)):
         assert not np.any(other[0] == alone)
+
+
+def test_closed_loop_parts_on_threads_give_the_one_batch_results_noise_and_gait_figures_included(population):
+    # evaluate_with_states cuts the rows into `workers` parts walked side by side; each row's walk, its
+    # keyed sensor noise and its gait figures must not depend on that
+    ev = GenomeWalkEvaluator("straight", n_cycles=1, model=rollout.probed_model())
+    attitude = lambda g: AttitudeFeedbackCPG(g, np.full(len(ATTITUDE_GAIN_NAMES), 0.1), **_kw(ev))
+    pop = np.vstack([population, population[:1]])
+    one, one_states = evaluate_controllers(ev, pop, attitude, workers=1, sensors=NAO_LIKE_SENSORS)
+    three, three_states = evaluate_controllers(ev, pop, attitude, workers=3, sensors=NAO_LIKE_SENSORS)
+    _same(one, three)
+    assert np.array_equal(one_states, three_states)
+    assert one[0] != one[3]  # the same genome on another row: its own noise

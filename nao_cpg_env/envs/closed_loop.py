@@ -208,10 +208,10 @@ def evaluate_controllers(evaluator: GenomeWalkEvaluator, genomes: ArrayLike, mak
     :class:`~nao_cpg_env.controllers.OpenLoopCPG` and its feedback kinds) reads the CPG outputs the
     evaluator has integrated for the fit error instead of integrating them a second time (the same
     targets): an open-loop one all of them, a sensor-reading one its warm-up; ``False``: each integrates
-    its own."""
-    def stepper(rows: NDArray[np.float64], outputs: NDArray[np.float64], warm_state) -> ControllerStepper:
+    its own. A genome's sensor noise is keyed by its row in ``genomes``."""
+    def stepper(rows: NDArray[np.float64], outputs: NDArray[np.float64], warm_state, ids: NDArray[np.intp]) -> ControllerStepper:
         controller = make_controller(rows)
-        made = evaluator_stepper(evaluator, controller, sensors)  # checks the controller's cpg_dt and warm-up
+        made = evaluator_stepper(evaluator, controller, sensors, noise_keys=ids)  # checks the controller's cpg_dt and warm-up
         if share_open_loop and hasattr(controller, "adopt_outputs") and not controller.warmed_up:
             controller.adopt_outputs(outputs, warm_state if controller.reads_sensors else None)
         return made

@@ -28,10 +28,12 @@ same genome gives the same figures and reward either way. Each genome:
 from __future__ import annotations
 
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields
 from typing import Any
 
 import mujoco
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -219,12 +221,14 @@ class GenomeWalkEvaluator:
         """:meth:`evaluate`, plus each genome's physics state where its rollout stopped
         (``mjSTATE_INTEGRATION`` rows, ``(P, nstate)``; the stand keyframe's for a failed CPG).
 
-        ``stepper``: ``(genomes (n, n_genes), outputs (n, T, 8), warm_state) -> rollout.Stepper`` of the
-        simulated rows (``outputs``: their open-loop CPG's, which the fit error is computed from;
-        ``warm_state``: the CPG state at the end of the warm-up, sample ``cpg_warmup / cpg_dt``), which
-        steps the rollouts itself (a closed-loop controller, see
+        ``stepper``: ``(genomes (n, n_genes), outputs (n, T, 8), warm_state, rows (n,)) -> rollout.Stepper``
+        of simulated rows (``outputs``: their open-loop CPG's, which the fit error is computed from;
+        ``warm_state``: the CPG state at the end of the warm-up, sample ``cpg_warmup / cpg_dt``; ``rows``:
+        their indices in ``genomes``), which steps the rollouts itself (a closed-loop controller, see
         :func:`nao_cpg_env.envs.closed_loop.evaluate_controllers`) instead of playing the
-        open-loop CPG's targets. The fit error stays the genome's open-loop CPG's.
+        open-loop CPG's targets. The fit error stays the genome's open-loop CPG's. With ``workers`` > 1
+        the rows are cut into ``workers`` parts, each with its own stepper, walked side by side on one
+        physics thread each (a controller's Python step then overlaps another part's physics).
         """
         g = self.net.validate(genomes, check_bounds=True)
         if int(workers) != workers or workers < 1:
@@ -239,13 +243,13 @@ class GenomeWalkEvaluator:
         ok = ~cpg_diverged & np.all(np.isfinite(outputs), axis=(1, 2))
         traj = None
         sims = np.flatnonzero(ok)
-        if sims.size:
-            controls = self._controls(outputs[sims]) if stepper is None else \
-                stepper(g[sims], outputs[sims], CPGState(warm_state.x[sims], warm_state.v[sims]))
+        if sims.size and stepper is None:
             traj = rollout.simulate(
-                self.model, self.keyframe, controls, sims.size, self.n_steps, workers=int(workers),
+                self.model, self.keyframe, self._controls(outputs[sims]), sims.size, self.n_steps, workers=int(workers),
                 min_height=self.min_torso_height, max_tilt=self.max_torso_tilt, window_start=self.walk_start_step,
             )
+        elif sims.size:
+            traj = self._closed_loop(stepper, g, outputs, warm_state, sims, int(workers))
         states = np.tile(self.stand_state(), (n_pop, 1))
         if traj is not None:
             states[sims] = traj.final_state
@@ -255,6 +259,27 @@ class GenomeWalkEvaluator:
             j = row_of.get(p)
             results.append(self._score(p, j, traj, fit, fit_rmse[p], bool(cpg_diverged[p] or not ok[p])))
         return results, states
+
+    def _closed_loop(self, stepper, genomes, outputs, warm_state: CPGState, sims: NDArray[np.intp],
+                     workers: int) -> rollout.RolloutTrajectories:
+        """The rollouts of rows ``sims`` stepped by ``stepper`` (:meth:`evaluate_with_states`), in
+        ``workers`` parts side by side."""
+        def walk(part: NDArray[np.intp], threads: int) -> rollout.RolloutTrajectories:
+            made = stepper(genomes[part], outputs[part], CPGState(warm_state.x[part], warm_state.v[part]), part)
+            return rollout.simulate(self.model, self.keyframe, made, part.size, self.n_steps, workers=threads,
+                                    min_height=self.min_torso_height, max_tilt=self.max_torso_tilt,
+                                    window_start=self.walk_start_step)
+
+        parts = np.array_split(sims, min(workers, sims.size))
+        if len(parts) == 1:
+            return walk(sims, workers)
+
+        def walk_alone(part: NDArray[np.intp]) -> rollout.RolloutTrajectories:
+            numba.set_num_threads(1)  # thread-local: this thread's CPG kernels run serially
+            return walk(part, 1)
+
+        with ThreadPoolExecutor(max_workers=len(parts)) as pool:
+            return rollout.concatenate_trajectories(list(pool.map(walk_alone, parts)))
 
     def open_loop_with_warm_state(self, genomes: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.bool_], CPGState]:
         """The CPG outputs ``(P, cpg_steps, 8)`` and divergence ``(P,)`` :meth:`evaluate` computes (the same

@@ -207,6 +207,23 @@ class RolloutTrajectories:
     actuators: ActuatorTally | None = None
 
 
+def concatenate_trajectories(parts: list[RolloutTrajectories]) -> RolloutTrajectories:
+    """The records of several rollouts of one model and length, their simulations one after the other."""
+    first = parts[0]
+    cat = lambda name: np.concatenate([getattr(p, name) for p in parts])
+    feet = None if first.feet is None else FootChannels(*(np.concatenate([getattr(p.feet, f) for p in parts])
+                                                         for f in ("low_z", "sole_xy", "yaw", "force", "touch")))
+    tally = None
+    if first.actuators is not None:
+        a = first.actuators
+        tally = ActuatorTally(sum(p.actuators.samples.size for p in parts), a.force_limit.size, a.force_limit,
+                              a.velocity_limit, a.dt)
+        for name in ("samples", "saturated", "peak_speed", "positive_work"):
+            setattr(tally, name, np.concatenate([getattr(p.actuators, name) for p in parts]))
+    return RolloutTrajectories(cat("position"), cat("quat"), cat("power"), cat("fall_step"), cat("failed"),
+                               [f for p in parts for f in p.failure], first.dt, cat("final_state"), feet, tally)
+
+
 def root_qpos_address(model: mujoco.MjModel) -> int:
     """``qpos`` address of the model's free (root) joint; ``ValueError`` if it has none."""
     free = np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_FREE)

@@ -275,7 +275,6 @@ def test_bad_sensor_model_and_control_period_are_named(evaluator):
 
 
 def test_pushes_reach_the_simulations_a_stepper_drives(evaluator, population):
-
     ev, g = evaluator, population[:2]
     force = np.zeros((2, ev.n_steps, 3))
     force[:, ev.walk_start_step + 600 : ev.walk_start_step + 650, 1] = 15.0

@@ -19,6 +19,7 @@ it meets on the benchmark.
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -40,6 +41,9 @@ RESIDUAL_SCALE: float = 0.15
 OBSERVATION_SIZE: int = 49
 #: ``policy(obs (n, 49)) -> actions (n, 8)`` in [-1, 1] (values outside are clipped, as the env clips them).
 ResidualPolicy = Callable[[NDArray[np.float64]], NDArray]
+#: Policy calls are made one at a time: a policy need not be thread-safe (an SB3 model's ``predict`` is not:
+#: two threads' batches can come back swapped), and the benchmark walks its sub-batches on threads.
+_POLICY_LOCK = threading.Lock()
 
 
 class ResidualCPG:
@@ -141,7 +145,8 @@ class ResidualCPG:
             ok = np.all(np.isfinite(obs), axis=1) & ~self.base.diverged
             self.fallbacks += int(self.n_population - ok.sum())
             if ok.any():
-                a = np.asarray(self.policy(obs[ok]), dtype=float)
+                with _POLICY_LOCK:
+                    a = np.asarray(self.policy(obs[ok]), dtype=float)
                 if a.shape != (int(ok.sum()), len(CPG_JOINTS)):
                     raise ValueError(f"the policy returned actions of shape {a.shape}, expected ({int(ok.sum())}, {len(CPG_JOINTS)})")
                 bad = ~np.all(np.isfinite(a), axis=1)

@@ -196,3 +196,26 @@ def test_the_residual_env_takes_a_feedback_block():
     with pytest.raises(ValueError, match="missing \\['k_pitch_rate'\\]"):
         NaoCPGResidualEnv("straight", feedback={"kinds": ["attitude"], "gains": {k: 0.0 for k in list(block["gains"])[:3]}})
 
+
+
+class _UnsafePolicy:
+    """A policy that keeps its batch in an attribute between reading and answering (as SB3's predict can
+    mix up two threads' batches): thread-unsafe unless its calls are serialised."""
+
+    def __call__(self, obs):
+        import time
+
+        self.batch = np.asarray(obs)
+        time.sleep(1e-4)
+        return np.tanh(self.batch[:, :8])
+
+
+def test_a_thread_unsafe_policy_walks_the_benchmark_on_threads_as_alone(monkeypatch):
+    g = default_genome("straight")
+    kw = dict(conditions=["nominal", "push_15N_lateral", "timestep_1ms"], seeds=2, min_seeds=1, n_cycles=1, members=1)
+    spec = ResidualSpec("straight", g, _UnsafePolicy())
+    monkeypatch.setattr(rb, "CLOSED_LOOP_SUB_BATCH", 1)  # six sub-batches, two threads
+    pool = rb.run_population(rb.ControllerControls(spec), "straight", workers=2, **kw)[0]
+    monkeypatch.setattr(rb, "CLOSED_LOOP_SUB_BATCH", 64)
+    alone = rb.run_population(rb.ControllerControls(spec), "straight", workers=1, **kw)[0]
+    assert pool["runs"] == alone["runs"]

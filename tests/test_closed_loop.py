@@ -320,9 +320,12 @@ def test_keyed_sensor_noise_is_standard_normal_and_a_simulations_own():
         assert not np.any(other[0] == alone)
 
 
-def test_closed_loop_parts_on_threads_give_the_one_batch_results_noise_and_gait_figures_included(population):
+def test_closed_loop_parts_on_threads_give_the_one_batch_results_noise_and_gait_figures_included(population, monkeypatch):
     # evaluate_with_states cuts the rows into `workers` parts walked side by side; each row's walk, its
     # keyed sensor noise and its gait figures must not depend on that
+    from nao_cpg_env.envs import evaluation
+
+    monkeypatch.setattr(evaluation, "CLOSED_LOOP_MIN_PART", 1)
     ev = GenomeWalkEvaluator("straight", n_cycles=1, model=rollout.probed_model())
     attitude = lambda g: AttitudeFeedbackCPG(g, np.full(len(ATTITUDE_GAIN_NAMES), 0.1), **_kw(ev))
     pop = np.vstack([population, population[:1]])

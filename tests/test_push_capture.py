@@ -51,7 +51,8 @@ def test_capture_point_distance_is_the_pendulums_velocity_over_omega_beyond_the_
     feet[0, :, 0, 7] = 100.0  # loaded; the other foot carries nothing
     push = np.zeros((1, n, 3))
     push[0, 190:200, 1] = 25.0
-    ev = SimpleNamespace(dt=dt, n_steps=n, model=SimpleNamespace(opt=SimpleNamespace(gravity=np.array([0, 0, -g]))))
+    ev = SimpleNamespace(dt=dt, n_steps=n, model=SimpleNamespace(opt=SimpleNamespace(gravity=np.array([0, 0, -g]))),
+                         walk_start_step=0, spec=SimpleNamespace(period=3.0))
     walk = {"runs": [SimpleNamespace(seed=0)], "ev": ev, "push": push, "com": com, "feet": feet,
             "fall": np.array([-1]), "half": [np.array([0.1, 0.1, 0.01])] * 2}
     (rec,) = analyse(walk, window=0.1, fall_within=1.0)
@@ -60,3 +61,4 @@ def test_capture_point_distance_is_the_pendulums_velocity_over_omega_beyond_the_
     outside = np.flatnonzero(com[0, 200:last + 1, 1] + v / omega > 0.1)
     assert not rec["fell_after"] and math.isclose(rec["first_outside_s"], outside[0] * dt)
     assert rec["push_start_s"] == (190 + 1) * dt
+    assert rec["direction"] == "left" and rec["support"] == "left" and math.isclose(rec["cycle_phase"], 190 * dt / 3.0)

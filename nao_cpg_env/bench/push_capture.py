@@ -15,7 +15,8 @@ outside). A capture point outside the polygon cannot be brought back by any torq
 (an ankle or hip strategy moves the centre of pressure inside the polygon only): the robot has to step,
 and the step has to land before the body has fallen too far. Prints per condition the runs, the falls,
 and for the pushes a fall follows within ``--fall-within`` s and for the others the median and range of
-the largest distance over the window and the time the capture point first leaves the polygon.
+the largest distance over the window, and the falls per push direction (in the gait's heading frame) and
+per foot carrying the load when the push starts.
 """
 
 from __future__ import annotations
@@ -132,7 +133,8 @@ def walk_condition(spec, condition: str, seeds: int, base_seed: int, n_cycles: i
             if fall[i] < 0 and at[i] >= 0:
                 fall[i] = start + int(at[i])
     half = [model.geom(f).size.copy() for f in FOOT_GEOMS]
-    return {"condition": cond, "runs": runs, "ev": ev, "push": push, "com": com, "feet": feet, "fall": fall, "half": half}
+    return {"condition": cond, "runs": runs, "ev": ev, "push": push, "com": com, "feet": feet, "fall": fall, "half": half,
+            "yaw_rate": g.yaw_rate}
 
 
 def analyse(walk: dict, window: float, fall_within: float) -> list[dict]:
@@ -162,7 +164,15 @@ def analyse(walk: dict, window: float, fall_within: float) -> list[dict]:
                     first_out = (k - e) * dt
             finite = [d for d in dist if math.isfinite(d)]
             fell_after = fall >= 0 and (fall - s) * dt <= fall_within
+            psi = walk.get("yaw_rate", 0.0) * (s - ev.walk_start_step) * dt  # the gait's heading, as the schedule's
+            f = walk["push"][i, s, :2]
+            forward, left = f[0] * math.cos(psi) + f[1] * math.sin(psi), -f[0] * math.sin(psi) + f[1] * math.cos(psi)
+            loaded = [bool(walk["feet"][i, s, k, 7] > LOAD_THRESHOLD) for k in range(2)]
             out.append({"seed": run.seed, "push_start_s": float((s + 1) * dt), "fell_after": bool(fell_after),
+                        "direction": ("forward" if forward > 0 else "backward") if abs(forward) >= abs(left)
+                        else ("left" if left > 0 else "right"),
+                        "cycle_phase": float(((s - ev.walk_start_step) * dt / ev.spec.period) % 1.0),
+                        "support": "double" if all(loaded) else "left" if loaded[0] else "right" if loaded[1] else "none",
                         "fall_after_s": float((fall - s) * dt) if fall >= 0 else None,
                         "largest_distance_m": float(max(finite)) if finite else None,
                         "first_outside_s": first_out, "no_foot_loaded_s": float(sum(not math.isfinite(d) for d in dist) * dt)})
@@ -201,11 +211,19 @@ def main(argv: list[str] | None = None) -> int:
                 "fatal_pushes": len(fatal), "other_pushes": len(other),
                 "fatal_outside": sum(p["first_outside_s"] is not None for p in fatal),
                 "other_outside": sum(p["first_outside_s"] is not None for p in other)}
+        by_way = {}
+        for p in pushes:
+            key = f"{p['direction']}, {p['support']} support"
+            n, k = by_way.get(key, (0, 0))
+            by_way[key] = (n + 1, k + int(p["fell_after"]))
+        line["falls_by_direction_and_support"] = {k: {"pushes": n, "fell": f} for k, (n, f) in sorted(by_way.items())}
         rows.append(line)
         print(f"{name}: {falls}/{len(walk['runs'])} fell; pushes a fall followed: {len(fatal)}, capture point outside "
               f"the feet in {line['fatal_outside']}, largest distance {_summary([p['largest_distance_m'] for p in fatal if p['largest_distance_m'] is not None])}; "
               f"other pushes: {len(other)}, outside in {line['other_outside']}, "
               f"{_summary([p['largest_distance_m'] for p in other if p['largest_distance_m'] is not None])}", flush=True)
+        print("  falls / pushes: " + ", ".join(f"{k} {v['fell']}/{v['pushes']}"
+                                              for k, v in line["falls_by_direction_and_support"].items()), flush=True)
     wall = time.perf_counter() - t0
     write_json(args.out, {"controller": str(args.controller), "seeds": args.seeds, "base_seed": args.base_seed,
                           "window_s": args.window, "fall_within_s": args.fall_within, "wall_time_s": wall, "conditions": rows})

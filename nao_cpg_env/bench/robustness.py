@@ -175,12 +175,18 @@ def _report(payload: dict, path: Path) -> int:
     return 0
 
 
+def _json_out(out: Path, default: str) -> Path:
+    """``--out`` where it names a ``.json`` file, else ``default`` (``--out``'s default is the walks' folder)."""
+    return out if out.suffix == ".json" else Path(default)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controller", type=Path, action="append",
                     help="genome JSON or controller file (a feedback controller: closed loop; repeatable; default both "
                          "shipped genomes)")
-    ap.add_argument("--out", type=Path, default=Path("results/robustness"))
+    ap.add_argument("--out", type=Path, default=Path("results/robustness"),
+                    help="the walks' folder; with --baseline-src or --sub-batches a .json path for the report")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seeds", type=int, default=None)
     ap.add_argument("--batch-sizes", action="store_true",
@@ -202,12 +208,12 @@ def main(argv=None) -> int:
         if not sizes or min(sizes) < 1:
             raise ValueError(f"--sub-batches must be positive integers, got {args.sub_batches!r}")
         return _report(compare_sub_batches(controllers[0], sizes, seeds, args.workers, args.repeats),
-                       Path("results/bench_robustness_sub_batches.json"))
+                       _json_out(args.out, "results/bench_robustness_sub_batches.json"))
     if args.baseline_src is not None:
         if not (args.baseline_src / "nao_cpg_env").is_dir():
             raise FileNotFoundError(f"--baseline-src {args.baseline_src} has no nao_cpg_env/ folder")
         return _report(compare_with_baseline(args.baseline_src, controllers[0], seeds, args.workers, args.repeats),
-                       Path("results/bench_robustness_ab.json"))
+                       _json_out(args.out, "results/bench_robustness_ab.json"))
     report = {"version": rb.ROBUSTNESS_VERSION, "seeds": seeds, "workers": args.workers, "load_before": os.getloadavg(),
               "seeds_to_separate_80_from_95": rb.seeds_to_separate(), "controllers": {}}
     for path in controllers:

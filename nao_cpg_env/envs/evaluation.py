@@ -65,6 +65,10 @@ CPG_DT: float = DEFAULT_DT
 #: CPG time at which the robot starts following it, seconds: the start of the fit window,
 #: so the robot walks the part of the CPG output the fit scores, not the start-up transient.
 CPG_WARMUP: float = FIT_WINDOW[0]
+#: Fewest rows a part of a closed-loop evaluation walks on a thread of its own: a smaller part's physics
+#: per 10 ms tick is shorter than its controller's Python step, and two such parts cost more than one
+#: batch on both threads (``scripts/bench/bench_closed_loop.py``, docs/feedback.md "Cost").
+CLOSED_LOOP_MIN_PART: int = 32
 
 # ------------------------------------------------------------------ rewards
 #: Weight of ``min(path_distance / target_distance, 1)``: progress up to the paper's distance counts;
@@ -227,8 +231,9 @@ class GenomeWalkEvaluator:
         their indices in ``genomes``), which steps the rollouts itself (a closed-loop controller, see
         :func:`nao_cpg_env.envs.closed_loop.evaluate_controllers`) instead of playing the
         open-loop CPG's targets. The fit error stays the genome's open-loop CPG's. With ``workers`` > 1
-        the rows are cut into ``workers`` parts, each with its own stepper, walked side by side on one
-        physics thread each (a controller's Python step then overlaps another part's physics).
+        and at least :data:`CLOSED_LOOP_MIN_PART` rows per worker the rows are cut into parts, each with
+        its own stepper, walked side by side on one physics thread each (a controller's Python step then
+        overlaps another part's physics).
         """
         g = self.net.validate(genomes, check_bounds=True)
         if int(workers) != workers or workers < 1:
@@ -270,7 +275,7 @@ class GenomeWalkEvaluator:
                                     min_height=self.min_torso_height, max_tilt=self.max_torso_tilt,
                                     window_start=self.walk_start_step)
 
-        parts = np.array_split(sims, min(workers, sims.size))
+        parts = np.array_split(sims, max(1, min(workers, sims.size // CLOSED_LOOP_MIN_PART)))
         if len(parts) == 1:
             return walk(sims, workers)
 

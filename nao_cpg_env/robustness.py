@@ -575,9 +575,8 @@ def _run_jobs(gait: str, source: ControlSource, groups: list[list[_Run]], n_cycl
     ``workers`` threads, each sub-batch one physics thread (a closed-loop controller's Python step of one
     sub-batch overlaps another's physics); the longest first. Records per group, in the order of its runs."""
     import threading
-    from concurrent.futures import ThreadPoolExecutor
 
-    import numba
+    from nao_cpg_env.envs.rollout import side_by_side
 
     prepared_groups = [_prepare_group(gait, source, runs, n_cycles) for runs in groups]
     records = [_unwalkable(g, runs) for g, runs in zip(prepared_groups, groups)]
@@ -591,30 +590,21 @@ def _run_jobs(gait: str, source: ControlSource, groups: list[list[_Run]], n_cycl
         ev = prepared_groups[k].ev
         jobs.append((len(rows) * ev.n_steps + TICK_COST_STEPS * ev.n_steps * ev.dt / source.control_period, k, rows))
     jobs.sort(key=lambda j: -j[0])
-    total = len(jobs)
 
     setting_up = threading.Lock()  # model compiles and batch set-up one at a time; the walks side by side
 
-    def walk(job_index: int, k: int, rows: list[int]):
-        numba.set_num_threads(1)  # thread-local: this thread's CPG kernels run serially
+    def walk(job: tuple[int, tuple[float, int, list[int]]]) -> list[dict[str, Any]]:
+        j, (_, k, rows) = job
         g, chunk = prepared_groups[k], [groups[k][i] for i in rows]
         if progress:
-            progress(f"{g.name}: sub-batch {job_index + 1} of {total}, {len(chunk)} runs "
+            progress(f"{g.name}: sub-batch {j + 1} of {len(jobs)}, {len(chunk)} runs "
                      f"({', '.join(sorted({r.condition.name for r in chunk}))})")
         with setting_up:
             prepared, controls = _prepare_chunk(g, chunk, 1), source.chunk(g.ev, chunk)
-        return k, rows, _walk_chunk(g, chunk, controls, prepared, 1)
+        return _walk_chunk(g, chunk, controls, prepared, 1)
 
-    with ThreadPoolExecutor(max_workers=min(workers, total) or 1) as pool:
-        futures = [pool.submit(walk, j, k, rows) for j, (_, k, rows) in enumerate(jobs)]
-        try:
-            for f in futures:
-                k, rows, recs = f.result()
-                records[k].update(zip(rows, recs))
-        except BaseException:
-            for f in futures:  # the sub-batches not started yet do not start
-                f.cancel()
-            raise
+    for (_, k, rows), recs in zip(jobs, side_by_side(walk, list(enumerate(jobs)), workers)):
+        records[k].update(zip(rows, recs))
     return [[rec[i] for i in range(len(runs))] for rec, runs in zip(records, groups)]
 
 

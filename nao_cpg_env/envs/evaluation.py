@@ -28,12 +28,10 @@ same genome gives the same figures and reward either way. Each genome:
 from __future__ import annotations
 
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, fields
 from typing import Any
 
 import mujoco
-import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -278,13 +276,7 @@ class GenomeWalkEvaluator:
         parts = np.array_split(sims, max(1, min(workers, sims.size // CLOSED_LOOP_MIN_PART)))
         if len(parts) == 1:
             return walk(sims, workers)
-
-        def walk_alone(part: NDArray[np.intp]) -> rollout.RolloutTrajectories:
-            numba.set_num_threads(1)  # thread-local: this thread's CPG kernels run serially
-            return walk(part, 1)
-
-        with ThreadPoolExecutor(max_workers=len(parts)) as pool:
-            return rollout.concatenate_trajectories(list(pool.map(walk_alone, parts)))
+        return rollout.concatenate_trajectories(rollout.side_by_side(lambda part: walk(part, 1), parts, len(parts)))
 
     def open_loop_with_warm_state(self, genomes: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.bool_], CPGState]:
         """The CPG outputs ``(P, cpg_steps, 8)`` and divergence ``(P,)`` :meth:`evaluate` computes (the same

@@ -19,11 +19,13 @@ walking window, so nothing per joint and per step is kept.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, TypeVar
 
 import mujoco
+import numba
 import numpy as np
 from mujoco.batch import Batch, SimulationError
 from numba import njit
@@ -32,6 +34,9 @@ from numpy.typing import NDArray
 from nao_cpg_env import robot
 from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT, ActuatorTally, fall_indices, quat_tilt, yaw_of
 from nao_cpg_env.targets import velocity_limits
+
+T = TypeVar("T")
+R = TypeVar("R")
 
 #: Physics steps simulated between two fall checks.
 CHUNK_STEPS: int = 250
@@ -205,6 +210,25 @@ class RolloutTrajectories:
     feet: FootChannels | None = None
     #: Actuator figures over the walking window (probed models only, else ``None``).
     actuators: ActuatorTally | None = None
+
+
+def side_by_side(work: Callable[[T], R], items: Sequence[T], workers: int) -> list[R]:
+    """``[work(item) for item in items]``, run on ``min(workers, len(items))`` threads in the order given,
+    each thread's numba kernels serial (``numba.set_num_threads`` is thread-local), so that one item's
+    Python overlaps another's physics (MuJoCo's batch releases the GIL); an error stops the items not
+    yet started and is raised."""
+    def alone(item: T) -> R:
+        numba.set_num_threads(1)
+        return work(item)
+
+    with ThreadPoolExecutor(max_workers=max(1, min(int(workers), len(items)))) as pool:
+        futures = [pool.submit(alone, item) for item in items]
+        try:
+            return [f.result() for f in futures]
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
 
 
 def concatenate_trajectories(parts: list[RolloutTrajectories]) -> RolloutTrajectories:

@@ -334,3 +334,24 @@ def test_closed_loop_parts_on_threads_give_the_one_batch_results_noise_and_gait_
     _same(one, three)
     assert np.array_equal(one_states, three_states)
     assert one[0] != one[3]  # the same genome on another row: its own noise
+
+
+def test_side_by_side_keeps_the_order_runs_numba_serially_and_raises_the_error():
+    import threading
+
+    import numba
+
+    seen = []
+
+    def work(x):
+        seen.append((threading.get_ident(), numba.get_num_threads()))
+        if x == 3:
+            raise ValueError("item 3 is bad")
+        return x * x
+
+    mine = numba.get_num_threads()
+    assert rollout.side_by_side(work, [4, 1, 2], workers=2) == [16, 1, 4]
+    assert all(n == 1 for _, n in seen) and numba.get_num_threads() == mine  # the caller's setting untouched
+    assert threading.get_ident() not in {t for t, _ in seen}
+    with pytest.raises(ValueError, match="item 3 is bad"):
+        rollout.side_by_side(work, [1, 3, 2], workers=1)

@@ -744,6 +744,8 @@ class FeedbackCPG(OpenLoopCPG):
         spec = gait_spec(self.gait)
         self.target_yaw_rate = 2.0 * spec.yaw_per_step / spec.period  # rad/s the gait's heading turns at
         self.heading_error = np.zeros(self.n_population)  # rad: the integrated yaw-rate error (steer)
+        self._reflex_kinds = tuple(k for k in ("balance", "step", "lift", "steer") if k in self.kinds)  # on the targets
+        self._acts_on_swing_leg = bool({"step", "lift", "steer"} & set(self.kinds))
 
     @property
     def nominal(self) -> NominalCycle | None:
@@ -771,7 +773,7 @@ class FeedbackCPG(OpenLoopCPG):
             self.heading_error[:] = 0.0
 
     def feedback_targets(self, targets: NDArray[np.float64], sensors: Sensors | None) -> NDArray[np.float64]:
-        reflexes = [k for k in ("balance", "step", "lift", "steer") if k in self.kinds]
+        reflexes = self._reflex_kinds
         if not reflexes:
             return targets
         if sensors is None:
@@ -790,7 +792,7 @@ class FeedbackCPG(OpenLoopCPG):
         rates = np.where(seen[:, None], rates, 0.0)
         g = self.gain
         out = targets.copy()
-        if {"step", "lift", "steer"} & set(self.kinds):  # the kinds that act on the swing leg
+        if self._acts_on_swing_leg:
             swing_now, fsr_ok = self.swing_legs(sensors)
         if "balance" in self.kinds:
             self._drop("balance", ~seen)

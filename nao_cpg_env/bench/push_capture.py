@@ -31,7 +31,7 @@ import numpy as np
 from nao_cpg_env import robot
 from nao_cpg_env import robustness as rb
 from nao_cpg_env.controller_file import read_controller
-from nao_cpg_env.envs.rollout import FOOT_GEOMS, root_qpos_address
+from nao_cpg_env.envs.rollout import FOOT_GEOMS, push_control, root_qpos_address
 from nao_cpg_env.envs.walking import LOAD_THRESHOLD, fall_indices, quat_tilt
 from nao_cpg_env.jsonio import write_json
 
@@ -79,8 +79,6 @@ def sole_corners(pos: np.ndarray, quat: np.ndarray, half: np.ndarray) -> np.ndar
 
 def walk_condition(spec, condition: str, seeds: int, base_seed: int, n_cycles: int, workers: int) -> dict:
     """Walk one push condition's runs; per run the torso fall step and the records the analysis needs."""
-    import mujoco
-
     cond = rb.select_conditions([condition])[0]
     if cond.push_force <= 0:
         raise SystemExit(f"{condition} is not a push condition")
@@ -100,10 +98,7 @@ def walk_condition(spec, condition: str, seeds: int, base_seed: int, n_cycles: i
     foot_pos = [sensor(f"probe_{f}_pos") for f in FOOT_GEOMS]
     foot_quat = [sensor(f"probe_{f}_quat") for f in FOOT_GEOMS]
     fsr = [[sensor(n) for n in robot.FSR_NAMES[4 * k : 4 * k + 4]] for k in range(2)]
-    spec_ctrl = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
-    n_control = mujoco.mj_stateSize(model, spec_ctrl)
-    torso = model.body(robot.TORSO_BODY).id
-    xfrc = slice(model.nu + 6 * torso, model.nu + 6 * torso + 3)
+    spec_ctrl, n_control, xfrc = push_control(model)
     n, T = len(runs), ev.n_steps
     com = np.empty((n, T, 3))
     feet = np.empty((n, T, 2, 8))  # per foot: pos 3, quat 4, force 1

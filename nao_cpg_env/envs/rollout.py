@@ -248,6 +248,14 @@ def concatenate_trajectories(parts: list[RolloutTrajectories]) -> RolloutTraject
                                [f for p in parts for f in p.failure], first.dt, cat("final_state"), feet, tally)
 
 
+def push_control(model: mujoco.MjModel) -> tuple[int, int, slice]:
+    """``(control_spec, its width, the torso force's columns)`` of rollout inputs that carry a push: the ctrl
+    in the first ``nu`` columns, then every body's applied wrench (the torso's force where the slice says)."""
+    spec = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
+    torso = model.body(robot.TORSO_BODY).id
+    return spec, mujoco.mj_stateSize(model, spec), slice(model.nu + 6 * torso, model.nu + 6 * torso + 3)
+
+
 def root_qpos_address(model: mujoco.MjModel) -> int:
     """``qpos`` address of the model's free (root) joint; ``ValueError`` if it has none."""
     free = np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_FREE)
@@ -311,13 +319,8 @@ def simulate(
         tally = ActuatorTally(n_sims, model.nu, probes.force_limit, probes.velocity_limit, float(model.opt.timestep))
     record = ("qpos", "actuator_force", "actuator_velocity") + (("sensordata",) if probes is not None else ())
     ctrl_size = model.nu
-    spec_ctrl = int(mujoco.mjtState.mjSTATE_CTRL)
-    xfrc_slice = None
-    if pushes is not None:
-        spec_ctrl = int(mujoco.mjtState.mjSTATE_CTRL) | int(mujoco.mjtState.mjSTATE_XFRC_APPLIED)
-        torso = model.body(robot.TORSO_BODY).id
-        xfrc_slice = slice(ctrl_size + 6 * torso, ctrl_size + 6 * torso + 3)
-    n_control = mujoco.mj_stateSize(model, spec_ctrl)
+    spec_ctrl, n_control, xfrc_slice = push_control(model) if pushes is not None else \
+        (int(mujoco.mjtState.mjSTATE_CTRL), ctrl_size, None)
     position = np.empty((n_sims, n_steps, 3))
     quat = np.empty((n_sims, n_steps, 4))
     power = np.empty((n_sims, n_steps))

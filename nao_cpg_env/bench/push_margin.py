@@ -300,6 +300,10 @@ def main(argv: list[str] | None = None) -> int:
         captures = [CaptureStep.parse(c) for c in args.capture]
     except ValueError as e:
         raise SystemExit(str(e) if "--capture" in str(e) else f"--lean {args.lean!r}: {e}") from None
+    if args.trace is not None and not 0 <= args.trace < args.seeds:
+        raise SystemExit(f"--trace {args.trace}: a run of 0..{args.seeds - 1} (--seeds {args.seeds})")
+    if args.trace is not None and not captures:
+        raise SystemExit("--trace traces the first --capture variant; give one")
     base = read_controller(args.controller)
     if not base.kinds:
         raise SystemExit(f"{args.controller}: an open-loop genome; the variants need a feedback controller file")

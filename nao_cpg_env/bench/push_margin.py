@@ -46,7 +46,7 @@ from numpy.typing import NDArray
 
 from nao_cpg_env import robot
 from nao_cpg_env import robustness as rb
-from nao_cpg_env.bench.push_capture import analyse, walk_condition
+from nao_cpg_env.bench.push_capture import analyse, sole_corners, walk_condition
 from nao_cpg_env.controller_file import ControllerSpec, read_controller
 from nao_cpg_env.controllers import BALANCE_MEAN_PERIODS, HEEL_STRIKE_FORCE, FeedbackCPG, Sensors
 from nao_cpg_env.envs.evaluation import half_cosine_ramp, make_evaluator
@@ -211,12 +211,14 @@ def impulse_bound(condition: str, gait: str = "straight") -> dict[str, float]:
     z = float(data.subtree_com[0, 2])
     omega = math.sqrt(float(np.linalg.norm(model.opt.gravity)) / z)
     dv = cond.push_force * rb.PUSH_DURATION / mass
+    shift = dv / omega
     sole = foot_outline()
+    length = sole["x_max"] - sole["x_min"]
     return {"mass_kg": mass, "com_height_m": z, "omega_per_s": omega, "velocity_change_m_s": dv,
-            "capture_point_shift_m": dv / omega, "heel_behind_ankle_m": -sole["x_min"], "toe_ahead_of_ankle_m": sole["x_max"],
-            "sole_length_m": sole["x_max"] - sole["x_min"],
+            "capture_point_shift_m": shift, "heel_behind_ankle_m": -sole["x_min"], "toe_ahead_of_ankle_m": sole["x_max"],
+            "sole_length_m": length,
             # where over one sole the centre of mass would have to sit to take the push either way without a step
-            "both_ways_band_m": sole["x_max"] - sole["x_min"] - 2.0 * dv / omega}
+            "both_ways_band_m": length - 2.0 * shift}
 
 
 def crossover_reach() -> dict[str, float]:
@@ -230,18 +232,17 @@ def crossover_reach() -> dict[str, float]:
     mujoco.mj_forward(model, data)
     left, right = (model.geom(g) for g in FOOT_GEOMS)
 
-    def edges(geom) -> tuple[float, float]:
-        xmat = data.geom_xmat[geom.id].reshape(3, 3)
-        ys = [float((data.geom_xpos[geom.id] + xmat @ [sx * geom.size[0], sy * geom.size[1], 0.0])[1])
-              for sx in (-1, 1) for sy in (-1, 1)]
-        return min(ys), max(ys)
+    def farthest_left(geom) -> float:  # of the sole's (the foot box's bottom face's) corners
+        quat = np.empty(4)
+        mujoco.mju_mat2Quat(quat, data.geom_xmat[geom.id])
+        return float(sole_corners(data.geom_xpos[geom.id], quat, geom.size)[:, 1].max())
 
-    outer = edges(left)[1]
+    outer = farthest_left(left)
     joint = model.joint("RHipRoll")
     data.qpos[joint.qposadr[0]] = model.jnt_range[joint.id].max()  # inward for the right leg
     mujoco.mj_forward(model, data)
-    return {"loaded_sole_outer_edge_m": outer, "swing_sole_farthest_edge_m": edges(right)[1],
-            "short_by_m": outer - edges(right)[1]}
+    reach = farthest_left(right)
+    return {"loaded_sole_outer_edge_m": outer, "swing_sole_farthest_edge_m": reach, "short_by_m": outer - reach}
 
 
 def measure(spec: PushVariantSpec, condition: str, seeds: int, base_seed: int, n_cycles: int, workers: int) -> dict[str, Any]:

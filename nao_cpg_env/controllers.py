@@ -55,6 +55,8 @@ _HIP_ROLLS, _ANKLE_ROLLS, _ANKLE_PITCHES, _HIP_PITCHES, _KNEE_PITCHES, _HIP_YAW_
     [LEG_JOINTS.index(side + j) for side in "LR"]
     for j in ("HipRoll", "AnkleRoll", "AnklePitch", "HipPitch", "KneePitch", "HipYawPitch"))
 _OUTWARD = np.array([1.0, -1.0])  # the roll that turns each leg (left, right) away from the other
+_HIP_ROLLS_A, _ANKLE_ROLLS_A, _ANKLE_PITCHES_A, _HIP_PITCHES_A, _KNEE_PITCHES_A, _HIP_YAW_PITCHES_A = (
+    np.array(c, dtype=np.int64) for c in (_HIP_ROLLS, _ANKLE_ROLLS, _ANKLE_PITCHES, _HIP_PITCHES, _KNEE_PITCHES, _HIP_YAW_PITCHES))
 
 
 @dataclass(frozen=True)
@@ -212,6 +214,7 @@ class OpenLoopCPG:
         self._fresh = False
         self._adopted: NDArray[np.float64] | None = None
         self._adopted_state: CPGState | None = None
+        self._online = None  # the CPG's one-step kernel call, made on the first single step
         self.reset()
 
     def reset(self) -> None:
@@ -319,7 +322,9 @@ class OpenLoopCPG:
                 self._store_samples(n, out, phases, dead)
                 return
         for i in range(n):
-            state, y, div = self.net.step(self._state, self.params, self.cpg_dt, extra_input=extra_input, return_status=True)
+            if self._online is None:
+                self._online = self.net.online_step(self.params, self.cpg_dt)
+            state, y, div = self._online(self._state, extra_input)
             if not (div.any() or self._diverged.any()):  # no row diverged (yet): nothing to mask
                 dead[:, i] = False
                 phases[:, i] = self._phase.update(y[:, _LEFT_HIP])
@@ -673,6 +678,99 @@ def record_nominal_cycle(net, params, state, dt: float, n_steps: int, crossing_p
     return NominalCycle(neurons, phases, states)
 
 
+#: The joint-space reflexes, in the order they add to the targets, and the gains :func:`_reflex_rows` reads.
+_REFLEX_KINDS: tuple[str, ...] = ("balance", "step", "lift", "steer")
+_REFLEX_GAIN_NAMES: tuple[str, ...] = BALANCE_GAIN_NAMES + STEP_GAIN_NAMES + LIFT_GAIN_NAMES + STEER_GAIN_NAMES
+
+
+@njit(cache=True, fastmath=False)
+def _reflex_rows(on, g, angles, gyro, fsr, mean, swing_time, heading_error, balance_rate, control_period,
+                 yaw_rate, targets, out, drops):
+    """:meth:`FeedbackCPG.feedback_targets` row by row: ``out (P, 12)`` = ``targets`` plus the reflexes
+    ``on (4,)`` (:data:`_REFLEX_KINDS`) with gains ``g (P, 17)`` (:data:`_REFLEX_GAIN_NAMES`); updates the
+    attitude running ``mean (P, 2)``, ``swing_time (P, 2)`` and ``heading_error (P,)`` in place and counts each
+    kind's dropped rows into ``drops (4,)``."""
+    hr, ar, ap, hp, kp, hy = _HIP_ROLLS_A, _ANKLE_ROLLS_A, _ANKLE_PITCHES_A, _HIP_PITCHES_A, _KNEE_PITCHES_A, _HIP_YAW_PITCHES_A
+    n_fsr = fsr.shape[1] // 2
+    for r in range(out.shape[0]):
+        for j in range(out.shape[1]):
+            out[r, j] = targets[r, j]
+        a0, a1, w0, w1 = angles[r, 0], angles[r, 1], gyro[r, 0], gyro[r, 1]
+        seen = np.isfinite(a0) and np.isfinite(a1) and np.isfinite(w0) and np.isfinite(w1)
+        d0 = d1 = r0 = r1 = 0.0
+        if seen:
+            if not np.isfinite(mean[r, 0]):  # the first reading: the mean starts there
+                mean[r, 0], mean[r, 1] = a0, a1
+            else:
+                mean[r, 0] += balance_rate * (a0 - mean[r, 0])
+                mean[r, 1] += balance_rate * (a1 - mean[r, 1])
+            d0, d1, r0, r1 = a0 - mean[r, 0], a1 - mean[r, 1], w0, w1
+        force_l, force_r = 0.0, 0.0  # each foot's FSR total, summed in order
+        for i in range(n_fsr):
+            force_l += fsr[r, i]
+            force_r += fsr[r, n_fsr + i]
+        fsr_ok = np.isfinite(force_l) and np.isfinite(force_r)
+        loaded_l = force_l >= HEEL_STRIKE_FORCE if fsr_ok else True
+        loaded_r = force_r >= HEEL_STRIKE_FORCE if fsr_ok else True
+        swing = (not loaded_l and loaded_r, not loaded_r and loaded_l)  # left, right
+        if on[0]:  # balance
+            if not seen:
+                drops[0] += 1
+            roll_hip = g[r, 0] * d0 + g[r, 1] * r0
+            roll_ankle = g[r, 2] * d0 + g[r, 3] * r0
+            pitch_ankle = g[r, 4] * d1 + g[r, 5] * r1
+            for leg in range(2):
+                out[r, hr[leg]] += roll_hip
+                out[r, ar[leg]] += roll_ankle
+                out[r, ap[leg]] += pitch_ankle
+        if on[1]:  # step
+            ok = seen and fsr_ok
+            if not ok:
+                drops[1] += 1
+            roll = g[r, 6] * d0 + g[r, 7] * r0
+            pitch = g[r, 8] * d1 + g[r, 9] * r1
+            for leg in range(2):
+                s = 1.0 if swing[leg] and ok else 0.0
+                leg_roll, leg_pitch = s * roll, s * pitch
+                out[r, hr[leg]] += leg_roll
+                out[r, ar[leg]] -= leg_roll
+                out[r, hp[leg]] += leg_pitch
+                out[r, ap[leg]] -= leg_pitch
+        if on[2]:  # lift
+            if not fsr_ok:
+                drops[2] += 1
+            gate = g[r, 12]  # rad/s of torso roll rate at which the lift is gone (0: never gated)
+            w = abs(w0) if np.isfinite(w0) else 0.0
+            scale = min(max(1.0 - w / gate, 0.0), 1.0) if gate > 0 else 1.0
+            for leg in range(2):
+                since = swing_time[r, leg] + control_period if swing_time[r, leg] >= 0 else 0.0
+                t = since if swing[leg] else -1.0
+                swing_time[r, leg] = t
+                lift_time = g[r, 11]
+                lifting = swing[leg] and t < lift_time  # lift_time 0: never
+                lift = (np.sin(np.pi * (t / lift_time)) if lifting else 0.0) * g[r, 10]
+                lift = lift * scale
+                out[r, kp[leg]] += lift
+                out[r, hp[leg]] -= 0.5 * lift
+                out[r, ap[leg]] -= 0.5 * lift
+        if on[3]:  # steer
+            rate = gyro[r, 2] - yaw_rate
+            ok = fsr_ok and np.isfinite(rate)
+            if not ok:
+                drops[3] += 1
+                rate = 0.0
+            heading_error[r] += rate * control_period
+            s_l = 1.0 if swing[0] and ok else 0.0
+            s_r = 1.0 if swing[1] and ok else 0.0
+            turn = (s_r - s_l) * (g[r, 13] * heading_error[r] + g[r, 14] * rate)  # + while the left foot stands
+            for leg in range(2):
+                out[r, hy[leg]] += turn
+            for leg in range(2):
+                trim = (s_r if leg else s_l) * (g[r, 15] + g[r, 16] * _OUTWARD[leg])
+                out[r, hr[leg]] += trim
+                out[r, ar[leg]] -= trim
+
+
 class FeedbackCPG(OpenLoopCPG):
     """The CPG with sensory feedback of one or several :data:`FEEDBACK_KINDS` (sources: ``docs/feedback.md``).
 
@@ -744,8 +842,12 @@ class FeedbackCPG(OpenLoopCPG):
         spec = gait_spec(self.gait)
         self.target_yaw_rate = 2.0 * spec.yaw_per_step / spec.period  # rad/s the gait's heading turns at
         self.heading_error = np.zeros(self.n_population)  # rad: the integrated yaw-rate error (steer)
-        self._reflex_kinds = tuple(k for k in ("balance", "step", "lift", "steer") if k in self.kinds)  # on the targets
-        self._acts_on_swing_leg = bool({"step", "lift", "steer"} & set(self.kinds))
+        self._reflex_kinds = tuple(k for k in _REFLEX_KINDS if k in self.kinds)  # on the targets
+        self._reflex_on = np.array([k in self.kinds for k in _REFLEX_KINDS])
+        self._reflex_gains = np.zeros((self.n_population, len(_REFLEX_GAIN_NAMES)))  # absent kinds' columns: 0
+        for j, name in enumerate(_REFLEX_GAIN_NAMES):
+            if name in self.gain:
+                self._reflex_gains[:, j] = self.gain[name]
 
     @property
     def nominal(self) -> NominalCycle | None:
@@ -781,66 +883,14 @@ class FeedbackCPG(OpenLoopCPG):
                 self._drop(k, np.ones(self.n_population, dtype=bool))
             return targets
         self._check_rows(sensors)
-        angles, rates = sensors.torso_angles, sensors.gyro[:, :2]
-        seen = np.all(np.isfinite(angles), axis=1) & np.all(np.isfinite(rates), axis=1)
-        mean = self._attitude_mean
-        first = seen & ~np.isfinite(mean[:, 0])
-        mean[first] = angles[first]
-        upd = seen & ~first
-        mean[upd] += self._balance_rate * (angles[upd] - mean[upd])
-        dev = np.where(seen[:, None], angles - mean, 0.0)
-        rates = np.where(seen[:, None], rates, 0.0)
-        g = self.gain
-        out = targets.copy()
-        if self._acts_on_swing_leg:
-            swing_now, fsr_ok = self.swing_legs(sensors)
-        if "balance" in self.kinds:
-            self._drop("balance", ~seen)
-            roll_hip = g["k_hip_roll"] * dev[:, 0] + g["k_hip_roll_rate"] * rates[:, 0]
-            roll_ankle = g["k_ankle_roll"] * dev[:, 0] + g["k_ankle_roll_rate"] * rates[:, 0]
-            pitch_ankle = g["k_ankle_pitch"] * dev[:, 1] + g["k_ankle_pitch_rate"] * rates[:, 1]
-            for cols, term in ((_HIP_ROLLS, roll_hip), (_ANKLE_ROLLS, roll_ankle), (_ANKLE_PITCHES, pitch_ankle)):
-                out[:, cols] += term[:, None]
-        if "step" in self.kinds:
-            ok = seen & fsr_ok
-            self._drop("step", ~ok)
-            swing = swing_now & ok[:, None]
-            roll = g["k_step_roll"] * dev[:, 0] + g["k_step_roll_rate"] * rates[:, 0]
-            pitch = g["k_step_pitch"] * dev[:, 1] + g["k_step_pitch_rate"] * rates[:, 1]
-            roll, pitch = swing * roll[:, None], swing * pitch[:, None]
-            out[:, _HIP_ROLLS] += roll
-            out[:, _ANKLE_ROLLS] -= roll
-            out[:, _HIP_PITCHES] += pitch
-            out[:, _ANKLE_PITCHES] -= pitch
-        if "lift" in self.kinds:
-            swing, ok = swing_now, fsr_ok
-            self._drop("lift", ~ok)
-            since = np.where(self._swing_time >= 0, self._swing_time + self.control_period, 0.0)
-            t = self._swing_time = np.where(swing, since, -1.0)
-            T = np.broadcast_to(g["lift_time"][:, None], t.shape)
-            on = swing & (t < T)  # lift_time 0: never
-            u = np.divide(t, T, out=np.zeros_like(t), where=on)
-            lift = np.where(on, np.sin(np.pi * u), 0.0) * g["k_lift"][:, None]  # (P, 2): the swing leg's flexion
-            gate = g["lift_gate"]  # rad/s of torso roll rate at which the lift is gone (0: never gated)
-            w = np.abs(np.where(np.isfinite(sensors.gyro[:, 0]), sensors.gyro[:, 0], 0.0))
-            scale = np.where(gate > 0, np.clip(1.0 - w / np.where(gate > 0, gate, 1.0), 0.0, 1.0), 1.0)
-            lift = lift * scale[:, None]
-            out[:, _KNEE_PITCHES] += lift
-            out[:, _HIP_PITCHES] -= 0.5 * lift
-            out[:, _ANKLE_PITCHES] -= 0.5 * lift
-        if "steer" in self.kinds:
-            rate = sensors.gyro[:, 2] - self.target_yaw_rate
-            ok = fsr_ok & np.isfinite(rate)
-            self._drop("steer", ~ok)
-            rate = np.where(ok, rate, 0.0)
-            self.heading_error += rate * self.control_period
-            swing = swing_now & ok[:, None]
-            sigma = swing[:, 1].astype(float) - swing[:, 0]  # the right foot in the air: the left one stands
-            turn = sigma * (g["k_heading"] * self.heading_error + g["k_heading_rate"] * rate)
-            out[:, _HIP_YAW_PITCHES] += turn[:, None]
-            trim = swing * (g["lateral_trim"][:, None] + g["step_width"][:, None] * _OUTWARD)
-            out[:, _HIP_ROLLS] += trim
-            out[:, _ANKLE_ROLLS] -= trim
+        out = np.empty_like(targets, dtype=float)
+        drops = np.zeros(len(_REFLEX_KINDS), dtype=np.int64)
+        _reflex_rows(self._reflex_on, self._reflex_gains, sensors.torso_angles, sensors.gyro, sensors.fsr,
+                     self._attitude_mean, self._swing_time, self.heading_error, self._balance_rate,
+                     self.control_period, self.target_yaw_rate, np.asarray(targets, dtype=float), out, drops)
+        for kind, n in zip(_REFLEX_KINDS, drops):
+            if kind in self.dropouts:
+                self.dropouts[kind] += int(n)
         return out
 
     @classmethod

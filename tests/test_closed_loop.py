@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from nao_cpg_env import robot
+from nao_cpg_env.cpg.network import OnlineStep
 from nao_cpg_env.controllers import (
     ATTITUDE_GAIN_BOUNDS, ATTITUDE_GAIN_NAMES, AttitudeFeedbackCPG, OpenLoopCPG, Sensors,
 )
@@ -127,16 +128,21 @@ def test_a_feedback_controller_adopting_the_warm_up_integrates_only_its_ticks(ev
     own = AttitudeFeedbackCPG(population, gains, **kw)
     expected = [own.step(sensors) for _ in range(5)]
     blocks = []
-    steps = type(own.net).steps
+    steps, one_step = type(own.net).steps, OnlineStep.__call__
 
     def counted(self, state, params, n_steps, *args, **kwargs):
         blocks.append(n_steps)
         return steps(self, state, params, n_steps, *args, **kwargs)
 
+    def counted_one(self, *args, **kwargs):
+        blocks.append(1)
+        return one_step(self, *args, **kwargs)
+
     adopted = AttitudeFeedbackCPG(population, gains, **kw)
     adopted.adopt_outputs(outputs, warm)
     with monkeypatch.context() as m:
         m.setattr(type(own.net), "steps", counted)
+        m.setattr(OnlineStep, "__call__", counted_one)
         got = [adopted.step(sensors) for _ in range(5)]
     assert all(np.array_equal(a, b) for a, b in zip(got, expected))
     assert blocks == [1, 1, 1, 1]  # ticks 1-4 (tick 0 is the warm-up's last sample): no warm-up integrated

@@ -4,6 +4,7 @@ running it (rows, lanes, step, stages, the C reference) gives the same bits at e
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import shutil
 import subprocess
 from pathlib import Path
@@ -89,6 +90,28 @@ def test_one_cpg_step_caches_its_plan_and_matches_simulate():
         ys.append(y)
     assert net._step_plan(params, 0.01, False) is net._step_plan(params, 0.01, False)
     assert np.array_equal(np.stack(ys, axis=1), net.simulate(g, 0.3))  # outputs at dt, 2 dt, ...: step for step
+
+
+@pytest.mark.parametrize("rows", [3, 9])  # under MIN_LANES_ROWS (the rows kernel) and over it (the lanes)
+def test_the_online_step_is_simulate_step_for_step_and_adds_its_extra_input_to_r(rows):
+    net = paper_network("straight")
+    g = _mixed_population(net)[:rows]
+    params = net.decode(g)
+    one = net.online_step(params, 0.01)
+    state = net.initial_state(rows)
+    ys = []
+    for _ in range(30):
+        state, y, div = one(state)
+        ys.append(y)
+    assert not div.any() and np.array_equal(np.stack(ys, axis=1), net.simulate(g, 0.3))
+    # an extra input is a tonic input for that step: the same as a network whose r is raised by it
+    extra = np.random.default_rng(1).uniform(-0.1, 0.1, (rows, len(net.neuron_names)))
+    raised = dataclasses.replace(params, r=params.r + extra)
+    s0 = net.initial_state(rows)
+    got, want = one(s0, extra), net.step(s0, raised, 0.01, return_status=True)
+    assert all(np.array_equal(a, b) for a, b in ((got[0].x, want[0].x), (got[0].v, want[0].v), (got[1], want[1])))
+    with pytest.raises(ValueError, match="extra_input must be finite"):
+        one(s0, np.full_like(extra, np.nan))
 
 
 @pytest.mark.parametrize("layout", ["rows", "lanes"])

@@ -9,7 +9,8 @@ a fresh subprocess, because timings on a busy machine are noisy):
   ``(1, 8)`` as the residual environment calls it;
 - ``CPGNetwork.step`` of one genome (online form, as the residual environment calls it);
 - one closed-loop tick for 16 rows (:func:`tick_timings`): ``AttitudeFeedbackCPG.step``, and in it the
-  CPG's one-step integration, the rule on one sample per row, the phase tracker's update;
+  CPG's one-step integration (``CPGNetwork.step``, and the controllers' ``online_step``), the rule on one
+  sample per row, the phase tracker's update; the joint-space reflexes of the steering controller's kinds;
 - ``evaluate_population`` of ``--eval-genomes`` perturbed circular paper genomes (1 thread);
 - ``NaoCPGResidual-v0`` env steps per second (circular gait, zero action).
 
@@ -113,6 +114,7 @@ def tick_timings(rows: int) -> dict:
 
     genome = resolve_genome(None, "straight")
     ctrl = AttitudeFeedbackCPG(np.tile(genome, (rows, 1)), (0.2, 0.02, 0.2, 0.02), "straight")
+    ctrl.warm_up()
     net, params, state = ctrl.net, ctrl.params, ctrl._state
     extra = np.zeros((rows, len(net.neuron_names)))
     rng = np.random.default_rng(0)
@@ -121,12 +123,27 @@ def tick_timings(rows: int) -> dict:
     tracker = PhaseTracker(rows, 0.01)
     sensors = Sensors(np.zeros((rows, 12)), np.full((rows, 8), 5.0), np.zeros((rows, 3)), np.zeros((rows, 2)))
     ctrl.reset()
-    return {
+    out = {
         f"tick_controller_step_{rows}_us": 1e6 * _best_time(lambda: ctrl.step(sensors), 500),
         f"tick_cpg_step_{rows}_us": 1e6 * _best_time(lambda: net.step(state, params, 0.01, extra_input=extra, return_status=True), 1000),
         f"tick_rule_{rows}_us": 1e6 * _best_time(lambda: rule(y, phase), 1000),
         f"tick_phase_update_{rows}_us": 1e6 * _best_time(lambda: tracker.update(y[:, 0, 0]), 1000),
     }
+    if hasattr(net, "online_step"):  # the controllers' one-step call (not in older trees)
+        one = net.online_step(params, 0.01)
+        out[f"tick_cpg_online_step_{rows}_us"] = 1e6 * _best_time(lambda: one(state, extra), 1000)
+    # the joint-space reflexes (balance, lift, steer: the shipped steering controller's kinds) on the targets
+    kinds = ("balance", "lift", "steer")
+    try:
+        from nao_cpg_env.controllers import FeedbackCPG, gain_layout
+
+        names, bounds = gain_layout(kinds)
+        reflex = FeedbackCPG(np.tile(genome, (rows, 1)), [0.5 * (lo + hi) for lo, hi in bounds], "straight", kinds=kinds)
+    except (ImportError, ValueError):  # an older tree without these kinds
+        return out
+    targets = np.zeros((rows, 12))
+    out[f"tick_reflexes_{rows}_us"] = 1e6 * _best_time(lambda: reflex.feedback_targets(targets, sensors), 1000)
+    return out
 
 
 def outcomes(n_genomes: int, env_steps: int) -> dict:

@@ -771,6 +771,35 @@ def _reflex_rows(on, g, angles, gyro, fsr, mean, swing_time, heading_error, bala
                 out[r, ar[leg]] -= trim
 
 
+@njit(cache=True, fastmath=False)
+def _neuron_input_rows(on, g, roll_signs, pitch_signs, load_extensor, angles, gyro, fsr, extra, drops):
+    """:meth:`FeedbackCPG.feedback_input`'s terms row by row, added to ``extra (P, n_neurons)`` (zeros): the
+    attitude term (``on[0]``, gains ``g[:, :4]`` in :data:`ATTITUDE_GAIN_NAMES` order) on the neurons'
+    ``roll_signs`` / ``pitch_signs``, the load term (``on[1]``, ``g[:, 4]``) on the hip-pitch extensors
+    ``load_extensor`` (left, right); each kind's dropped rows counted into ``drops (2,)``."""
+    n_fsr = fsr.shape[1] // 2
+    for r in range(extra.shape[0]):
+        if on[0]:
+            u = g[r, 0] * angles[r, 0] + g[r, 1] * gyro[r, 0]
+            v = g[r, 2] * angles[r, 1] + g[r, 3] * gyro[r, 1]
+            if np.isfinite(u) and np.isfinite(v):
+                for j in range(extra.shape[1]):
+                    extra[r, j] += u * roll_signs[j] + v * pitch_signs[j]
+            else:  # a dropped reading (NaN), or an infinite one
+                drops[0] += 1
+        if on[1]:
+            force_l, force_r = 0.0, 0.0
+            for i in range(n_fsr):
+                force_l += fsr[r, i]
+                force_r += fsr[r, n_fsr + i]
+            total = force_l + force_r
+            if not np.isfinite(total):
+                drops[1] += 1
+            elif total >= HEEL_STRIKE_FORCE:
+                extra[r, load_extensor[0]] += g[r, 4] * (force_l / total)
+                extra[r, load_extensor[1]] += g[r, 4] * (force_r / total)
+
+
 class FeedbackCPG(OpenLoopCPG):
     """The CPG with sensory feedback of one or several :data:`FEEDBACK_KINDS` (sources: ``docs/feedback.md``).
 
@@ -829,7 +858,7 @@ class FeedbackCPG(OpenLoopCPG):
             return out
 
         self._roll_signs, self._pitch_signs = signs(ROLL_OSCILLATORS), signs(PITCH_OSCILLATORS)
-        self._load_extensor = [names.index(f"{o}_e") for o in HIP_PITCH_OSCILLATORS]
+        self._load_extensor = np.array([names.index(f"{o}_e") for o in HIP_PITCH_OSCILLATORS], dtype=np.int64)
         self.hip_neurons = np.array([names.index(f"{o}_{t}") for o in HIP_PITCH_OSCILLATORS for t in "ef"], dtype=np.intp)
         self.dropouts = {k: 0 for k in self.kinds}
         self._nominal: NominalCycle | None = None
@@ -844,6 +873,11 @@ class FeedbackCPG(OpenLoopCPG):
         self.heading_error = np.zeros(self.n_population)  # rad: the integrated yaw-rate error (steer)
         self._reflex_kinds = tuple(k for k in _REFLEX_KINDS if k in self.kinds)  # on the targets
         self._reflex_on = np.array([k in self.kinds for k in _REFLEX_KINDS])
+        self._input_on = np.array([k in self.kinds for k in ("attitude", "load")])
+        self._input_gains = np.zeros((self.n_population, len(ATTITUDE_GAIN_NAMES) + len(LOAD_GAIN_NAMES)))
+        for j, name in enumerate(ATTITUDE_GAIN_NAMES + LOAD_GAIN_NAMES):
+            if name in self.gain:
+                self._input_gains[:, j] = self.gain[name]
         self._reflex_gains = np.zeros((self.n_population, len(_REFLEX_GAIN_NAMES)))  # absent kinds' columns: 0
         for j, name in enumerate(_REFLEX_GAIN_NAMES):
             if name in self.gain:
@@ -956,25 +990,14 @@ class FeedbackCPG(OpenLoopCPG):
                     self._drop(kind, np.ones(self.n_population, dtype=bool))
             return extra
         self._check_rows(sensors)
-        if "attitude" in self.kinds:
-            g, a, r = self.gain, sensors.torso_angles, sensors.gyro
-            u = g["k_roll"] * a[:, 0] + g["k_roll_rate"] * r[:, 0]
-            v = g["k_pitch"] * a[:, 1] + g["k_pitch_rate"] * r[:, 1]
-            term = u[:, None] * self._roll_signs + v[:, None] * self._pitch_signs
-            bad = ~(np.isfinite(u) & np.isfinite(v))  # a dropped reading (NaN), or an infinite one
-            if bad.any():
-                term[bad] = 0.0
-                self._drop("attitude", bad)
-            extra += term
-        if "load" in self.kinds:
-            force = self.foot_forces(sensors)
-            total = force.sum(axis=1)
-            bad = ~np.isfinite(total)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                share = np.where((total >= HEEL_STRIKE_FORCE)[:, None], force / total[:, None], 0.0)
-            share[bad] = 0.0
-            self._drop("load", bad)
-            extra[:, self._load_extensor] += self.gain["k_load"][:, None] * share
+        if self._input_on.any():
+            drops = np.zeros(2, dtype=np.int64)
+            _neuron_input_rows(self._input_on, self._input_gains, self._roll_signs, self._pitch_signs,
+                               self._load_extensor, sensors.torso_angles, sensors.gyro,
+                               sensors.fsr, extra, drops)
+            for kind, n in zip(("attitude", "load"), drops):
+                if kind in self.dropouts:
+                    self.dropouts[kind] += int(n)
         return extra
 
 

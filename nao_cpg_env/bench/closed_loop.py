@@ -14,6 +14,8 @@ In one run, interleaved (a load change hits all alike), on the same population:
 (c) closed loop: :class:`~nao_cpg_env.controllers.AttitudeFeedbackCPG` (reads the torso
     angles and gyrometer every period), ideal sensors;
 (d) as (c) with NAO-like sensors (noise and a one-cycle delay).
+(e) closed loop: the shipped steering controller's kinds and gains (``assets/genomes/<gait>_steer.json``:
+    the joint-space reflexes, on this population's genomes), ideal sensors.
 
 Falls are switched off for the timing (every simulation runs every step, so all paths
 simulate the same number of steps; a rollout that fails, e.g. a diverging CPG, still stops
@@ -40,15 +42,20 @@ import mujoco
 import numpy as np
 
 from nao_cpg_env.bench import cpu_steal_seconds, steal_report
-from nao_cpg_env.controllers import AttitudeFeedbackCPG, OpenLoopCPG
+from nao_cpg_env.controller_file import read_controller
+from nao_cpg_env.controllers import AttitudeFeedbackCPG, FeedbackCPG, OpenLoopCPG
 from nao_cpg_env.envs.closed_loop import NAO_LIKE_SENSORS, evaluate_controllers
 from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
 from nao_cpg_env.genomes import resolve_genome
 from nao_cpg_env.jsonio import write_json
+from nao_cpg_env.paper import GAITS
+from nao_cpg_env.paths import asset_path
 
 NO_FALLS = dict(min_torso_height=-np.inf, max_torso_tilt=np.inf)
 #: Gains of the closed-loop controller timed in (c) and (d) (any non-zero values: only the cost is measured).
 BENCH_GAINS = (0.2, 0.02, 0.2, 0.02)
+#: The shipped steering controller of each gait, whose kinds and gains (e) runs on the population.
+STEER_CONTROLLERS = {gait: ("genomes", f"{gait}_steer.json") for gait in GAITS}
 
 
 def population(genome: np.ndarray, lower: np.ndarray, upper: np.ndarray, n: int, scale: float, seed: int) -> np.ndarray:
@@ -93,6 +100,8 @@ def main(argv: list[str] | None = None) -> int:
     open_loop = lambda rows: OpenLoopCPG(rows, gait, **kw)
     attitude = lambda rows: AttitudeFeedbackCPG(rows, BENCH_GAINS, gait, **kw)
     zero = lambda rows: AttitudeFeedbackCPG(rows, np.zeros(len(BENCH_GAINS)), gait, **kw)
+    steer = read_controller(asset_path(*STEER_CONTROLLERS[gait]))
+    reflexes = lambda rows: FeedbackCPG(rows, steer.gains, gait, kinds=steer.kinds, **kw)
 
     # bit-identity, with the default fall thresholds and without
     checks = {}
@@ -115,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         "seam, AttitudeFeedbackCPG, zero gains": lambda: evaluate_controllers(timing, pop, zero, workers=args.workers),
         "seam, AttitudeFeedbackCPG, ideal sensors": lambda: evaluate_controllers(timing, pop, attitude, workers=args.workers),
         "seam, AttitudeFeedbackCPG, NAO-like sensors": lambda: evaluate_controllers(timing, pop, attitude, workers=args.workers, sensors=NAO_LIKE_SENSORS),
+        f"seam, {'+'.join(steer.kinds)} (shipped gains), ideal sensors": lambda: evaluate_controllers(timing, pop, reflexes, workers=args.workers),
     }
     for fn in paths.values():  # compile and warm caches once
         fn()

@@ -194,6 +194,54 @@ def wilson_interval(successes: int, n: int, confidence: float = CONFIDENCE) -> t
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def paired_difference(first: Sequence[dict[str, Any]], second: Sequence[dict[str, Any]],
+                      confidence: float = CONFIDENCE) -> dict[str, Any]:
+    """Success of ``second``'s runs minus ``first``'s, paired by ``(condition, seed)`` (the benchmark walks
+    every controller on the same seeds, so a run's pair faced the same push, bumps and start).
+
+    ``ValueError`` unless both hold the same pairs. A diverged run counts as a failure. Returns the pairs'
+    counts (``both``, ``first_only``, ``second_only``, ``neither`` walked), the difference
+    ``(second_only - first_only) / n`` with Newcombe's interval for paired proportions (1998, method 10:
+    the two Wilson intervals combined with the pairs' correlation), and the exact McNemar p-value (a
+    two-sided binomial test of the discordant pairs at 1/2). With many concordant pairs this interval is
+    narrower than the two Wilson intervals' overlap suggests.
+    """
+    def walked(runs):
+        out = {}
+        for r in runs:
+            key = (r["condition"], int(r["seed"]))
+            if key in out:
+                raise ValueError(f"run {key} appears twice")
+            out[key] = r["outcome"] == "walked"
+        return out
+
+    a, b = walked(first), walked(second)
+    if a.keys() != b.keys():
+        missing = sorted(set(a) ^ set(b))[:3]
+        raise ValueError(f"the two sets of runs are not paired (condition, seed): e.g. {missing} in one only")
+    n = len(a)
+    both = sum(a[k] and b[k] for k in a)
+    first_only = sum(a[k] and not b[k] for k in a)
+    second_only = sum(b[k] and not a[k] for k in a)
+    neither = n - both - first_only - second_only
+    out = {"n": n, "both": both, "first_only": first_only, "second_only": second_only, "neither": neither}
+    if n == 0:
+        return {**out, "difference": float("nan"), "difference_low": float("nan"), "difference_high": float("nan"),
+                "mcnemar_p": float("nan")}
+    p1, p2 = (both + first_only) / n, (both + second_only) / n
+    l1, u1 = wilson_interval(both + first_only, n, confidence)
+    l2, u2 = wilson_interval(both + second_only, n, confidence)
+    denom = math.sqrt((both + first_only) * (second_only + neither) * (both + second_only) * (first_only + neither))
+    phi = (both * neither - first_only * second_only) / denom if denom > 0 else 0.0
+    diff = p2 - p1
+    below = math.sqrt(max(0.0, (p2 - l2) ** 2 - 2 * phi * (p2 - l2) * (u1 - p1) + (u1 - p1) ** 2))
+    above = math.sqrt(max(0.0, (u2 - p2) ** 2 - 2 * phi * (u2 - p2) * (p1 - l1) + (p1 - l1) ** 2))
+    discordant, fewer = first_only + second_only, min(first_only, second_only)
+    tail = sum(math.comb(discordant, k) for k in range(fewer + 1)) / 2.0 ** discordant if discordant else 1.0
+    return {**out, "difference": diff, "difference_low": max(-1.0, diff - below), "difference_high": min(1.0, diff + above),
+            "mcnemar_p": min(1.0, 2.0 * tail) if discordant and first_only != second_only else 1.0}
+
+
 # ---------------------------------------------------------------- controllers
 def load_controller(path: str | Path, gait: str | None = None) -> tuple[str, NDArray[np.float64]]:
     """``(gait, genome)`` from a controller file: a genome JSON (``assets/genomes/*.json`` or an

@@ -703,3 +703,60 @@ def test_quaternion_figures_and_the_tally_refuse_wrong_shapes_by_name():
     tally = walking.ActuatorTally(2, 3, np.ones(3), np.ones(3), 0.01)
     with pytest.raises(ValueError, match="do not match"):
         tally.add([0, 1], np.zeros((2, 5, 3)), np.zeros((2, 5, 3)), np.ones((2, 4), dtype=bool))
+
+
+def _paired_runs(first_walked, second_walked):
+    as_runs = lambda walked: [{"condition": "c", "seed": i, "outcome": "walked" if w else "fell"} for i, w in enumerate(walked)]
+    return as_runs(first_walked), as_runs(second_walked)
+
+
+def test_paired_difference_counts_pairs_mirrors_and_tends_to_the_wald_interval():
+    from statistics import NormalDist
+
+    both, first_only, second_only, neither = 7000, 300, 700, 2000
+    first = [1] * both + [1] * first_only + [0] * second_only + [0] * neither
+    second = [1] * both + [0] * first_only + [1] * second_only + [0] * neither
+    d = rb.paired_difference(*_paired_runs(first, second))
+    n = len(first)
+    assert (d["both"], d["first_only"], d["second_only"], d["neither"]) == (both, first_only, second_only, neither)
+    assert d["difference"] == pytest.approx((second_only - first_only) / n)
+    # many pairs: the large-sample interval of a paired difference, D +- z sqrt((b + c) / n^2 - (c - b)^2 / n^3)
+    z = NormalDist().inv_cdf(0.975)
+    half = z * np.sqrt((first_only + second_only) / n**2 - (second_only - first_only) ** 2 / n**3)
+    assert d["difference_low"] == pytest.approx(d["difference"] - half, abs=2e-3)
+    assert d["difference_high"] == pytest.approx(d["difference"] + half, abs=2e-3)
+    swapped = rb.paired_difference(*_paired_runs(second, first))
+    assert swapped["difference"] == -d["difference"]
+    assert (swapped["difference_low"], swapped["difference_high"]) == pytest.approx((-d["difference_high"], -d["difference_low"]))
+
+
+@pytest.mark.parametrize("first_only, second_only", [(0, 5), (3, 9), (6, 6), (1, 0)])
+def test_paired_difference_mcnemar_is_the_exact_binomial_test_of_the_discordant_pairs(first_only, second_only):
+    from scipy.stats import binomtest
+
+    first = [1] * 20 + [1] * first_only + [0] * second_only + [0] * 4
+    second = [1] * 20 + [0] * first_only + [1] * second_only + [0] * 4
+    d = rb.paired_difference(*_paired_runs(first, second))
+    assert d["mcnemar_p"] == pytest.approx(binomtest(min(first_only, second_only), first_only + second_only, 0.5).pvalue)
+
+
+def test_paired_difference_covers_the_true_difference_about_95_percent_of_the_time():
+    # paired walks: a shared push strength decides most outcomes, each controller adds its own luck
+    rng = np.random.default_rng(0)
+    p_first, p_second, n, trials, covered = 0.85, 0.9, 150, 600, 0
+    for _ in range(trials):
+        shared = rng.random(n)
+        own = rng.random((2, n))
+        first = np.where(rng.random(n) < 0.7, shared < p_first, own[0] < p_first)
+        second = np.where(rng.random(n) < 0.7, shared < p_second, own[1] < p_second)
+        d = rb.paired_difference(*_paired_runs(first, second))
+        covered += d["difference_low"] <= p_second - p_first <= d["difference_high"]
+    assert 0.92 <= covered / trials <= 0.98
+
+
+def test_paired_difference_names_runs_that_do_not_pair():
+    first, second = _paired_runs([1, 1, 0], [1, 0])
+    with pytest.raises(ValueError, match="not paired"):
+        rb.paired_difference(first, second)
+    with pytest.raises(ValueError, match="appears twice"):
+        rb.paired_difference(first + first[:1], second + first[2:])

@@ -7,7 +7,8 @@
 Each controller (a genome file: open loop, fast path; a controller file: closed loop) walks the
 chosen conditions of the versioned default set (default: all of them) with the benchmark's seeds
 and cycles. Per controller: success over the conditions with its Wilson 95 % interval, success
-per condition, the nominal walk's medians of forward distance per cycle, lateral drift per metre
+per condition, its run-by-run difference from the first controller's (the same
+seeds: :func:`~nao_cpg_env.robustness.paired_difference`), the nominal walk's medians of forward distance per cycle, lateral drift per metre
 and cost of transport, the benchmark's wall time, and the compute its tuning took (evaluations,
 wall time, from the ``result.json`` next to a tuned controller file; a residual policy's training
 steps and wall time from its ``config.json``). Writes
@@ -53,14 +54,17 @@ def table(report: dict[str, Any]) -> str:
     rows = report["controllers"]
     names = list(rows)
     conds = list(next(iter(rows.values()))["conditions"]) if rows else []
-    head = ["controller", "success [95 % CI]", "walked/fell/div."] + conds + ["fwd m/cycle", "drift/m", "CoT",
-                                                                              "tuning evals", "tuning s", "bench s"]
+    head = ["controller", "success [95 % CI]", "walked/fell/div.", f"paired vs {names[0] if names else '-'} [95 % CI], McNemar p"] \
+        + conds + ["fwd m/cycle", "drift/m", "CoT", "tuning evals", "tuning s", "bench s"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for n in names:
         r = rows[n]
         o, nom, tc = r["overall"], r.get("nominal", {}), r.get("tuning") or {}
         cells = [n, f"{o['success']:.2f} [{o['success_low']:.2f}, {o['success_high']:.2f}]",
                  f"{o['walked']}/{o['fell']}/{o['diverged']}"]
+        d = r.get("against_first", {}).get("paired")
+        cells.append(f"{d['difference']:+.3f} [{d['difference_low']:+.3f}, {d['difference_high']:+.3f}], {d['mcnemar_p']:.2g}"
+                     if d else "-")
         cells += [f"{r['conditions'][c]['walked']}/{r['conditions'][c]['walked'] + r['conditions'][c]['fell']}" for c in conds]
         cells += [f"{nom.get(k, float('nan')):.3f}" for k in NOMINAL_FIGURES]
         cells += [str(tc.get("evaluations", "-")), f"{tc['wall_time_s']:.0f}" if tc.get("wall_time_s") else "-",
@@ -121,6 +125,7 @@ def main(argv=None, residual_loader=None) -> int:
     report: dict[str, Any] = {"version": rb.ROBUSTNESS_VERSION, "seeds": seeds, "base_seed": rb.BASE_SEED,
                               "n_cycles": args.cycles or rb.N_CYCLES, "conditions": names or list(rb.CONDITION_NAMES),
                               "workers": args.workers, "load_before": os.getloadavg(), "controllers": {}}
+    first_runs = None
     for name, path, sensors, residual in jobs:
         spec = residual_loader(path) if residual else read_controller(path)
         t0 = time.perf_counter()
@@ -139,11 +144,20 @@ def main(argv=None, residual_loader=None) -> int:
         row["against_first"] = {"falls": o["fell"] + o["diverged"], "first_falls": first["fell"] + first["diverged"],
                                 "intervals_disjoint": bool(o["success_low"] > first["success_high"]
                                                            or o["success_high"] < first["success_low"])}
+        if first_runs is None:
+            first_runs = payload["runs"]
+        else:  # the same conditions and seeds: each run against its pair
+            row["against_first"]["paired"] = rb.paired_difference(first_runs, payload["runs"])
         report["controllers"][name] = row
         write_json(args.out / "feedback_comparison.json", report)
         (args.out / "feedback_comparison.md").write_text(table(report))
         o = row["overall"]
         print(f"{name}: {o['walked']}/{o['walked'] + o['fell']} walked ({o['success']:.2f} [{o['success_low']:.2f}, "
               f"{o['success_high']:.2f}]), {o['diverged']} diverged, {wall:.0f} s", flush=True)
+        if "paired" in row["against_first"]:
+            d = row["against_first"]["paired"]
+            print(f"  against {next(iter(report['controllers']))}, run by run: {d['second_only']} walked only here, "
+                  f"{d['first_only']} only there; difference {d['difference']:+.3f} [{d['difference_low']:+.3f}, "
+                  f"{d['difference_high']:+.3f}], McNemar p = {d['mcnemar_p']:.3g}", flush=True)
     print(table(report))
     return 0

@@ -242,8 +242,8 @@ def main(argv: list[str] | None = None) -> None:
     best = {name: {k: (max if k.endswith("per_s") else min)(r[k] for r in rs) for k in rs[0]} for name, rs in rounds.items()}
     print(f"{'quantity':28s}" + "".join(f"{n:>14s}" for n in reversed(best)) + ("       speed-up" if len(best) > 1 else ""))
     for key in best["current"]:
-        row = f"{key:28s}" + "".join(f"{best[n][key]:14.5g}" for n in reversed(best))
-        if "baseline" in best:
+        row = f"{key:28s}" + "".join(f"{best[n][key]:14.5g}" if key in best[n] else f"{'-':>14s}" for n in reversed(best))
+        if "baseline" in best and key in best["baseline"]:
             ratio = best["baseline"][key] / best["current"][key]
             row += f"{(1 / ratio if key.endswith('per_s') else ratio):14.1f}x"
         print(row)

@@ -458,6 +458,45 @@ def lanes_plan(n_sub: np.ndarray, indptr, indices, n_state: int, n_drive: int, p
     return LanesPlan(n_sub, threads, order, bounds, chunk_sub, ptr, src, wk)
 
 
+class PreparedStep:
+    """One output step of :func:`integrate` with a ``plan`` (serial; no drive, no recordings) on fixed kernel
+    arrays ``args`` (:func:`integrate`'s per-neuron arrays and CSR sources, ``r`` the tonic input without
+    any extra), set up once: the kernel call :func:`integrate` makes for these arrays, so the same bits,
+    without its per-call conversions and buffers (a controller's tick)."""
+
+    def __init__(self, args: dict, plan: LanesPlan, dt: float, bound: float):
+        if plan.threads:
+            raise ValueError("a prepared step is serial: make its plan with parallel=False")
+        c = np.ascontiguousarray
+        self.args = {name: c(value) for name, value in args.items()}
+        self.plan, self.dt, self.bound = plan, float(dt), float(bound)
+        self.n_pop, self.n_out = self.args["r"].shape[0], self.args["c1"].shape[1]
+        self._lanes = self.n_pop >= MIN_LANES_ROWS  # the kernel integrate() picks for a plan
+        self._n_sub = c(plan.n_sub, dtype=np.intp)
+        self._drive = np.zeros((1, 2, 0))
+        self._rec_idx = np.zeros(0, dtype=np.intp)
+        self._rec = np.full((self.n_pop, 1, 2, 0), np.nan)
+
+    def __call__(self, x0: np.ndarray, v0: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(out (P, 1, M), x_end, v_end, diverged (P,))`` of one step from ``x0``, ``v0`` with tonic input ``r``."""
+        a, plan = self.args, self.plan
+        x0 = np.ascontiguousarray(x0, dtype=np.float64)
+        v0 = np.ascontiguousarray(v0, dtype=np.float64)
+        x_end, v_end = np.empty(x0.shape), np.empty(x0.shape)
+        diverged = np.zeros(self.n_pop, dtype=np.bool_)
+        if self._lanes:
+            out = np.empty((self.n_pop, 1, self.n_out))
+            _lanes_serial(plan.bounds, plan.order, plan.chunk_sub, x0, v0, a["inv_tau1"], a["inv_tau2"], a["beta"], r,
+                          a["w"], plan.ptr, plan.src, plan.wk, self._drive, a["c1"], a["c2"], self.dt, 1, self.bound,
+                          out, self._rec_idx, self._rec, x_end, v_end, diverged)
+        else:
+            out = np.full((self.n_pop, 1, self.n_out), np.nan)
+            _integrate_serial(x0, v0, a["inv_tau1"], a["inv_tau2"], a["beta"], r, a["w"], a["indptr"], a["indices"],
+                              self._drive, a["c1"], a["c2"], self.dt, self._n_sub, 1, self.bound, out, self._rec_idx,
+                              self._rec, x_end, v_end, diverged)
+        return out, x_end, v_end, diverged
+
+
 def integrate_lanes(x0, v0, inv_tau1, inv_tau2, beta, r, w, indptr, indices, drive, c1, c2,
                     dt: float, n_steps: int, bound: float, rec_idx=None,
                     parallel: bool | None = None, substeps=None, plan: LanesPlan | None = None) -> tuple[np.ndarray, ...]:

@@ -411,7 +411,8 @@ class CPGNetwork:
             raise ValueError(f"params must be a CPGParams (see decode), got {type(params).__name__}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive finite number, got {dt!r}")
-        return OnlineStep(self._step_args(params), self._step_plan(params, dt, False), float(dt))
+        return OnlineStep(kernel.PreparedStep(self._step_args(params), self._step_plan(params, dt, False), dt,
+                                              DIVERGENCE_BOUND))
 
     def steps(self, state: CPGState, params: CPGParams, n_steps: int, dt: float = DEFAULT_DT,
               extra_input: ArrayLike | None = None, return_status: bool = False, substeps="auto"):
@@ -550,47 +551,26 @@ class CPGNetwork:
 
 
 class OnlineStep:
-    """One output step of :meth:`CPGNetwork.step` (``return_status=True``) for fixed kernel arrays: the same
-    kernel call on the same arrays, so the same outputs bit for bit, without the per-call checks and
-    set-up (a controller's tick). ``state(x, v)`` must be finite (a diverged row restarted); ``extra_input``
-    is checked (shape, finite). Made by :meth:`CPGNetwork.online_step`."""
+    """One output step of :meth:`CPGNetwork.step` (``return_status=True``) for one ``params`` and ``dt``: the
+    kernel's :class:`~nao_cpg_env.cpg.kernel.PreparedStep` on arrays made once, so the same outputs bit for
+    bit without the per-call checks and set-up (a controller's tick). ``state`` must be finite (a diverged
+    row restarted); ``extra_input`` is checked (shape, finite). Made by :meth:`CPGNetwork.online_step`."""
 
-    def __init__(self, args: dict, plan: kernel.LanesPlan, dt: float):
-        c = np.ascontiguousarray
-        self._args = {name: c(value) for name, value in args.items()}
-        self._plan, self._dt = plan, dt
-        self.shape = self._args["r"].shape  # (P, n_neurons)
-        self._n_out = self._args["c1"].shape[1]
-        self._lanes = self.shape[0] >= kernel.MIN_LANES_ROWS  # the path kernel.integrate takes with a plan
-        self._n_sub = c(plan.n_sub, dtype=np.intp)
-        self._drive = np.zeros((1, 2, 0))
-        self._rec_idx = np.zeros(0, dtype=np.intp)
-        self._rec = np.full((self.shape[0], 1, 2, 0), np.nan)
+    def __init__(self, prepared: kernel.PreparedStep):
+        self._prepared = prepared
+        self._r = prepared.args["r"]
+        self.shape = self._r.shape  # (P, n_neurons)
 
     def __call__(self, state: CPGState, extra_input: NDArray[np.float64] | None = None
                  ) -> tuple[CPGState, NDArray[np.float64], NDArray[np.bool_]]:
         """``(new state, y (P, n_out), diverged (P,))``, as ``step(state, params, dt, extra_input, return_status=True)``."""
-        a, plan = self._args, self._plan
-        r = a["r"]
+        r = self._r
         if extra_input is not None:
             extra = np.asarray(extra_input, dtype=float)
             if extra.shape != self.shape or not np.isfinite(extra).all():
                 raise ValueError(f"extra_input must be finite with shape {self.shape}, got {extra.shape}")
             r = r + extra
-        x0 = np.ascontiguousarray(state.x, dtype=np.float64)
-        v0 = np.ascontiguousarray(state.v, dtype=np.float64)
-        x_end, v_end = np.empty(x0.shape), np.empty(x0.shape)
-        diverged = np.zeros(self.shape[0], dtype=np.bool_)
-        if self._lanes:
-            out = np.empty((self.shape[0], 1, self._n_out))
-            kernel._lanes_serial(plan.bounds, plan.order, plan.chunk_sub, x0, v0, a["inv_tau1"], a["inv_tau2"], a["beta"],
-                                 r, a["w"], plan.ptr, plan.src, plan.wk, self._drive, a["c1"], a["c2"], self._dt, 1,
-                                 DIVERGENCE_BOUND, out, self._rec_idx, self._rec, x_end, v_end, diverged)
-        else:
-            out = np.full((self.shape[0], 1, self._n_out), np.nan)
-            kernel._integrate_serial(x0, v0, a["inv_tau1"], a["inv_tau2"], a["beta"], r, a["w"], a["indptr"], a["indices"],
-                                     self._drive, a["c1"], a["c2"], self._dt, self._n_sub, 1, DIVERGENCE_BOUND, out,
-                                     self._rec_idx, self._rec, x_end, v_end, diverged)
+        out, x_end, v_end, diverged = self._prepared(state.x, state.v, r)
         if diverged.any():
             x_end[diverged] = np.nan
             v_end[diverged] = np.nan

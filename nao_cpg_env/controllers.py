@@ -712,6 +712,7 @@ def _reflex_rows(on, g, angles, gyro, fsr, mean, swing_time, heading_error, bala
         fsr_ok = np.isfinite(force_l) and np.isfinite(force_r)
         loaded_l = force_l >= HEEL_STRIKE_FORCE if fsr_ok else True
         loaded_r = force_r >= HEEL_STRIKE_FORCE if fsr_ok else True
+        # a swing leg: its foot off the floor while the other is on it (no swing leg without finite FSR frames)
         swing = (not loaded_l and loaded_r, not loaded_r and loaded_l)  # left, right
         if on[0]:  # balance
             if not seen:
@@ -926,15 +927,6 @@ class FeedbackCPG(OpenLoopCPG):
             if kind in self.dropouts:
                 self.dropouts[kind] += int(n)
         return out
-
-    @classmethod
-    def swing_legs(cls, sensors: Sensors) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
-        """``(swing (P, 2), ok (P,))``: each foot off the floor (FSR total under :data:`HEEL_STRIKE_FORCE`) while
-        the other is on it, left then right; ``ok``: the row's FSR frames are all finite (else no swing leg)."""
-        force = cls.foot_forces(sensors)
-        ok = np.all(np.isfinite(force), axis=1)
-        loaded = np.where(ok[:, None], force >= HEEL_STRIKE_FORCE, True)
-        return ~loaded & loaded[:, ::-1], ok
 
     @staticmethod
     def foot_forces(sensors: Sensors) -> NDArray[np.float64]:

@@ -684,6 +684,17 @@ _REFLEX_GAIN_NAMES: tuple[str, ...] = BALANCE_GAIN_NAMES + STEP_GAIN_NAMES + LIF
 
 
 @njit(cache=True, fastmath=False)
+def _foot_totals(fsr, r):
+    """Row ``r``'s FSR total per foot ``(left, right)`` of ``fsr (P, 8)`` (four sensors a foot), summed in order."""
+    n = fsr.shape[1] // 2
+    left, right = 0.0, 0.0
+    for i in range(n):
+        left += fsr[r, i]
+        right += fsr[r, n + i]
+    return left, right
+
+
+@njit(cache=True, fastmath=False)
 def _reflex_rows(on, g, angles, gyro, fsr, mean, swing_time, heading_error, balance_rate, control_period,
                  yaw_rate, targets, out, drops):
     """:meth:`FeedbackCPG.feedback_targets` row by row: ``out (P, 12)`` = ``targets`` plus the reflexes
@@ -691,7 +702,6 @@ def _reflex_rows(on, g, angles, gyro, fsr, mean, swing_time, heading_error, bala
     attitude running ``mean (P, 2)``, ``swing_time (P, 2)`` and ``heading_error (P,)`` in place and counts each
     kind's dropped rows into ``drops (4,)``."""
     hr, ar, ap, hp, kp, hy = _HIP_ROLLS_A, _ANKLE_ROLLS_A, _ANKLE_PITCHES_A, _HIP_PITCHES_A, _KNEE_PITCHES_A, _HIP_YAW_PITCHES_A
-    n_fsr = fsr.shape[1] // 2
     for r in range(out.shape[0]):
         for j in range(out.shape[1]):
             out[r, j] = targets[r, j]
@@ -705,10 +715,7 @@ def _reflex_rows(on, g, angles, gyro, fsr, mean, swing_time, heading_error, bala
                 mean[r, 0] += balance_rate * (a0 - mean[r, 0])
                 mean[r, 1] += balance_rate * (a1 - mean[r, 1])
             d0, d1, r0, r1 = a0 - mean[r, 0], a1 - mean[r, 1], w0, w1
-        force_l, force_r = 0.0, 0.0  # each foot's FSR total, summed in order
-        for i in range(n_fsr):
-            force_l += fsr[r, i]
-            force_r += fsr[r, n_fsr + i]
+        force_l, force_r = _foot_totals(fsr, r)
         fsr_ok = np.isfinite(force_l) and np.isfinite(force_r)
         loaded_l = force_l >= HEEL_STRIKE_FORCE if fsr_ok else True
         loaded_r = force_r >= HEEL_STRIKE_FORCE if fsr_ok else True
@@ -778,7 +785,6 @@ def _neuron_input_rows(on, g, roll_signs, pitch_signs, load_extensor, angles, gy
     attitude term (``on[0]``, gains ``g[:, :4]`` in :data:`ATTITUDE_GAIN_NAMES` order) on the neurons'
     ``roll_signs`` / ``pitch_signs``, the load term (``on[1]``, ``g[:, 4]``) on the hip-pitch extensors
     ``load_extensor`` (left, right); each kind's dropped rows counted into ``drops (2,)``."""
-    n_fsr = fsr.shape[1] // 2
     for r in range(extra.shape[0]):
         if on[0]:
             u = g[r, 0] * angles[r, 0] + g[r, 1] * gyro[r, 0]
@@ -789,10 +795,7 @@ def _neuron_input_rows(on, g, roll_signs, pitch_signs, load_extensor, angles, gy
             else:  # a dropped reading (NaN), or an infinite one
                 drops[0] += 1
         if on[1]:
-            force_l, force_r = 0.0, 0.0
-            for i in range(n_fsr):
-                force_l += fsr[r, i]
-                force_r += fsr[r, n_fsr + i]
+            force_l, force_r = _foot_totals(fsr, r)
             total = force_l + force_r
             if not np.isfinite(total):
                 drops[1] += 1
@@ -875,14 +878,16 @@ class FeedbackCPG(OpenLoopCPG):
         self._reflex_kinds = tuple(k for k in _REFLEX_KINDS if k in self.kinds)  # on the targets
         self._reflex_on = np.array([k in self.kinds for k in _REFLEX_KINDS])
         self._input_on = np.array([k in self.kinds for k in ("attitude", "load")])
-        self._input_gains = np.zeros((self.n_population, len(ATTITUDE_GAIN_NAMES) + len(LOAD_GAIN_NAMES)))
-        for j, name in enumerate(ATTITUDE_GAIN_NAMES + LOAD_GAIN_NAMES):
+        self._input_gains = self._gain_columns(ATTITUDE_GAIN_NAMES + LOAD_GAIN_NAMES)
+        self._reflex_gains = self._gain_columns(_REFLEX_GAIN_NAMES)
+
+    def _gain_columns(self, names: tuple[str, ...]) -> NDArray[np.float64]:
+        """``(P, len(names))``: the gains ``names`` in that order, for a compiled pass; 0 for an absent kind's."""
+        out = np.zeros((self.n_population, len(names)))
+        for j, name in enumerate(names):
             if name in self.gain:
-                self._input_gains[:, j] = self.gain[name]
-        self._reflex_gains = np.zeros((self.n_population, len(_REFLEX_GAIN_NAMES)))  # absent kinds' columns: 0
-        for j, name in enumerate(_REFLEX_GAIN_NAMES):
-            if name in self.gain:
-                self._reflex_gains[:, j] = self.gain[name]
+                out[:, j] = self.gain[name]
+        return out
 
     @property
     def nominal(self) -> NominalCycle | None:

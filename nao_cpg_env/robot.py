@@ -23,6 +23,8 @@ published facts in ``assets/nao/`` (see the README there). What it contains:
 
 ``load_model(fixed_base=True)`` bolts the torso 0.5 m up (legs hanging; qpos = the
 12 leg angles) for servo tests and replaying trajectories without balance.
+:func:`simulation_spec` is the model the batched evaluations and the residual env simulate: the same
+physics without :data:`UNREAD_SENSORS`.
 Numbers and their sources: ``assets/nao/README.md``.
 
 Use :func:`leg_targets_to_ctrl` to turn a 12-vector of leg targets into ``ctrl``;
@@ -75,6 +77,13 @@ FIXED_LEG_QVEL_START: int = 0
 
 _MODEL_FILE = ("nao", "nao.xml")
 
+#: Sensors that no evaluation, environment or controller of this package reads (the NAOqi bridge
+#: reports them from the full model). The accelerometer is the model's only sensor that needs the
+#: bodies' accelerations after the constraint solve (MuJoCo's ``mj_rnePostConstraint``, one more
+#: dynamics pass every step), so leaving it out makes every step cheaper while the physics stays the
+#: same bit for bit: sensors do not act on the dynamics (``scripts/bench/bench_model.py``).
+UNREAD_SENSORS: tuple[str, ...] = ("accelerometer",)
+
 
 def model_path() -> Path:
     """Path of the generated MJCF file."""
@@ -106,6 +115,15 @@ def load_model(*, fixed_base: bool = False) -> mujoco.MjModel:
     pose = stand_pose(free)
     spec.add_key(name=STAND_KEYFRAME, qpos=[pose[n] for n in LEG_JOINTS], ctrl=key.ctrl.tolist())
     return spec.compile()
+
+
+def simulation_spec() -> mujoco.MjSpec:
+    """The NAO model's spec without :data:`UNREAD_SENSORS`: what the batched evaluations, the
+    robustness benchmark and ``NaoCPGResidual-v0`` simulate."""
+    spec = mujoco.MjSpec.from_file(str(model_path()))
+    for name in UNREAD_SENSORS:
+        spec.delete(spec.sensor(name))
+    return spec
 
 
 def _leg_vector(values: ArrayLike, what: str) -> NDArray[np.float64]:

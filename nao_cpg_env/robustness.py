@@ -287,7 +287,7 @@ def _spec(uneven_seed: int | None = None, timestep: float | None = None):
     from nao_cpg_env import robot
     from nao_cpg_env.envs.rollout import add_gait_probes
 
-    spec = mujoco.MjSpec.from_file(str(robot.model_path()))
+    spec = robot.simulation_spec()
     if timestep is not None:
         spec.option.timestep = float(timestep)
     if uneven_seed is not None:

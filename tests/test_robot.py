@@ -14,8 +14,8 @@ from nao_cpg_env.paths import asset_path
 from nao_cpg_env.joints import LEG_JOINTS
 from nao_cpg_env.robot import (
     ACTUATOR_NAMES, FSR_NAMES, L_SOLE_SITE, R_SOLE_SITE, SENSOR_NAMES, STAND_KEYFRAME, TORSO_BODY,
-    fsr_forces, leg_qpos, leg_targets_to_ctrl, load_model, model_path, reset_to_stand, stand_pose,
-    stand_pose_vector,
+    UNREAD_SENSORS, fsr_forces, leg_qpos, leg_targets_to_ctrl, load_model, model_path, reset_to_stand,
+    simulation_spec, stand_pose, stand_pose_vector,
 )
 
 REPO = Path(__file__).resolve().parent.parent
@@ -156,6 +156,26 @@ def test_accelerometer_reads_gravity_and_joint_sensors_read_state(model, stand_r
     np.testing.assert_allclose(data.sensor("accelerometer").data, [0.0, 0.0, G], atol=0.1)
     np.testing.assert_allclose(data.sensor("gyrometer").data, 0.0, atol=1e-2)
     np.testing.assert_allclose([data.sensor(f"{j}_pos").data[0] for j in LEG_JOINTS], leg_qpos(model, data), atol=1e-6)
+
+
+def test_simulation_model_is_the_same_physics_without_unread_sensors(model):
+    sim = simulation_spec().compile()
+    names = [sim.sensor(i).name for i in range(sim.nsensor)]
+    assert names == [n for n in SENSOR_NAMES if n not in UNREAD_SENSORS]
+    full, lean = mujoco.MjData(model), mujoco.MjData(sim)
+    reset_to_stand(model, full)
+    reset_to_stand(sim, lean)
+    pose = leg_targets_to_ctrl(stand_pose_vector(model))
+    rng = np.random.default_rng(3)
+    for k in range(1500):  # 3 s of random joint targets: contacts made and broken, the robot may fall
+        if k % 10 == 0:
+            full.ctrl[:] = lean.ctrl[:] = pose + rng.normal(0.0, 0.15, model.nu)
+        mujoco.mj_step(model, full)
+        mujoco.mj_step(sim, lean)
+    assert np.array_equal(full.qpos, lean.qpos) and np.array_equal(full.qvel, lean.qvel)
+    assert np.array_equal(full.actuator_force, lean.actuator_force)
+    for name in names:  # the sensors it keeps read what the full model's read
+        assert np.array_equal(full.sensor(name).data, lean.sensor(name).data), name
 
 
 def test_hip_yaw_pitch_follows_left_target():

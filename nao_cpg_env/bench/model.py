@@ -3,7 +3,11 @@
 Speed: single-thread MuJoCo steps per second (a Python ``mj_step`` loop and
 ``mujoco.rollout`` with 1 and 2 threads) while standing and while stepping in
 place, Gymnasium's ``humanoid.xml`` measured in the same run, and the
-real-time factor at the model's timestep.
+real-time factor at the model's timestep. Also the model the evaluations simulate
+(:func:`~nao_cpg_env.robot.simulation_spec`, without the unread accelerometer) stepping
+in place against the full model, in alternating rounds of one Python loop each (CPU time
+of the process, so a busy host's steal does not count): the median of the rounds' time
+ratios, and whether the two pass through the same states bit for bit.
 
 Sensitivity (``--sensitivity``): 10 s of stepping in place for each friction
 cone and contact time constant; prints torso drift, yaw and height.
@@ -28,7 +32,7 @@ from mujoco import rollout
 
 from nao_cpg_env.joints import LEG_JOINTS
 from nao_cpg_env.robot import (
-    L_FOOT_GEOM, R_FOOT_GEOM, leg_targets_to_ctrl, load_model, reset_to_stand, stand_pose_vector,
+    L_FOOT_GEOM, R_FOOT_GEOM, leg_targets_to_ctrl, load_model, reset_to_stand, simulation_spec, stand_pose_vector,
 )
 
 _IDX = {name: i for i, name in enumerate(LEG_JOINTS)}
@@ -100,6 +104,7 @@ def speed(seconds: float, repeats: int) -> dict:
     walk_ctrl = leg_targets_to_ctrl(step_in_place_targets(nao, times))
     nao_pyramidal = load_model()
     nao_pyramidal.opt.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+    nao_simulated = simulation_spec().compile()
     hum = humanoid_model()
     hum_ctrl = np.zeros((steps, hum.nu))
     res = {"timestep_s": nao.opt.timestep, "seconds_simulated": seconds, "repeats": repeats}
@@ -124,7 +129,43 @@ def speed(seconds: float, repeats: int) -> dict:
         res[name] = r
     res["nao_over_humanoid_python_loop"] = (res["nao_standing"]["python_loop_steps_per_s"]
                                             / res["gymnasium_humanoid"]["python_loop_steps_per_s"])
+    res["simulation_model"] = sensor_cost(nao, nao_simulated, walk_ctrl, rounds=4 * repeats)
     return res
+
+
+def sensor_cost(full: mujoco.MjModel, lean: mujoco.MjModel, ctrl: np.ndarray, rounds: int) -> dict:
+    """CPU seconds of one Python ``mj_step`` loop over ``ctrl`` for ``full`` and ``lean``, alternating
+    which goes first, and the median of the rounds' ratios ``full / lean`` (> 1: ``lean`` is cheaper)."""
+    times: dict[str, list[float]] = {"full": [], "lean": []}
+    for k in range(rounds):
+        for name in (("full", "lean") if k % 2 else ("lean", "full")):
+            model = full if name == "full" else lean
+            data = mujoco.MjData(model)
+            reset_to_stand(model, data)
+            start = time.process_time()
+            for row in ctrl:
+                data.ctrl[:] = row
+                mujoco.mj_step(model, data)
+            times[name].append(time.process_time() - start)
+    ratios = np.array(times["full"]) / np.array(times["lean"])
+    return {"rounds": rounds, "cpu_s": times, "full_over_lean_median": float(np.median(ratios)),
+            "full_over_lean_quartiles": np.quantile(ratios, [0.25, 0.75]).tolist(),
+            "same_states": same_states(full, lean, ctrl)}
+
+
+def same_states(full: mujoco.MjModel, lean: mujoco.MjModel, ctrl: np.ndarray) -> bool:
+    """Whether two models driven by the same ``ctrl`` from the stand pose pass through the same states,
+    bit for bit."""
+    datas = [mujoco.MjData(full), mujoco.MjData(lean)]
+    for model, data in zip((full, lean), datas):
+        reset_to_stand(model, data)
+    for row in ctrl:
+        for model, data in zip((full, lean), datas):
+            data.ctrl[:] = row
+            mujoco.mj_step(model, data)
+        if not (np.array_equal(datas[0].qpos, datas[1].qpos) and np.array_equal(datas[0].qvel, datas[1].qvel)):
+            return False
+    return True
 
 
 def sensitivity(seconds: float) -> dict:
@@ -174,14 +215,19 @@ def main() -> int:
     args = parser.parse_args()
     res = {"mujoco": mujoco.__version__, "machine": platform.processor() or platform.machine()}
     res["speed"] = speed(args.seconds, args.repeats)
-    print(f"{'case':38s} {'loop st/s':>10s} {'rollout1':>10s} {'rollout2':>10s} {'RTF(loop)':>10s}")
+    print(f"{'case':40s} {'loop st/s':>10s} {'rollout1':>10s} {'rollout2':>10s} {'RTF(loop)':>10s}")
     for name in ("nao_standing", "nao_stepping_in_place", "nao_stepping_in_place_pyramidal_cone",
                  "gymnasium_humanoid"):
         r = res["speed"][name]
-        print(f"{name:38s} {r['python_loop_steps_per_s']:10.0f} {r['rollout_1thread_steps_per_s']:10.0f} "
+        print(f"{name:40s} {r['python_loop_steps_per_s']:10.0f} {r['rollout_1thread_steps_per_s']:10.0f} "
               f"{r['rollout_2thread_steps_per_s']:10.0f} {r['real_time_factor_python_loop']:10.1f}")
     print(f"NAO standing / humanoid.xml (Python loop): {res['speed']['nao_over_humanoid_python_loop']:.1f}x; "
           f"timestep {res['speed']['timestep_s'] * 1e3:g} ms")
+    sim = res["speed"]["simulation_model"]
+    print(f"stepping in place, full model's CPU time / the simulation model's (no accelerometer), "
+          f"{sim['rounds']} alternating rounds: median {sim['full_over_lean_median']:.3f} "
+          f"(quartiles {sim['full_over_lean_quartiles'][0]:.3f}-{sim['full_over_lean_quartiles'][1]:.3f}); "
+          f"same states: {sim['same_states']}")
     if args.sensitivity:
         res["sensitivity"] = sensitivity(args.seconds)
         print(f"\n{'contact':28s} {'x (m)':>8s} {'y (m)':>8s} {'yaw(rad)':>9s} {'dz (m)':>8s} {'single%':>8s} "

@@ -220,7 +220,7 @@ class NaoCPGResidualEnv(gymnasium.Env, utils.EzPickle):
         self.render_mode = render_mode
         self.spec_gait = gait_spec(gait)
         self.gait = self.spec_gait.name
-        self.model = robot.load_model()
+        self.model = robot.simulation_spec().compile()
         self._data = mujoco.MjData(self.model)
         self._data_stale = True
         self.dt = float(self.model.opt.timestep)

@@ -69,8 +69,8 @@ def add_gait_probes(spec: mujoco.MjSpec) -> mujoco.MjSpec:
 
 
 def probed_model() -> mujoco.MjModel:
-    """The NAO model (:func:`nao_cpg_env.robot.load_model`) with the gait probes."""
-    return add_gait_probes(mujoco.MjSpec.from_file(str(robot.model_path()))).compile()
+    """The NAO model to simulate (:func:`nao_cpg_env.robot.simulation_spec`) with the gait probes."""
+    return add_gait_probes(robot.simulation_spec()).compile()
 
 
 @dataclass

@@ -143,7 +143,11 @@ def test_the_shipped_circular_steering_controller_is_the_circular_reflex_with_th
     assert spec.gait == "circular" and spec.kinds == ("balance", "steer")
     np.testing.assert_array_equal(spec.genome, default_genome("circular"))
     gains = dict(zip(spec.gain_names, spec.gains))
-    assert {k: gains[k] for k in reflex.gain_names} == dict(zip(reflex.gain_names, reflex.gains))
+    reflex_gains = dict(zip(reflex.gain_names, reflex.gains))
+    # the reflex's gains, plus a pitch-rate damping of the ankles that the wider stance needs
+    assert {k: gains[k] for k in reflex.gain_names if k != "k_ankle_pitch_rate"} == \
+        {k: v for k, v in reflex_gains.items() if k != "k_ankle_pitch_rate"}
+    assert gains["k_ankle_pitch_rate"] > reflex_gains["k_ankle_pitch_rate"] == 0
     assert gains["step_width"] > 0 and gains["k_heading"] == gains["k_heading_rate"] == gains["lateral_trim"] == 0
 
 

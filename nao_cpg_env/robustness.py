@@ -592,6 +592,43 @@ def _walk_chunk(g: _Group, chunk: list[_Run], controls, prepared, workers: int) 
     return out
 
 
+@dataclass
+class PreparedCondition:
+    """One condition's seeded runs set up exactly as the benchmark walks them (its model changes, start
+    noise and push schedule), for tools that step them with their own records (``bench/push_capture.py``)."""
+
+    condition: Condition
+    #: The runs' seeds, in batch order.
+    seeds: list[int]
+    #: The batch of ``len(seeds)`` simulations, the condition's model fields set.
+    batch: Any
+    #: The condition group's base model and its walk evaluator (timing, keyframe).
+    model: Any
+    evaluator: Any
+    #: Start qpos per run, ``(n, nq)``; world-frame torso force per run and physics step, ``(n, T, 3)`` or None.
+    initial_qpos: NDArray[np.float64]
+    pushes: NDArray[np.float64] | None
+    #: The gait's target yaw rate, rad/s (the pushes' heading frame turns with it).
+    yaw_rate: float
+    #: The control source's chunk for these runs: a ``controls(ids, start, stop)`` or a closed-loop stepper.
+    controls: Any
+
+
+def prepare_condition(source: ControlSource, gait: str, condition: str | Condition, *, seeds: int,
+                      base_seed: int = BASE_SEED, n_cycles: int = N_CYCLES, workers: int = 2) -> PreparedCondition:
+    """Set up ``seeds`` runs of one condition (seeds ``base_seed`` on) for population member 0 of ``source``.
+
+    Raises ``ValueError`` when the member's CPG diverges (it cannot walk)."""
+    cond = select_conditions([condition])[0]
+    runs = [_Run(cond, base_seed + i, 0) for i in range(seeds)]
+    g = _prepare_group(gait, source, runs, n_cycles)
+    if g.cannot_walk:
+        raise ValueError(f"the genome's CPG diverges: {g.cannot_walk[0]}")
+    batch, qpos0, pushes, _ = _prepare_chunk(g, runs, workers)
+    return PreparedCondition(cond, [r.seed for r in runs], batch, g.base_model, g.ev, qpos0, pushes, g.yaw_rate,
+                             source.chunk(g.ev, runs))
+
+
 def _unwalkable(g: _Group, runs: list[_Run]) -> dict[int, dict[str, Any]]:
     return {i: {"condition": r.condition.name, "seed": r.seed, "member": r.member, "outcome": "diverged",
                 "time_to_fall": None, "failure": g.cannot_walk[r.member], "cannot_walk": True}

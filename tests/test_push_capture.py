@@ -53,7 +53,7 @@ def test_capture_point_distance_is_the_pendulums_velocity_over_omega_beyond_the_
     push[0, 190:200, 1] = 25.0
     ev = SimpleNamespace(dt=dt, n_steps=n, model=SimpleNamespace(opt=SimpleNamespace(gravity=np.array([0, 0, -g]))),
                          walk_start_step=0, spec=SimpleNamespace(period=3.0))
-    walk = {"runs": [SimpleNamespace(seed=0)], "ev": ev, "push": push, "com": com, "feet": feet,
+    walk = {"seeds": [0], "ev": ev, "push": push, "com": com, "feet": feet,
             "fall": np.array([-1]), "half": [np.array([0.1, 0.1, 0.01])] * 2}
     (rec,) = analyse(walk, window=0.1, fall_within=1.0)
     last = 200 + 50 - 1  # the window's last step
@@ -62,3 +62,23 @@ def test_capture_point_distance_is_the_pendulums_velocity_over_omega_beyond_the_
     assert not rec["fell_after"] and math.isclose(rec["first_outside_s"], outside[0] * dt)
     assert rec["push_start_s"] == (190 + 1) * dt
     assert rec["direction"] == "left" and rec["support"] == "left" and math.isclose(rec["cycle_phase"], 190 * dt / 3.0)
+
+
+def test_a_prepared_condition_walks_as_the_benchmark_walks_it():
+    # the tool's own stepping of rb.prepare_condition's runs falls where run_population's records say
+    from nao_cpg_env import robustness as rb
+    from nao_cpg_env.bench.push_capture import walk_condition
+    from nao_cpg_env.controller_file import read_controller
+    from nao_cpg_env.paths import asset_path
+
+    spec = read_controller(asset_path("genomes", "straight.json"))
+    bench = rb.run_population(spec.genome[None], "straight", conditions=["push_25N_sagittal"], seeds=4,
+                              n_cycles=3, workers=2, min_seeds=1)[0]
+    walk = walk_condition(spec, "push_25N_sagittal", seeds=4, base_seed=rb.BASE_SEED, n_cycles=3, workers=2)
+    assert walk["seeds"] == [r["seed"] for r in bench["runs"]]
+    outcomes = [run["outcome"] for run in bench["runs"]]
+    assert "fell" in outcomes and "walked" in outcomes  # both kinds of run are compared
+    for run, fall in zip(bench["runs"], walk["fall"]):
+        assert (run["outcome"] == "fell") == (fall >= 0)
+        if fall >= 0:
+            assert math.isclose(run["time_to_fall"], (fall + 1) * walk["ev"].dt)

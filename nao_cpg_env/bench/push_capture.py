@@ -83,13 +83,13 @@ def walk_condition(spec, condition: str, seeds: int, base_seed: int, n_cycles: i
     if cond.push_force <= 0:
         raise SystemExit(f"{condition} is not a push condition")
     source = rb.ControllerControls(spec) if spec.closed_loop else rb.GenomeControls(spec.genome[None])
-    runs = [rb._Run(cond, base_seed + i, 0) for i in range(seeds)]
-    g = rb._prepare_group(spec.gait, source, runs, n_cycles)
-    if g.cannot_walk:
-        raise SystemExit("the genome's CPG diverges")
-    batch, qpos0, push, _ = rb._prepare_chunk(g, runs, workers)
-    ev, model = g.ev, g.base_model
-    controls = source.chunk(ev, runs)
+    try:
+        prepared = rb.prepare_condition(source, spec.gait, cond, seeds=seeds, base_seed=base_seed, n_cycles=n_cycles,
+                                        workers=workers)
+    except ValueError as err:
+        raise SystemExit(str(err)) from None
+    batch, qpos0, push, controls = prepared.batch, prepared.initial_qpos, prepared.pushes, prepared.controls
+    ev, model = prepared.evaluator, prepared.model
     batch.reset(keyframe=ev.keyframe)
     batch.bind("qpos")[:] = qpos0
     batch.forward()
@@ -99,7 +99,7 @@ def walk_condition(spec, condition: str, seeds: int, base_seed: int, n_cycles: i
     foot_quat = [sensor(f"probe_{f}_quat") for f in FOOT_GEOMS]
     fsr = [[sensor(n) for n in robot.FSR_NAMES[4 * k : 4 * k + 4]] for k in range(2)]
     spec_ctrl, n_control, xfrc = push_control(model)
-    n, T = len(runs), ev.n_steps
+    n, T = len(prepared.seeds), ev.n_steps
     com = np.empty((n, T, 3))
     feet = np.empty((n, T, 2, 8))  # per foot: pos 3, quat 4, force 1
     fall = np.full(n, -1)
@@ -128,8 +128,8 @@ def walk_condition(spec, condition: str, seeds: int, base_seed: int, n_cycles: i
             if fall[i] < 0 and at[i] >= 0:
                 fall[i] = start + int(at[i])
     half = [model.geom(f).size.copy() for f in FOOT_GEOMS]
-    return {"condition": cond, "runs": runs, "ev": ev, "push": push, "com": com, "feet": feet, "fall": fall, "half": half,
-            "yaw_rate": g.yaw_rate}
+    return {"condition": cond, "seeds": prepared.seeds, "ev": ev, "push": push, "com": com, "feet": feet, "fall": fall, "half": half,
+            "yaw_rate": prepared.yaw_rate}
 
 
 def analyse(walk: dict, window: float, fall_within: float) -> list[dict]:
@@ -138,7 +138,7 @@ def analyse(walk: dict, window: float, fall_within: float) -> list[dict]:
     ev, dt = walk["ev"], walk["ev"].dt
     g = float(np.linalg.norm(ev.model.opt.gravity))
     out = []
-    for i, run in enumerate(walk["runs"]):
+    for i, seed in enumerate(walk["seeds"]):
         on = np.linalg.norm(walk["push"][i], axis=1) > 0
         starts = np.flatnonzero(on & ~np.r_[False, on[:-1]])
         ends = np.flatnonzero(on & ~np.r_[on[1:], False]) + 1
@@ -163,7 +163,7 @@ def analyse(walk: dict, window: float, fall_within: float) -> list[dict]:
             f = walk["push"][i, s, :2]
             forward, left = f[0] * math.cos(psi) + f[1] * math.sin(psi), -f[0] * math.sin(psi) + f[1] * math.cos(psi)
             loaded = [bool(walk["feet"][i, s, k, 7] > LOAD_THRESHOLD) for k in range(2)]
-            out.append({"seed": run.seed, "push_start_s": float((s + 1) * dt), "fell_after": bool(fell_after),
+            out.append({"seed": seed, "push_start_s": float((s + 1) * dt), "fell_after": bool(fell_after),
                         "direction": ("forward" if forward > 0 else "backward") if abs(forward) >= abs(left)
                         else ("left" if left > 0 else "right"),
                         "cycle_phase": float(((s - ev.walk_start_step) * dt / ev.spec.period) % 1.0),
@@ -202,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
         falls = int(np.sum(walk["fall"] >= 0))
         fatal = [p for p in pushes if p["fell_after"]]
         other = [p for p in pushes if not p["fell_after"]]
-        line = {"condition": name, "runs": len(walk["runs"]), "fell": falls, "pushes": pushes,
+        line = {"condition": name, "runs": len(walk["seeds"]), "fell": falls, "pushes": pushes,
                 "fatal_pushes": len(fatal), "other_pushes": len(other),
                 "fatal_outside": sum(p["first_outside_s"] is not None for p in fatal),
                 "other_outside": sum(p["first_outside_s"] is not None for p in other)}
@@ -213,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
             by_way[key] = (n + 1, k + int(p["fell_after"]))
         line["falls_by_direction_and_support"] = {k: {"pushes": n, "fell": f} for k, (n, f) in sorted(by_way.items())}
         rows.append(line)
-        print(f"{name}: {falls}/{len(walk['runs'])} fell; pushes a fall followed: {len(fatal)}, capture point outside "
+        print(f"{name}: {falls}/{len(walk['seeds'])} fell; pushes a fall followed: {len(fatal)}, capture point outside "
               f"the feet in {line['fatal_outside']}, largest distance {_summary([p['largest_distance_m'] for p in fatal if p['largest_distance_m'] is not None])}; "
               f"other pushes: {len(other)}, outside in {line['other_outside']}, "
               f"{_summary([p['largest_distance_m'] for p in other if p['largest_distance_m'] is not None])}", flush=True)

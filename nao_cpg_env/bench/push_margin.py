@@ -264,14 +264,14 @@ def measure(spec: PushVariantSpec, condition: str, seeds: int, base_seed: int, n
 
 def _print_trace(spec: PushVariantSpec, walk: dict, pushes: list[dict]) -> None:
     """The traced run's capture-step ticks from its first fatal push on, every 30 ms for 0.6 s."""
-    run = walk["runs"][spec.trace_row]
-    fatal = [p for p in pushes if p["seed"] == run.seed and p["fell_after"]]
+    seed = walk["seeds"][spec.trace_row]
+    fatal = [p for p in pushes if p["seed"] == seed and p["fell_after"]]
     if not fatal or not spec.made or not spec.made[0].trace:
-        print(f"  trace: seed {run.seed} has no fatal push (or took no tick)")
+        print(f"  trace: seed {seed} has no fatal push (or took no tick)")
         return
     start = fatal[0]["push_start_s"]
     offset = walk["ev"].settle_time - spec.control_period  # controller time 0 is this far into the run
-    print(f"  trace of seed {run.seed}, {fatal[0]['direction']} push at {start:.2f} s (run time):")
+    print(f"  trace of seed {seed}, {fatal[0]['direction']} push at {start:.2f} s (run time):")
     print("    t s   lean   stage leg  F_left F_right  AngleY  hip target  hip reading")
     for t, lean, stage, leg, fl, fr, pitch, target, reading in spec.made[0].trace[::3]:
         if start - 0.05 <= t + offset <= start + 0.6:

@@ -26,7 +26,7 @@ from . import results as out
 from .backends import make_backend
 from . import registry
 from .checkpoint import CHECKPOINT_NAME, StopOnSignal, as_data, load_checkpoint, save_checkpoint
-from .fitness import FitWindow, PeriodicReference, check_objective, check_period_fit, load_periodic_reference, window_for
+from .fitness import PeriodicReference, check_objective, check_period_fit, load_periodic_reference, window_for
 from .ga import GASettings
 from .outdir import RunLock, check_fresh
 from .staging import StagedRun, stage_plans
@@ -378,14 +378,20 @@ class RobustWalkObjective:
     :data:`~nao_cpg_env.robustness.SEARCH_CONDITIONS` with :data:`~nao_cpg_env.robustness.SEARCH_SEEDS`
     seeds from :data:`~nao_cpg_env.robustness.SEARCH_BASE_SEED`, for ``n_cycles`` cycles, the whole
     population in one batched run (:func:`nao_cpg_env.robustness.run_population`). ``fit_weight``
-    adds that times the capped trajectory-fit error (``fit+walk``), as ``NaoCPG-v0``'s reward does."""
+    adds that times the capped trajectory-fit error (``fit+walk``), as ``NaoCPG-v0``'s reward does.
+    ``feedback``: a controller file's spec (:class:`~nao_cpg_env.controller_file.ControllerSpec`) whose
+    feedback kinds and gains every candidate genome walks under, closed loop (default: open loop)."""
 
     stage = "walk"
 
     def __init__(self, net, gait: str, genes, base_genome, fit_weight: float, n_cycles: int | None = None,
-                 workers: int = 1, conditions=None, seeds: int | None = None, base_seed: int | None = None):
+                 workers: int = 1, conditions=None, seeds: int | None = None, base_seed: int | None = None,
+                 feedback=None):
         from nao_cpg_env import robustness as rb
 
+        if feedback is not None and feedback.gait != gait:
+            raise ValueError(f"the feedback controller is for the {feedback.gait} gait, the search for {gait}")
+        self.feedback = feedback if feedback is not None and feedback.kinds else None
         self.net, self.gait, self.fit_weight, self.workers = net, gait, float(fit_weight), int(workers)
         self.n_cycles = int(rb.SEARCH_CYCLES if n_cycles is None else n_cycles)
         self.conditions = tuple(rb.SEARCH_CONDITIONS if conditions is None else conditions)
@@ -408,11 +414,14 @@ class RobustWalkObjective:
         return self.walk(genomes)
 
     def walk(self, genomes) -> list[dict[str, Any]]:
-        """The search subset's payload of each whole genome."""
-        from nao_cpg_env.robustness import run_population
+        """The search subset's payload of each whole genome (under :attr:`feedback` where one is given)."""
+        from nao_cpg_env.robustness import ControllerControls, run_population
 
-        return run_population(np.asarray(genomes, dtype=float), self.gait, conditions=self.conditions, seeds=self.seeds,
-                              base_seed=self.base_seed, n_cycles=self.n_cycles, workers=self.workers, min_seeds=1)
+        genomes = np.asarray(genomes, dtype=float)
+        source = genomes if self.feedback is None else ControllerControls(self.feedback, genomes=genomes)
+        return run_population(source, self.gait, conditions=self.conditions, seeds=self.seeds,
+                              base_seed=self.base_seed, n_cycles=self.n_cycles, workers=self.workers, min_seeds=1,
+                              members=None if self.feedback is None else genomes.shape[0])
 
     def fit_errors(self, values) -> NDArray[np.float64]:
         """The capped window fit error of each genome (``NaoCPG-v0``'s ``fit_error``)."""
@@ -526,19 +535,32 @@ def improvement_record(objective: ImprovingWalkObjective, genome) -> dict[str, A
 
 
 def walk_objective(objective: str, net, gait: str, genes, base_genome, fit_weight: float, workers: int = 1,
-                   reference=None, tolerance: float = 0.0):
+                   reference=None, tolerance: float = 0.0, feedback=None, subset_seeds: int | None = None,
+                   subset_cycles: int | None = None):
     """The physics stage's objective named ``objective`` (one of :data:`WALK_OBJECTIVES`); ``reference``
     and ``tolerance``: the walker the ``improve`` objective may not fall behind (default the start
-    genome) and by how much a term may (:class:`ImprovingWalkObjective`)."""
+    genome) and by how much a term may (:class:`ImprovingWalkObjective`); ``feedback``: a controller
+    spec every candidate (and the reference) walks under; ``subset_seeds`` / ``subset_cycles``: seeds per
+    condition and cycles per run of the search subset instead of :data:`~nao_cpg_env.robustness.SEARCH_SEEDS`
+    / :data:`~nao_cpg_env.robustness.SEARCH_CYCLES` (``robust`` and ``improve`` only)."""
     if (reference is not None or tolerance) and objective != "improve":
         raise ValueError(f"a reference walker and its tolerance are for the 'improve' walk objective, not {objective!r}")
+    if feedback is not None and objective == "nominal":
+        raise ValueError("a feedback controller under the candidates is for the 'robust' and 'improve' walk "
+                         "objectives (the benchmark's closed-loop path), not 'nominal'")
+    if (subset_seeds is not None or subset_cycles is not None) and objective == "nominal":
+        raise ValueError("the search subset's seeds and cycles are for the 'robust' and 'improve' walk objectives")
+    for name, value in (("subset_seeds", subset_seeds), ("subset_cycles", subset_cycles)):
+        if value is not None and (int(value) != value or value < 1):
+            raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
+    subset = dict(feedback=feedback, seeds=subset_seeds, n_cycles=subset_cycles)
     if objective == "nominal":
         return WalkObjective(net, gait, genes, base_genome, fit_weight=fit_weight, workers=workers)
     if objective == "robust":
-        return RobustWalkObjective(net, gait, genes, base_genome, fit_weight=fit_weight, workers=workers)
+        return RobustWalkObjective(net, gait, genes, base_genome, fit_weight=fit_weight, workers=workers, **subset)
     if objective == "improve":
         return ImprovingWalkObjective(net, gait, genes, base_genome, fit_weight=fit_weight, workers=workers,
-                                      reference=reference, tolerance=tolerance)
+                                      reference=reference, tolerance=tolerance, **subset)
     raise ValueError(f"walk objective must be one of {WALK_OBJECTIVES}, got {objective!r}")
 
 
@@ -565,19 +587,22 @@ def walk_settings(cfg: RunConfig, optimizer: str = WALK_OPTIMIZER):
 
 def optimize_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, address, progress: bool,
                   checkpoint_path: Path | None = None, resume: bool = False, optimizer: str = WALK_OPTIMIZER,
-                  objective: str = "nominal", settings=None, reference=None, tolerance: float = 0.0):
+                  objective: str = "nominal", settings=None, reference=None, tolerance: float = 0.0, feedback=None,
+                  subset_seeds: int | None = None, subset_cycles: int | None = None):
     """The optional physics stage after the five fit stages: a small search by the registered
     ``optimizer`` (default the GA, :func:`walk_settings`) over every free gene, started around the
     fit optimum, minimising the ``objective`` (:func:`walk_objective`: :class:`WalkObjective` or
     :class:`RobustWalkObjective`); ``settings``: the optimizer's, instead of :func:`walk_settings`. Checkpointed after every
     generation to ``checkpoint_path`` (with the fit genome it started from); ``resume`` continues
-    from there to the result an uninterrupted run gives."""
+    from there to the result an uninterrupted run gives. ``feedback``: a controller spec whose feedback every
+    candidate walks under (:class:`RobustWalkObjective`)."""
     physics_available()
     genes = np.array([g for g in range(net.n_genes) if g not in set(frozen.tolist())], dtype=np.intp)
     objective_name = objective
     objective = walk_objective(objective_name, net, cfg.gait, genes, genome,
                                fit_weight=1.0 if cfg.fitness == "fit+walk" else 0.0, workers=workers or 1,
-                               reference=reference, tolerance=tolerance)
+                               reference=reference, tolerance=tolerance, feedback=feedback,
+                               subset_seeds=subset_seeds, subset_cycles=subset_cycles)
     settings = walk_settings(cfg, optimizer) if settings is None else settings
     rng = np.random.Generator(np.random.PCG64([cfg.seed, 6]))
     identity = {"fit_genome_sha": array_digest(genome), "optimizer": optimizer, "settings": settings.to_dict(),
@@ -587,6 +612,10 @@ def optimize_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, ad
                         base_seed=objective.base_seed)
     if objective_name == "improve":
         identity.update(reference_genome_sha=array_digest(objective.reference), tolerance=objective.tolerance)
+    if getattr(objective, "feedback", None) is not None:
+        from nao_cpg_env.controller_file import feedback_block
+
+        identity.update(feedback=feedback_block(objective.feedback), control_period=objective.feedback.control_period)
     identity = as_data(identity)
     state, spent = None, 0.0
     if resume and checkpoint_path is not None and Path(checkpoint_path).is_file():
@@ -614,6 +643,10 @@ def optimize_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, ad
     terms = {}
     if objective_name == "improve":  # where the result stands against the walker it had to improve on
         terms = improvement_record(objective, new)
+    if getattr(objective, "feedback", None) is not None:
+        from nao_cpg_env.controller_file import feedback_block
+
+        terms["feedback"] = feedback_block(objective.feedback)
     return new, {"fitness": cfg.fitness, "objective": objective_name, "optimizer": optimizer_name, **terms,
                  "settings": settings.to_dict(),
                  "population": getattr(settings, "population", None), "generations": getattr(settings, "generations", None),

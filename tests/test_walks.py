@@ -642,6 +642,64 @@ def test_walk_search_command_keeps_the_start_unless_beaten_and_refuses_bad_kinds
     assert "needs the search's checkpoint" in capsys.readouterr().err
 
 
+def test_walk_search_under_feedback_walks_closed_loop_and_writes_the_controller(monkeypatch, tmp_path, capsys):
+    monkeypatch.chdir(tmp_path)
+    import dataclasses
+
+    from nao_cpg_env.controller_file import read_controller
+    from nao_cpg_env.networks import paper_network
+    from optimizers.protocol import RobustWalkObjective
+
+    net = paper_network("straight")
+    steer = read_controller(asset_path("genomes", "straight_steer.json"))
+    genes = np.arange(net.n_genes)
+    conds = ["nominal", "push_10N_sagittal"]
+    values = np.stack([steer.genome, _blow_up(steer.genome)])
+    # zero gains are the open loop bit for bit, so the closed-loop costs are the open-loop ones
+    zero = dataclasses.replace(steer, gains=np.zeros_like(steer.gains))
+    open_loop = RobustWalkObjective(net, "straight", genes, steer.genome, 0.0, n_cycles=2, conditions=conds)
+    closed = RobustWalkObjective(net, "straight", genes, steer.genome, 0.0, n_cycles=2, conditions=conds, feedback=zero)
+    assert closed(values).tolist() == open_loop(values).tolist()
+    # with its gains every candidate walks under the controller: the costs are those of its benchmark runs
+    fed = RobustWalkObjective(net, "straight", genes, steer.genome, 0.0, n_cycles=2, conditions=conds, feedback=steer)
+    payload = rb.run_population(rb.ControllerControls(steer), "straight", conditions=conds, seeds=rb.SEARCH_SEEDS,
+                                base_seed=rb.SEARCH_BASE_SEED, n_cycles=2, members=1, min_seeds=1)[0]
+    assert fed(steer.genome[None])[0] == rb.search_cost(payload)
+    with pytest.raises(ValueError, match="circular gait, the search for straight"):
+        RobustWalkObjective(net, "straight", genes, steer.genome, 0.0,
+                            feedback=read_controller(asset_path("genomes", "circular_steer.json")))
+    from optimizers.protocol import walk_objective
+
+    wider = walk_objective("improve", net, "straight", genes, steer.genome, 0.0, subset_seeds=3, subset_cycles=7)
+    assert (wider.seeds, wider.n_cycles) == (3, 7)
+    with pytest.raises(ValueError, match="subset_seeds must be a whole number"):
+        walk_objective("robust", net, "straight", genes, steer.genome, 0.0, subset_seeds=0)
+    with pytest.raises(ValueError, match="'robust' and 'improve'"):
+        walk_objective("nominal", net, "straight", genes, steer.genome, 0.0, subset_cycles=2)
+
+    monkeypatch.setattr(rb, "SEARCH_CYCLES", 1)
+    monkeypatch.setattr(rb, "SEARCH_CONDITIONS", ("nominal",))
+    from optimizers.commands import main
+
+    args = ["walk-search", "--gait", "straight", "--evaluations", "2", "--optimizer", "random", "--set", "batch=2",
+            "--set", "spread=0.2", "--gene-kinds", "external", "--objective", "improve", "--controller",
+            str(asset_path("genomes", "straight_steer.json")), "--out", str(tmp_path / "wf"), "--no-progress"]
+    assert main(args) == 0
+    written = read_controller(tmp_path / "wf" / "controller.json")
+    _, found = rb.load_controller(tmp_path / "wf" / "result.json")
+    assert written.kinds == steer.kinds and np.array_equal(written.gains, steer.gains)
+    assert np.array_equal(written.genome, found)
+    stage = json.loads((tmp_path / "wf" / "result.json").read_text())["walk_stage"]
+    assert stage["feedback"]["gains"] == dict(zip(steer.gain_names, map(float, steer.gains)))
+    capsys.readouterr()
+    for extra, message in ((["--genome", str(asset_path("genomes", "straight.json"))], "not both"),
+                           (["--objective", "nominal"], "robust or improve"),
+                           (["--controller", str(asset_path("genomes", "straight.json"))], "has no feedback"),
+                           (["--controller", str(asset_path("genomes", "circular_steer.json"))], "circular")):
+        assert main(args[:-3] + extra + ["--out", str(tmp_path / "bad"), "--no-progress"]) == 2
+        assert message in capsys.readouterr().err
+
+
 def test_walking_table_puts_genomes_on_the_benchmark_and_calls_a_difference_only_for_disjoint_intervals(tmp_path,
                                                                                                        monkeypatch):
     monkeypatch.chdir(tmp_path)

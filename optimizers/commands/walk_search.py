@@ -16,7 +16,9 @@ the start genome; ``--tolerance``), so the search cannot trade one target for an
 (one nominal walk). ``--fitness fit+walk`` adds the trajectory-fit
 error. The result is the search's best genome, or the start genome where the search found
 nothing better. Writes DIR/result.json (a genome file, with the stage's history and its command) and
-DIR/walk_checkpoint.npz after every generation (``--resume`` continues it). Check the result
+DIR/walk_checkpoint.npz after every generation (``--resume`` continues it). ``--controller FILE``
+starts from a feedback controller file's genome and walks every candidate under its feedback, closed
+loop, and also writes DIR/controller.json (the found genome with that feedback). Check the result
 on the whole benchmark with ``nao-cpg robustness --controller DIR/result.json``.
 See docs/robustness.md.
 """
@@ -41,11 +43,20 @@ def configure(ap: argparse.ArgumentParser) -> None:
 
     ap.add_argument("--gait", choices=GAITS, default="straight")
     ap.add_argument("--genome", type=Path, default=None, help="start genome file (default: the gait's shipped genome)")
+    ap.add_argument("--controller", type=Path, default=None, metavar="FILE",
+                    help="a feedback controller file: start from its genome and walk every candidate (and the "
+                         "--against walker) under its feedback, closed loop; also writes DIR/controller.json "
+                         "(robust and improve objectives)")
     ap.add_argument("--optimizer", choices=registry.names(), default="cmaes")
     ap.add_argument("--evaluations", type=positive_int, required=True, help="budget of the search (genomes walked)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="one setting of the optimizer, e.g. sigma0=0.03 or population=12 (repeatable)")
     ap.add_argument("--objective", choices=WALK_OBJECTIVES, default="robust")
+    ap.add_argument("--subset-seeds", type=positive_int, default=None, metavar="N",
+                    help="robust / improve: seeds per condition of the search subset (default: the benchmark's "
+                         "SEARCH_SEEDS)")
+    ap.add_argument("--subset-cycles", type=positive_int, default=None, metavar="N",
+                    help="robust / improve: gait cycles per subset run (default: SEARCH_CYCLES)")
     ap.add_argument("--against", type=Path, default=None, metavar="FILE",
                     help="--objective improve: the walker no target may fall behind (a genome file of the gait; "
                          "default the start genome)")
@@ -76,7 +87,25 @@ def run(args: argparse.Namespace) -> int:
     from optimizers.protocol import WALK_CHECKPOINT_NAME, RunConfig, network_for
 
     net = network_for(args.gait)
-    genome = np.clip(resolve_genome(args.genome, args.gait), net.lower, net.upper)
+    args.feedback = None
+    if args.controller is not None:
+        from nao_cpg_env.controller_file import read_controller
+
+        if args.genome is not None:
+            raise UserError("give --genome or --controller (whose genome is the start), not both")
+        try:
+            args.feedback = read_controller(args.controller, gait=args.gait)
+        except (OSError, ValueError) as exc:
+            raise UserError(f"--controller {args.controller}: {exc}") from None
+        if not args.feedback.kinds:
+            raise UserError(f"--controller {args.controller} has no feedback: give it as --genome")
+        if args.objective == "nominal":
+            raise UserError("--controller walks the candidates on the benchmark's closed-loop path: "
+                            "use --objective robust or improve")
+    if (args.subset_seeds or args.subset_cycles) and args.objective == "nominal":
+        raise UserError("--subset-seeds and --subset-cycles set the search subset of --objective robust or improve")
+    genome = np.clip(args.feedback.genome if args.feedback is not None else resolve_genome(args.genome, args.gait),
+                     net.lower, net.upper)
     if (args.against is not None or args.tolerance) and args.objective != "improve":
         raise UserError(f"--against and --tolerance are for --objective improve, not {args.objective!r}")
     reference = None if args.against is None else np.clip(resolve_genome(args.against, args.gait), net.lower, net.upper)
@@ -115,7 +144,8 @@ def _search(args, net, genome, frozen, settings, cfg, command, reference):
         best, stage = optimize_walk(cfg, net, genome, frozen, "serial", args.workers, None, not args.no_progress,
                                     checkpoint_path=args.out / WALK_CHECKPOINT_NAME, resume=args.resume,
                                     optimizer=args.optimizer, objective=args.objective, settings=settings,
-                                    reference=reference, tolerance=args.tolerance)
+                                    reference=reference, tolerance=args.tolerance, feedback=args.feedback,
+                                    subset_seeds=args.subset_seeds, subset_cycles=args.subset_cycles)
     except Interrupted as exc:
         import signal
         import sys
@@ -142,11 +172,20 @@ def _best_so_far(args, net, genome, frozen, settings, reference):
     made = ck.get("config", {})
     if made.get("gait") != args.gait or made.get("optimizer") != args.optimizer or made.get("settings") != as_data(settings.to_dict()):
         raise UserError(f"{path} was made by another search (gait, optimizer or settings); give the same arguments")
+    if args.feedback is not None:
+        from nao_cpg_env.controller_file import feedback_block
+
+        if made.get("feedback") != as_data(feedback_block(args.feedback)):
+            raise UserError(f"{path} was made under another feedback (--controller); give the same arguments")
     state = ck["state"]
     genes = np.array([g for g in range(net.n_genes) if g not in set(frozen.tolist())], dtype=np.intp)
     objective = walk_objective(args.objective, net, args.gait, genes, genome,
                                fit_weight=1.0 if args.fitness == "fit+walk" else 0.0, workers=args.workers,
-                               reference=reference, tolerance=args.tolerance)
+                               reference=reference, tolerance=args.tolerance, feedback=args.feedback,
+                               subset_seeds=args.subset_seeds, subset_cycles=args.subset_cycles)
+    if args.objective != "nominal" and (made.get("seeds"), made.get("n_cycles")) != (objective.seeds, objective.n_cycles):
+        raise UserError(f"{path} was made on another search subset (--subset-seeds, --subset-cycles); "
+                        "give the same arguments")
     optimizer = registry.create(args.optimizer, settings, make_backend("serial"), progress=False)
     optimizer.bind(objective)
     if len(optimizer.best(state)) != genes.size:
@@ -159,6 +198,10 @@ def _best_so_far(args, net, genome, frozen, settings, reference):
     history = [float(h) for h in state.history]
     start_cost = float(objective(genome[genes][None, :])[0])
     terms = improvement_record(objective, best) if args.objective == "improve" else {}
+    if args.feedback is not None:
+        from nao_cpg_env.controller_file import feedback_block
+
+        terms["feedback"] = feedback_block(args.feedback)
     return best, {"fitness": args.fitness, "objective": args.objective, "optimizer": args.optimizer, **terms,
                   "settings": settings.to_dict(), "n_cycles": objective.n_cycles, "cost_of_fit_optimum": start_cost,
                   "best_cost": float(min(history)), "history": history, "evaluations": int(state.evaluations),
@@ -166,17 +209,29 @@ def _best_so_far(args, net, genome, frozen, settings, reference):
 
 
 def _write(args, net, genome, best, stage, command) -> None:
+    import numpy as np
+
     from nao_cpg_env.genomes import genome_record, write_genome
 
     # the search's best, unless it does no better than the start genome (then the start is the result)
     stage["improved"] = bool(stage["best_cost"] < stage["cost_of_fit_optimum"])
     if not stage["improved"]:
         best = genome
+    start = args.genome or args.controller or f"shipped {args.gait}"
     if args.objective == "improve":
-        stage["against"] = str(args.against or args.genome or f"shipped {args.gait}")
+        stage["against"] = str(args.against or start)
     record = genome_record(net, best, gait=args.gait, seed=args.seed, command=command, fitness=args.fitness,
-                           start_genome=str(args.genome or f"shipped {args.gait}"), walk_stage=stage)
+                           start_genome=str(start), walk_stage=stage)
     path = write_genome(args.out / "result.json", record)
+    if args.feedback is not None:  # the found genome under the feedback it was searched with
+        import dataclasses
+
+        from nao_cpg_env.controller_file import write_controller
+
+        spec = dataclasses.replace(args.feedback, genome=np.asarray(best, dtype=float), provenance={
+            "made_by": command, "feedback_from": str(args.controller)})
+        print(f"wrote {write_controller(args.out / 'controller.json', spec, genome_file=path)}")
+        path = args.out / "controller.json"
     print(f"{args.objective} walking cost: start {stage['cost_of_fit_optimum']:.3f}, best {stage['best_cost']:.3f} "
           f"after {stage['evaluations']} evaluations ({stage['seconds']:.0f} s)"
           + ("" if stage["improved"] else "; no better than the start genome, which is the result"))

@@ -536,24 +536,26 @@ def improvement_record(objective: ImprovingWalkObjective, genome) -> dict[str, A
 
 def walk_objective(objective: str, net, gait: str, genes, base_genome, fit_weight: float, workers: int = 1,
                    reference=None, tolerance: float = 0.0, feedback=None, subset_seeds: int | None = None,
-                   subset_cycles: int | None = None):
+                   subset_cycles: int | None = None, subset_conditions=None):
     """The physics stage's objective named ``objective`` (one of :data:`WALK_OBJECTIVES`); ``reference``
     and ``tolerance``: the walker the ``improve`` objective may not fall behind (default the start
     genome) and by how much a term may (:class:`ImprovingWalkObjective`); ``feedback``: a controller
-    spec every candidate (and the reference) walks under; ``subset_seeds`` / ``subset_cycles``: seeds per
-    condition and cycles per run of the search subset instead of :data:`~nao_cpg_env.robustness.SEARCH_SEEDS`
-    / :data:`~nao_cpg_env.robustness.SEARCH_CYCLES` (``robust`` and ``improve`` only)."""
+    spec every candidate (and the reference) walks under; ``subset_seeds`` / ``subset_cycles`` /
+    ``subset_conditions``: seeds per condition, cycles per run and the conditions of the search subset
+    instead of :data:`~nao_cpg_env.robustness.SEARCH_SEEDS` / :data:`~nao_cpg_env.robustness.SEARCH_CYCLES`
+    / :data:`~nao_cpg_env.robustness.SEARCH_CONDITIONS` (``robust`` and ``improve`` only)."""
     if (reference is not None or tolerance) and objective != "improve":
         raise ValueError(f"a reference walker and its tolerance are for the 'improve' walk objective, not {objective!r}")
     if feedback is not None and objective == "nominal":
         raise ValueError("a feedback controller under the candidates is for the 'robust' and 'improve' walk "
                          "objectives (the benchmark's closed-loop path), not 'nominal'")
-    if (subset_seeds is not None or subset_cycles is not None) and objective == "nominal":
-        raise ValueError("the search subset's seeds and cycles are for the 'robust' and 'improve' walk objectives")
+    if (subset_seeds is not None or subset_cycles is not None or subset_conditions is not None) and objective == "nominal":
+        raise ValueError("the search subset's seeds, cycles and conditions are for the 'robust' and 'improve' walk "
+                         "objectives")
     for name, value in (("subset_seeds", subset_seeds), ("subset_cycles", subset_cycles)):
         if value is not None and (int(value) != value or value < 1):
             raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
-    subset = dict(feedback=feedback, seeds=subset_seeds, n_cycles=subset_cycles)
+    subset = dict(feedback=feedback, seeds=subset_seeds, n_cycles=subset_cycles, conditions=subset_conditions)
     if objective == "nominal":
         return WalkObjective(net, gait, genes, base_genome, fit_weight=fit_weight, workers=workers)
     if objective == "robust":
@@ -588,7 +590,7 @@ def walk_settings(cfg: RunConfig, optimizer: str = WALK_OPTIMIZER):
 def optimize_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, address, progress: bool,
                   checkpoint_path: Path | None = None, resume: bool = False, optimizer: str = WALK_OPTIMIZER,
                   objective: str = "nominal", settings=None, reference=None, tolerance: float = 0.0, feedback=None,
-                  subset_seeds: int | None = None, subset_cycles: int | None = None):
+                  subset_seeds: int | None = None, subset_cycles: int | None = None, subset_conditions=None):
     """The optional physics stage after the five fit stages: a small search by the registered
     ``optimizer`` (default the GA, :func:`walk_settings`) over every free gene, started around the
     fit optimum, minimising the ``objective`` (:func:`walk_objective`: :class:`WalkObjective` or
@@ -602,7 +604,8 @@ def optimize_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, ad
     objective = walk_objective(objective_name, net, cfg.gait, genes, genome,
                                fit_weight=1.0 if cfg.fitness == "fit+walk" else 0.0, workers=workers or 1,
                                reference=reference, tolerance=tolerance, feedback=feedback,
-                               subset_seeds=subset_seeds, subset_cycles=subset_cycles)
+                               subset_seeds=subset_seeds, subset_cycles=subset_cycles,
+                               subset_conditions=subset_conditions)
     settings = walk_settings(cfg, optimizer) if settings is None else settings
     rng = np.random.Generator(np.random.PCG64([cfg.seed, 6]))
     identity = {"fit_genome_sha": array_digest(genome), "optimizer": optimizer, "settings": settings.to_dict(),

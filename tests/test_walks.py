@@ -670,8 +670,9 @@ def test_walk_search_under_feedback_walks_closed_loop_and_writes_the_controller(
                             feedback=read_controller(asset_path("genomes", "circular_steer.json")))
     from optimizers.protocol import walk_objective
 
-    wider = walk_objective("improve", net, "straight", genes, steer.genome, 0.0, subset_seeds=3, subset_cycles=7)
-    assert (wider.seeds, wider.n_cycles) == (3, 7)
+    wider = walk_objective("improve", net, "straight", genes, steer.genome, 0.0, subset_seeds=3, subset_cycles=7,
+                           subset_conditions=["nominal", "identified_servos"])
+    assert (wider.seeds, wider.n_cycles, wider.conditions) == (3, 7, ("nominal", "identified_servos"))
     with pytest.raises(ValueError, match="subset_seeds must be a whole number"):
         walk_objective("robust", net, "straight", genes, steer.genome, 0.0, subset_seeds=0)
     with pytest.raises(ValueError, match="'robust' and 'improve'"):
@@ -695,7 +696,8 @@ def test_walk_search_under_feedback_walks_closed_loop_and_writes_the_controller(
     for extra, message in ((["--genome", str(asset_path("genomes", "straight.json"))], "not both"),
                            (["--objective", "nominal"], "robust or improve"),
                            (["--controller", str(asset_path("genomes", "straight.json"))], "has no feedback"),
-                           (["--controller", str(asset_path("genomes", "circular_steer.json"))], "circular")):
+                           (["--controller", str(asset_path("genomes", "circular_steer.json"))], "circular"),
+                           (["--subset-conditions", "nominal,moonwalk"], "moonwalk")):
         assert main(args[:-3] + extra + ["--out", str(tmp_path / "bad"), "--no-progress"]) == 2
         assert message in capsys.readouterr().err
 

@@ -57,6 +57,9 @@ def configure(ap: argparse.ArgumentParser) -> None:
                          "SEARCH_SEEDS)")
     ap.add_argument("--subset-cycles", type=positive_int, default=None, metavar="N",
                     help="robust / improve: gait cycles per subset run (default: SEARCH_CYCLES)")
+    ap.add_argument("--subset-conditions", default=None, metavar="A,B,...",
+                    help="robust / improve: the search subset's benchmark conditions (default: SEARCH_CONDITIONS; "
+                         "improve needs nominal)")
     ap.add_argument("--against", type=Path, default=None, metavar="FILE",
                     help="--objective improve: the walker no target may fall behind (a genome file of the gait; "
                          "default the start genome)")
@@ -102,8 +105,17 @@ def run(args: argparse.Namespace) -> int:
         if args.objective == "nominal":
             raise UserError("--controller walks the candidates on the benchmark's closed-loop path: "
                             "use --objective robust or improve")
-    if (args.subset_seeds or args.subset_cycles) and args.objective == "nominal":
-        raise UserError("--subset-seeds and --subset-cycles set the search subset of --objective robust or improve")
+    if (args.subset_seeds or args.subset_cycles or args.subset_conditions) and args.objective == "nominal":
+        raise UserError("--subset-seeds, --subset-cycles and --subset-conditions set the search subset of "
+                        "--objective robust or improve")
+    if args.subset_conditions is not None:
+        from nao_cpg_env.robustness import select_conditions
+
+        args.subset_conditions = [c.strip() for c in args.subset_conditions.split(",") if c.strip()]
+        try:
+            select_conditions(args.subset_conditions)
+        except ValueError as exc:
+            raise UserError(f"--subset-conditions: {exc}") from None
     genome = np.clip(args.feedback.genome if args.feedback is not None else resolve_genome(args.genome, args.gait),
                      net.lower, net.upper)
     if (args.against is not None or args.tolerance) and args.objective != "improve":
@@ -145,7 +157,8 @@ def _search(args, net, genome, frozen, settings, cfg, command, reference):
                                     checkpoint_path=args.out / WALK_CHECKPOINT_NAME, resume=args.resume,
                                     optimizer=args.optimizer, objective=args.objective, settings=settings,
                                     reference=reference, tolerance=args.tolerance, feedback=args.feedback,
-                                    subset_seeds=args.subset_seeds, subset_cycles=args.subset_cycles)
+                                    subset_seeds=args.subset_seeds, subset_cycles=args.subset_cycles,
+                                    subset_conditions=args.subset_conditions)
     except Interrupted as exc:
         import signal
         import sys
@@ -183,9 +196,10 @@ def _best_so_far(args, net, genome, frozen, settings, reference):
                                fit_weight=1.0 if args.fitness == "fit+walk" else 0.0, workers=args.workers,
                                reference=reference, tolerance=args.tolerance, feedback=args.feedback,
                                subset_seeds=args.subset_seeds, subset_cycles=args.subset_cycles)
-    if args.objective != "nominal" and (made.get("seeds"), made.get("n_cycles")) != (objective.seeds, objective.n_cycles):
-        raise UserError(f"{path} was made on another search subset (--subset-seeds, --subset-cycles); "
-                        "give the same arguments")
+    if args.objective != "nominal" and (made.get("seeds"), made.get("n_cycles"), made.get("conditions")) != (
+            objective.seeds, objective.n_cycles, list(objective.conditions)):
+        raise UserError(f"{path} was made on another search subset (--subset-seeds, --subset-cycles, "
+                        "--subset-conditions); give the same arguments")
     optimizer = registry.create(args.optimizer, settings, make_backend("serial"), progress=False)
     optimizer.bind(objective)
     if len(optimizer.best(state)) != genes.size:

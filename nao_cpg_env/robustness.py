@@ -623,7 +623,7 @@ def prepare_condition(source: ControlSource, gait: str, condition: str | Conditi
     runs = [_Run(cond, base_seed + i, 0) for i in range(seeds)]
     g = _prepare_group(gait, source, runs, n_cycles)
     if g.cannot_walk:
-        raise ValueError(f"the genome's CPG diverges: {g.cannot_walk[0]}")
+        raise ValueError(g.cannot_walk[0])
     batch, qpos0, pushes, _ = _prepare_chunk(g, runs, workers)
     return PreparedCondition(cond, [r.seed for r in runs], batch, g.base_model, g.ev, qpos0, pushes, g.yaw_rate,
                              source.chunk(g.ev, runs))

@@ -242,8 +242,9 @@ def _write(args, net, genome, best, stage, command) -> None:
 
         from nao_cpg_env.controller_file import write_controller
 
-        spec = dataclasses.replace(args.feedback, genome=np.asarray(best, dtype=float), provenance={
-            "made_by": command, "feedback_from": str(args.controller)})
+        spec = dataclasses.replace(args.feedback, genome=np.asarray(best, dtype=float), genome_file=None,
+                                   genome_sha256=None, provenance={"made_by": command,
+                                                                   "feedback_from": str(args.controller)})
         print(f"wrote {write_controller(args.out / 'controller.json', spec, genome_file=path)}")
         path = args.out / "controller.json"
     print(f"{args.objective} walking cost: start {stage['cost_of_fit_optimum']:.3f}, best {stage['best_cost']:.3f} "

@@ -41,6 +41,8 @@ from typing import Any, Callable, Protocol, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from nao_cpg_env.paper import FORWARD_PER_CYCLE, YAW_PER_STEP
+
 #: Version of the default condition set, seeds and schedule; results of different versions do not compare.
 ROBUSTNESS_VERSION: str = "1"
 #: Gait cycles walked per run (after stand and transition).
@@ -828,11 +830,16 @@ def run_robustness(genome: ArrayLike, gait: str, *, conditions: Sequence[str | C
 # ---------------------------------------------------------------- walker targets
 #: What a shipped walker must reach (issue 15, "walkers chosen on what matters"): per gait,
 #: ``figure: (low, high)`` on the nominal condition's medians, plus the success share over the set.
-#: The circular path target is +-30 % of the reference walk's 0.061 m between cycle starts, as issue 15
-#: measured it (:func:`~nao_cpg_env.envs.walking.cycle_chord_per_cycle` is that figure).
+#: The circular path target is +-30 % of :data:`REFERENCE_CYCLE_CHORD`.
+#: The circular reference walk's :func:`~nao_cpg_env.envs.walking.cycle_chord_per_cycle`, m per cycle
+#: (``nao-cpg playback --gait circular --cycles 30``: 0.0392; ``scripts/bench/path_figure.py``; tested). Issue 15
+#: quoted 0.061 m, the chord between the starts of the reference's own cycles; that is the largest the chord
+#: cut at one phase reaches on this walk (0.008-0.071 m), so a walker cut at another phase could not be
+#: compared with it (docs/robustness.md, "The path figure").
+REFERENCE_CYCLE_CHORD: float = 0.039
 WALKER_TARGETS: dict[str, dict[str, tuple[float, float]]] = {
     "straight": {
-        "forward_per_cycle": (0.75 * 0.04, 1.25 * 0.04),
+        "forward_per_cycle": (0.75 * FORWARD_PER_CYCLE, 1.25 * FORWARD_PER_CYCLE),
         "lateral_drift_per_metre": (-0.05, 0.05),
         "clearance_min_mm_left": (15.0, math.inf),
         "clearance_min_mm_right": (15.0, math.inf),
@@ -841,8 +848,8 @@ WALKER_TARGETS: dict[str, dict[str, tuple[float, float]]] = {
         "torque_saturation_max": (0.0, 0.01),
     },
     "circular": {
-        "yaw_per_step": (-1.25 * 0.349, -0.75 * 0.349),
-        "cycle_chord_per_cycle": (0.7 * 0.061, 1.3 * 0.061),
+        "yaw_per_step": (-1.25 * YAW_PER_STEP, -0.75 * YAW_PER_STEP),
+        "cycle_chord_per_cycle": (0.7 * REFERENCE_CYCLE_CHORD, 1.3 * REFERENCE_CYCLE_CHORD),
         "stance_pivot_left": (0.0, 0.02),
         "stance_pivot_right": (0.0, 0.02),
         "foot_contact_time": (0.0, 0.0),
@@ -854,10 +861,10 @@ WALKER_SUCCESS_TARGET: float = 0.80
 
 #: A violated target's cost is its distance outside the band over this scale (a band's natural size).
 _TARGET_SCALES: dict[str, float] = {
-    "forward_per_cycle": 0.04, "lateral_drift_per_metre": 0.05, "clearance_min_mm_left": 15.0,
+    "forward_per_cycle": FORWARD_PER_CYCLE, "lateral_drift_per_metre": 0.05, "clearance_min_mm_left": 15.0,
     "clearance_min_mm_right": 15.0, "slip_mm_per_cycle_left": 2.0, "slip_mm_per_cycle_right": 2.0,
-    "torque_saturation_max": 0.01, "yaw_per_step": 0.349, "cycle_chord_per_cycle": 0.061, "stance_pivot_left": 0.02,
-    "stance_pivot_right": 0.02, "foot_contact_time": 0.1,
+    "torque_saturation_max": 0.01, "yaw_per_step": YAW_PER_STEP, "cycle_chord_per_cycle": REFERENCE_CYCLE_CHORD,
+    "stance_pivot_left": 0.02, "stance_pivot_right": 0.02, "foot_contact_time": 0.1,
 }
 #: Cap of one target's cost (a wild genome keeps a finite cost).
 TARGET_COST_CAP: float = 10.0

@@ -296,6 +296,21 @@ def test_short_playback_does_not_fall(gait):
     assert result.forward_per_cycle > 0 if gait == "straight" else result.yaw_total < 0
 
 
+def test_reference_cycle_chord_is_the_circular_reference_walks():
+    """The circular path target's centre is what the circular reference makes good per cycle in physics, averaged
+    over where its cycles start; cut at the reference's own cycle starts the chord is larger (0.061 m)."""
+    from nao_cpg_env.envs.walking import cycle_chord_per_cycle
+    from nao_cpg_env.reference.playback import play
+    from nao_cpg_env.robustness import REFERENCE_CYCLE_CHORD
+
+    ref = load_reference("circular")
+    n = int(round(ref.period / ref.dt))
+    result = play(ref.angles[:n], ref.dt, 6)
+    assert not result.fell
+    assert cycle_chord_per_cycle(result.torso_xy, result.timestep, n * ref.dt) == pytest.approx(REFERENCE_CYCLE_CHORD, rel=0.02)
+    assert result.distance_per_cycle > 1.4 * REFERENCE_CYCLE_CHORD
+
+
 def test_rule_from_cycle_reproduces_its_cycle_and_json_round_trip(tmp_path):
     import json
 

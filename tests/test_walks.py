@@ -426,6 +426,37 @@ def test_cycle_chord_of_a_known_arc():
     assert walking.cycle_chord_per_cycle(pos[:100], dt) == 0.0
 
 
+def test_channel_swap_names_an_unknown_channel():
+    from nao_cpg_env.bench.channel_swap import SwappedChannelsEvaluator, swap_sets
+
+    with pytest.raises(ValueError, match="LHipYaw"):
+        SwappedChannelsEvaluator("circular", ["LHipYaw"], n_cycles=1)
+    sets = swap_sets()
+    assert len(sets) == 2 + 2 * len(CPG_JOINTS) and all(len(v) == 7 for k, v in sets.items() if k.startswith("all but"))
+
+
+def test_cycle_chord_does_not_depend_on_where_the_window_opens():
+    """A torso on a circle whose distance from the centre sways once a cycle, R0 + a cos(2 pi t / T): the chord cut
+    at phase phi is 2 (R0 + a cos 2 pi phi) sin(dpsi / 2); averaged over every start it is 2 R0 sin(dpsi / 2), for a
+    window opening at any phase."""
+    from nao_cpg_env.bench.path_figure import chords_by_cut
+
+    dt, r0, sway, per_cycle = 0.002, 0.06, 0.03, -0.69
+    per = int(round(GAIT_PERIOD / dt))
+    t = dt * np.arange(8 * per)
+    psi = per_cycle * t / GAIT_PERIOD
+    r = r0 + sway * np.cos(2 * np.pi * t / GAIT_PERIOD)
+    pos = np.column_stack([r * np.cos(psi), r * np.sin(psi), np.full(t.size, 0.3)])
+    expected = 2 * r0 * np.sin(abs(per_cycle) / 2)
+    for opens in (0, per // 4, per // 3, per // 2):
+        window = pos[opens:opens + 6 * per]  # five whole periods of starts
+        assert walking.cycle_chord_per_cycle(window, dt) == pytest.approx(expected, rel=1e-9)
+    offsets, chords = chords_by_cut(pos, dt, GAIT_PERIOD, 8)
+    cut = 2 * (r0 + sway * np.cos(2 * np.pi * offsets / per)) * np.sin(abs(per_cycle) / 2)
+    np.testing.assert_allclose(chords, cut, rtol=1e-9)
+    assert chords.max() / chords.min() > 2  # cut at one phase, the same walk reads as another circle
+
+
 def _blow_up(genome):
     """``genome`` with strong mutual excitation and a fast knee, inside the bounds: its CPG diverges."""
     from nao_cpg_env.networks import paper_network

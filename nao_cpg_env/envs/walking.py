@@ -421,13 +421,17 @@ def cost_of_transport(positive_work: float, mass: float, gravity: float, distanc
 
 
 def cycle_chord_per_cycle(position: ArrayLike, dt: float, gait_period: float = GAIT_PERIOD) -> float:
-    """Mean horizontal distance between the torso's positions at successive gait-cycle starts of a
-    window ``(T, 3)`` (cycles counted from its first sample; 0 with fewer than one whole cycle). For a
-    turning gait this is the path the robot makes good per cycle, which the arc length along the
-    torso's heading (``path_distance``) misses when it turns on the spot with sideways steps."""
+    """The horizontal distance the torso makes good in one gait period, ``|p(t + T) - p(t)|``, averaged
+    over every start ``t`` of a window ``(T, 3)`` that has a whole period after it (0 with less than one).
+
+    For a turning gait this is the path the robot makes good per cycle, which the arc length along the
+    torso's heading (``path_distance``) misses when it turns on the spot with sideways steps. Averaged
+    over the starts, it does not depend on the gait phase at which the window opens: a turning walk's
+    torso sways toward and away from the centre of its circle within each cycle, so the chord between
+    cycle starts cut at one phase ranges 0.008 to 0.071 m on the circular reference walk with the phase
+    (docs/robustness.md, "The path figure"); on a circle without sway it is ``2 R sin(dpsi / 2)``."""
     p = np.asarray(position, dtype=float)
     per = max(int(round(gait_period / dt)), 1)
-    starts = p[::per, :2]
-    if starts.shape[0] < 2:
+    if p.shape[0] <= per:
         return 0.0
-    return float(np.mean(np.linalg.norm(np.diff(starts, axis=0), axis=-1)))
+    return float(np.mean(np.linalg.norm(p[per:, :2] - p[:-per, :2], axis=-1)))

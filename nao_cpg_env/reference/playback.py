@@ -44,6 +44,9 @@ class PlaybackResult:
     measured_time: NDArray[np.float64] = field(repr=False)
     measured: NDArray[np.float64] = field(repr=False)
     cycle_poses: NDArray[np.float64] = field(repr=False)
+    #: The torso's horizontal position ``(steps, 2)`` at every physics step (``timestep`` s) of the played cycles.
+    torso_xy: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
+    timestep: float = 0.0
 
     def to_json_dict(self) -> dict:
         keys = ("fell", "cycles", "cycles_completed", "forward_per_cycle", "distance_per_cycle", "lateral_drift", "yaw_per_step", "yaw_total", "turn_direction", "torso_height_mean")
@@ -89,7 +92,7 @@ def play(
     n_steps = int(round(total / h))
     per_sample = int(round(dt / h))
     fell = False
-    heights, poses, measured, mtime = [], [], [], []
+    heights, poses, measured, mtime, path = [], [], [], [], []
     next_frame = 0.0
     t_end = total
     for step in range(n_steps + 1):
@@ -116,6 +119,8 @@ def play(
         if frame_callback is not None and t >= next_frame:
             frame_callback(model, data)
             next_frame += frame_every
+        if t >= pre - 1e-9:
+            path.append(data.xpos[torso][:2].copy())
         if step == n_steps:
             break
         data.ctrl[:] = leg_targets_to_ctrl(target)
@@ -151,4 +156,6 @@ def play(
         measured_time=np.array(mtime),
         measured=np.array(measured) if measured else np.zeros((0, len(LEG_JOINTS))),
         cycle_poses=poses_arr,
+        torso_xy=np.array(path) if path else np.zeros((0, 2)),
+        timestep=float(h),
     )

@@ -6,8 +6,10 @@ Plays one steady cycle of the reference (``--kind commanded`` = ``<gait>.csv``, 
 default the optimizers fit, or ``measured`` = ``<gait>_measured.csv``, or
 ``--csv FILE``) through the position servos from the ``stand`` keyframe, with a
 smooth transition into the gait. Prints and writes ``fell``, ``cycles``,
-``forward_per_cycle`` (m), ``distance_per_cycle`` (m), ``lateral_drift`` (m), ``yaw_per_step`` (rad, magnitude),
-``yaw_total`` (rad, counter-clockwise positive), ``torso_height_mean`` (m).
+``forward_per_cycle`` (m), ``distance_per_cycle`` (m, between the torso's positions at the starts of the
+reference's cycles), ``cycle_chord_per_cycle`` (m, the same averaged over every start: the walking metrics'
+figure), ``lateral_drift`` (m), ``yaw_per_step`` (rad, magnitude), ``yaw_total`` (rad, counter-clockwise
+positive), ``torso_height_mean`` (m).
 """
 
 from __future__ import annotations
@@ -68,7 +70,10 @@ def execute(args: argparse.Namespace) -> dict:
         callback = FrameGrabber(frames)
 
     result = play(cycle, DEFAULT_DT, args.cycles, frame_callback=callback)
-    out = {"gait": args.gait, "kind": args.kind if args.csv is None else str(args.csv), **result.to_json_dict()}
+    from nao_cpg_env.envs.walking import cycle_chord_per_cycle
+
+    out = {"gait": args.gait, "kind": args.kind if args.csv is None else str(args.csv), **result.to_json_dict(),
+           "cycle_chord_per_cycle": cycle_chord_per_cycle(result.torso_xy, result.timestep, len(cycle) * DEFAULT_DT)}
     path = args.json or Path("results") / f"playback_{args.gait}_{args.kind}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=1) + "\n")

@@ -1,0 +1,92 @@
+"""Which of a genome's CPG channels make its walk's figures: the walk with channels swapped for the reference's.
+
+    python scripts/bench/channel_swap.py [--genome assets/genomes/circular.json] [--cycles 30]
+        [--out results/channel_swap.json]
+
+Walks the open-loop genome's nominal walk (the evaluator's, no start noise) with chosen CPG channels
+replaced by the reference cycle's angle at the CPG's own gait phase (the phase estimator's, so the swapped
+channels keep the CPG's clock; the rule's HipYawPitch and ankle rolls follow the swapped angles): none, all
+eight, each alone, and all but each. Prints per walk the turn, the path figure, the stance pivots and the
+feet's contact time, with the genome's fit error per channel, and writes JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
+from nao_cpg_env.envs.gaits import cpg_phase
+from nao_cpg_env.fit import load_periodic_reference
+from nao_cpg_env.joints import CPG_JOINTS
+
+FIGURES: tuple[str, ...] = ("yaw_per_step", "cycle_chord_per_cycle", "stance_pivot_left", "stance_pivot_right",
+                            "foot_contact_time")
+
+
+class SwappedChannelsEvaluator(GenomeWalkEvaluator):
+    """:class:`GenomeWalkEvaluator` whose CPG outputs ``channels`` (CPG_JOINTS names) are the reference cycle's
+    angles at the CPG's gait phase."""
+
+    def __init__(self, gait: str, channels: Sequence[str], **kwargs: Any):
+        super().__init__(gait, **kwargs)
+        unknown = [c for c in channels if c not in CPG_JOINTS]
+        if unknown:
+            raise ValueError(f"unknown CPG channel(s) {unknown}; the channels are {list(CPG_JOINTS)}")
+        self.columns = [CPG_JOINTS.index(c) for c in channels]
+        self.reference = load_periodic_reference(self.gait)
+
+    def _controls(self, outputs: NDArray[np.float64]):
+        if self.columns:
+            outputs = outputs.copy()
+            phase = cpg_phase(self.rule, outputs, self.cpg_dt)
+            angles = self.reference.at(phase.reshape(-1) * self.reference.period).reshape(phase.shape + (len(CPG_JOINTS),))
+            outputs[..., self.columns] = angles[..., self.columns]
+        return super()._controls(outputs)
+
+
+def swap_sets() -> dict[str, tuple[str, ...]]:
+    """The channel sets walked: none, all, each alone, all but each."""
+    sets: dict[str, tuple[str, ...]] = {"none (the genome)": (), "all eight": CPG_JOINTS}
+    sets.update({f"{c} only": (c,) for c in CPG_JOINTS})
+    sets.update({f"all but {c}": tuple(o for o in CPG_JOINTS if o != c) for c in CPG_JOINTS})
+    return sets
+
+
+def swapped_walks(genome: NDArray[np.float64], gait: str, n_cycles: int) -> dict[str, dict[str, Any]]:
+    """Each :func:`swap_sets` walk's :data:`FIGURES` and whether it fell."""
+    out = {}
+    for name, channels in swap_sets().items():
+        info = SwappedChannelsEvaluator(gait, channels, n_cycles=n_cycles).evaluate(genome[None])[0]
+        out[name] = {"channels": list(channels), "fell": bool(info["fell"]), **{k: float(info[k]) for k in FIGURES}}
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--genome", type=Path, default=None, help="an open-loop genome file (default assets/genomes/circular.json)")
+    ap.add_argument("--cycles", type=int, default=30)
+    ap.add_argument("--out", type=Path, default=Path("results/channel_swap.json"))
+    args = ap.parse_args(argv)
+    from nao_cpg_env.controller_file import read_controller
+    from nao_cpg_env.jsonio import write_json
+    from nao_cpg_env.paths import asset_path
+
+    path = args.genome or asset_path("genomes", "circular.json")
+    spec = read_controller(path)
+    if spec.closed_loop:
+        raise ValueError(f"{path} is a feedback controller; give an open-loop genome file")
+    fit = GenomeWalkEvaluator(spec.gait, n_cycles=1).evaluate(spec.genome[None])[0]["fit_error_per_joint"]
+    print(f"{path} ({spec.gait}): fit error per channel " + ", ".join(f"{k} {v:.3f}" for k, v in fit.items()))
+    walks = swapped_walks(spec.genome, spec.gait, args.cycles)
+    for name, w in walks.items():
+        print(f"{name:>18}: {'FELL ' if w['fell'] else ''}yaw/step {w['yaw_per_step']:+.3f}, path {w['cycle_chord_per_cycle']:.4f} m, "
+              f"pivot L/R {w['stance_pivot_left']:.3f}/{w['stance_pivot_right']:.3f} rad, feet touching {w['foot_contact_time']:.2f} s")
+    write_json(args.out, {"genome": str(path), "gait": spec.gait, "n_cycles": args.cycles, "fit_error_per_joint": fit,
+                          "walks": walks})
+    print(f"wrote {args.out}")
+    return 0

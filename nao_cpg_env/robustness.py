@@ -43,8 +43,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from nao_cpg_env.paper import FORWARD_PER_CYCLE, YAW_PER_STEP
 
-#: Version of the default condition set, seeds and schedule; results of different versions do not compare.
-ROBUSTNESS_VERSION: str = "1"
+#: Version of the default condition set, seeds, schedule and figures; results of different versions do not
+#: compare (2: ``cycle_chord_per_cycle`` averaged over every start, the circular path target re-centred).
+ROBUSTNESS_VERSION: str = "2"
 #: Gait cycles walked per run (after stand and transition).
 N_CYCLES: int = 30
 #: Seeds per condition of the default benchmark (sized to the 60 s budget; see docs/robustness.md).
@@ -832,10 +833,9 @@ def run_robustness(genome: ArrayLike, gait: str, *, conditions: Sequence[str | C
 #: ``figure: (low, high)`` on the nominal condition's medians, plus the success share over the set.
 #: The circular path target is +-30 % of :data:`REFERENCE_CYCLE_CHORD`.
 #: The circular reference walk's :func:`~nao_cpg_env.envs.walking.cycle_chord_per_cycle`, m per cycle
-#: (``nao-cpg playback --gait circular --cycles 30``: 0.0392; ``scripts/bench/path_figure.py``; tested). Issue 15
-#: quoted 0.061 m, the chord between the starts of the reference's own cycles; that is the largest the chord
-#: cut at one phase reaches on this walk (0.008-0.071 m), so a walker cut at another phase could not be
-#: compared with it (docs/robustness.md, "The path figure").
+#: (``nao-cpg playback --gait circular --cycles 30`` prints it; tested). Issue 15 quoted the chord between the
+#: reference's own cycle starts, one phase's cut, near the largest any phase gives (docs/robustness.md, "The
+#: path figure").
 REFERENCE_CYCLE_CHORD: float = 0.039
 WALKER_TARGETS: dict[str, dict[str, tuple[float, float]]] = {
     "straight": {
@@ -943,7 +943,7 @@ FALL_COST: float = 20.0
 
 
 #: The targets that say the gait makes its progress (straight: forward per cycle; circular: the turn
-#: per step and the path between cycle starts). The search treats them as constraints: missing one
+#: per step and the path made good per cycle). The search treats them as constraints: missing one
 #: by a share ``s`` of its band's edge costs ``s`` times the most every target together can cost, so
 #: a walker that stops walking can never buy its way out with low drift, slip or saturation.
 PROGRESS_TARGETS: dict[str, tuple[str, ...]] = {"straight": ("forward_per_cycle",),

@@ -439,7 +439,7 @@ def test_cycle_chord_does_not_depend_on_where_the_window_opens():
     """A torso on a circle whose distance from the centre sways once a cycle, R0 + a cos(2 pi t / T): the chord cut
     at phase phi is 2 (R0 + a cos 2 pi phi) sin(dpsi / 2); averaged over every start it is 2 R0 sin(dpsi / 2), for a
     window opening at any phase."""
-    from nao_cpg_env.bench.path_figure import chords_by_cut
+    from nao_cpg_env.bench.path_figure import chords_at_phases
 
     dt, r0, sway, per_cycle = 0.002, 0.06, 0.03, -0.69
     per = int(round(GAIT_PERIOD / dt))
@@ -451,10 +451,12 @@ def test_cycle_chord_does_not_depend_on_where_the_window_opens():
     for opens in (0, per // 4, per // 3, per // 2):
         window = pos[opens:opens + 6 * per]  # five whole periods of starts
         assert walking.cycle_chord_per_cycle(window, dt) == pytest.approx(expected, rel=1e-9)
-    offsets, chords = chords_by_cut(pos, dt, GAIT_PERIOD, 8)
-    cut = 2 * (r0 + sway * np.cos(2 * np.pi * offsets / per)) * np.sin(abs(per_cycle) / 2)
-    np.testing.assert_allclose(chords, cut, rtol=1e-9)
+    phases = np.arange(10) / 10
+    chords = chords_at_phases(pos, np.mod(t / GAIT_PERIOD, 1.0), phases)
+    cut = 2 * (r0 + sway * np.cos(2 * np.pi * phases)) * np.sin(abs(per_cycle) / 2)
+    np.testing.assert_allclose(chords, cut, rtol=2e-3)  # within a sample of the phase
     assert chords.max() / chords.min() > 2  # cut at one phase, the same walk reads as another circle
+    assert walking.cycle_chord_per_cycle(pos[: 6 * per + 1], dt) == pytest.approx(expected, rel=1e-9)  # whole periods kept
 
 
 def _blow_up(genome):

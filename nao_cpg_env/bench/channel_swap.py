@@ -23,6 +23,7 @@ from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
 from nao_cpg_env.envs.gaits import cpg_phase
 from nao_cpg_env.fit import load_periodic_reference
 from nao_cpg_env.joints import CPG_JOINTS
+from nao_cpg_env.reference import load_reference
 
 FIGURES: tuple[str, ...] = ("yaw_per_step", "cycle_chord_per_cycle", "stance_pivot_left", "stance_pivot_right",
                             "foot_contact_time")
@@ -33,18 +34,20 @@ class SwappedChannelsEvaluator(GenomeWalkEvaluator):
     angles at the CPG's gait phase."""
 
     def __init__(self, gait: str, channels: Sequence[str], **kwargs: Any):
-        super().__init__(gait, **kwargs)
         unknown = [c for c in channels if c not in CPG_JOINTS]
         if unknown:
             raise ValueError(f"unknown CPG channel(s) {unknown}; the channels are {list(CPG_JOINTS)}")
+        super().__init__(gait, **kwargs)
         self.columns = [CPG_JOINTS.index(c) for c in channels]
         self.reference = load_periodic_reference(self.gait)
+        self.phase_zero_time = load_reference(self.gait).phase_zero_time  # the recording's time at gait phase 0
 
     def _controls(self, outputs: NDArray[np.float64]):
         if self.columns:
             outputs = outputs.copy()
             phase = cpg_phase(self.rule, outputs, self.cpg_dt)
-            angles = self.reference.at(phase.reshape(-1) * self.reference.period).reshape(phase.shape + (len(CPG_JOINTS),))
+            times = self.phase_zero_time + phase.reshape(-1) * self.reference.period
+            angles = self.reference.at(times).reshape(phase.shape + (len(CPG_JOINTS),))
             outputs[..., self.columns] = angles[..., self.columns]
         return super()._controls(outputs)
 

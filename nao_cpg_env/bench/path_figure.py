@@ -4,11 +4,12 @@
         [--phases 20] [--seeds 4] [--out results/path_figure.json]
 
 A turning walk's torso sways toward and away from the centre of its circle within every cycle, so the
-chord between the torso's positions one period apart depends on the gait phase at which it is cut. This
+chord between the torso's positions one cycle apart depends on the gait phase at which it is cut. This
 plays the circular reference (``nao-cpg playback``'s walk) and walks each open-loop genome file (the
-evaluator's replay), and reports for each the chord cut at ``--phases`` phases of the cycle (the phase the
-reference's clock or the CPG's phase estimator gives there), their range, and
-:func:`~nao_cpg_env.envs.walking.cycle_chord_per_cycle` (every start averaged). Every ``--controller`` (a
+evaluator's replay), and reports for each the path per cycle with the cycles cut where its own gait phase
+(the reference's clock; the CPG's phase estimator) passes each of ``--phases`` phases, their range, and
+:func:`~nao_cpg_env.envs.walking.cycle_chord_per_cycle` (every start averaged; for a genome also over its
+own cycle, which its CPG's period sets). Every ``--controller`` (a
 feedback controller too) is also walked on the benchmark's nominal condition, ``--seeds`` runs, and the
 median of its figure reported. Prints the numbers and writes JSON.
 """
@@ -16,6 +17,7 @@ median of its figure reported. Prints the numbers and writes JSON.
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 from typing import Any
 
@@ -23,22 +25,36 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 
-def chords_by_cut(position: ArrayLike, dt: float, period: float, cuts: int) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
-    """The mean chord between the positions ``(T, >=2)`` one ``period`` apart when the cycles are cut at
-    ``cuts`` evenly spaced sample offsets within the first period: ``(offsets, chords)``."""
+def phase_crossings(phase: ArrayLike, at: float) -> NDArray[np.intp]:
+    """Samples where a gait phase ``(T,)`` (in [0, 1), rising, wrapping at 1) passes ``at``: one per cycle
+    (a crossing within half the median cycle of the previous one, e.g. an estimator's reset, is dropped)."""
+    d = np.mod(np.asarray(phase, dtype=float) - at, 1.0)
+    idx = np.flatnonzero(d[1:] < d[:-1] - 0.5) + 1
+    if idx.size > 2:
+        half = 0.5 * np.median(np.diff(idx))
+        keep = [idx[0]]
+        for k in idx[1:]:
+            if k - keep[-1] >= half:
+                keep.append(k)
+        idx = np.asarray(keep, dtype=np.intp)
+    return idx
+
+
+def chords_at_phases(position: ArrayLike, phase: ArrayLike, phases: ArrayLike) -> NDArray[np.float64]:
+    """The mean chord between successive positions ``(T, >=2)`` where the gait ``phase (T,)`` passes each of
+    ``phases``: the path per cycle with the cycles cut there (NaN where fewer than two crossings)."""
     p = np.asarray(position, dtype=float)[:, :2]
-    per = max(int(round(period / dt)), 1)
-    if p.shape[0] <= per:
-        raise ValueError(f"the path holds {p.shape[0]} samples, fewer than one period ({per + 1})")
-    offsets = (np.arange(cuts) * per) // cuts
-    chords = np.array([np.mean(np.linalg.norm(np.diff(p[o::per], axis=0), axis=-1)) for o in offsets])
-    return offsets, chords
+    out = []
+    for at in np.asarray(phases, dtype=float):
+        idx = phase_crossings(phase, float(at))
+        out.append(float(np.mean(np.linalg.norm(np.diff(p[idx], axis=0), axis=-1))) if idx.size >= 2 else math.nan)
+    return np.asarray(out)
 
 
 def _by_phase(phases: NDArray[np.float64], chords: NDArray[np.float64]) -> dict[str, Any]:
     order = np.argsort(phases)
     return {"phase": [round(float(v), 4) for v in phases[order]], "chord": [round(float(v), 5) for v in chords[order]],
-            "min": float(chords.min()), "max": float(chords.max())}
+            "min": float(np.nanmin(chords)), "max": float(np.nanmax(chords))}
 
 
 def reference_path(cycles: int, cuts: int) -> dict[str, Any]:
@@ -55,10 +71,11 @@ def reference_path(cycles: int, cuts: int) -> dict[str, Any]:
     result = play(cycle, DEFAULT_DT, cycles)
     if result.fell:
         raise RuntimeError("the circular reference fell in its playback")
-    offsets, chords = chords_by_cut(result.torso_xy, result.timestep, period, cuts)
+    clock = np.mod(np.arange(result.torso_xy.shape[0]) * result.timestep / period, 1.0)
+    phases = np.arange(cuts) / cuts
     return {"cycle_chord_per_cycle": cycle_chord_per_cycle(result.torso_xy, result.timestep, period),
             "chord_at_phase_0": float(result.distance_per_cycle),
-            "by_phase": _by_phase(offsets * result.timestep / period, chords)}
+            "by_phase": _by_phase(phases, chords_at_phases(result.torso_xy, clock, phases))}
 
 
 def genome_path(genome: NDArray[np.float64], gait: str, cycles: int, cuts: int) -> dict[str, Any]:
@@ -74,10 +91,13 @@ def genome_path(genome: NDArray[np.float64], gait: str, cycles: int, cuts: int) 
     if path.shape[0] < ev.n_steps - start:
         raise RuntimeError("the genome fell in its nominal walk")
     outputs, _, _ = ev.open_loop_with_warm_state(genome[None])
-    phase = cpg_phase(ev.rule, outputs, ev.cpg_dt)[0][ev.control_schedule()["cpg_index"]]
-    offsets, chords = chords_by_cut(path, ev.dt, GAIT_PERIOD, cuts)
+    phase = cpg_phase(ev.rule, outputs, ev.cpg_dt)[0][ev.control_schedule()["cpg_index"]][start:]
+    phases = np.arange(cuts) / cuts
+    zero = phase_crossings(phase, 0.0)
+    own = float(np.mean(np.diff(zero))) * ev.dt  # the walker's own cycle, from its phase estimator
     return {"cycle_chord_per_cycle": cycle_chord_per_cycle(path, ev.dt, GAIT_PERIOD),
-            "by_phase": _by_phase(phase[start + offsets], chords)}
+            "own_period": own, "cycle_chord_per_own_cycle": cycle_chord_per_cycle(path, ev.dt, own),
+            "by_phase": _by_phase(phases, chords_at_phases(path, phase, phases))}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -114,7 +134,8 @@ def main(argv: list[str] | None = None) -> int:
         report["controllers"][str(path)] = entry
         line = f"{path}: nominal median cycle_chord_per_cycle {figures.get('cycle_chord_per_cycle'):.4f} m"
         if "by_phase" in entry:
-            line += (f"; replay {entry['cycle_chord_per_cycle']:.4f} m, cut at one phase "
+            line += (f"; replay {entry['cycle_chord_per_cycle']:.4f} m (per its own {entry['own_period']:.3f} s cycle "
+                     f"{entry['cycle_chord_per_own_cycle']:.4f} m), cut at one phase of its own cycle "
                      f"{entry['by_phase']['min']:.4f}-{entry['by_phase']['max']:.4f} m")
         print(line)
     write_json(args.out, report)

@@ -422,16 +422,17 @@ def cost_of_transport(positive_work: float, mass: float, gravity: float, distanc
 
 def cycle_chord_per_cycle(position: ArrayLike, dt: float, gait_period: float = GAIT_PERIOD) -> float:
     """The horizontal distance the torso makes good in one gait period, ``|p(t + T) - p(t)|``, averaged
-    over every start ``t`` of a window ``(T, 3)`` that has a whole period after it (0 with less than one).
-
-    For a turning gait this is the path the robot makes good per cycle, which the arc length along the
-    torso's heading (``path_distance``) misses when it turns on the spot with sideways steps. Averaged
-    over the starts, it does not depend on the gait phase at which the window opens: a turning walk's
-    torso sways toward and away from the centre of its circle within each cycle, so the chord between
-    cycle starts cut at one phase ranges 0.008 to 0.071 m on the circular reference walk with the phase
-    (docs/robustness.md, "The path figure"); on a circle without sway it is ``2 R sin(dpsi / 2)``."""
+    over the starts ``t`` of a window ``(T, 3)`` (whole periods of them where the window holds one; 0 with
+    less than one period). For a turning gait this is the path made good per cycle, which the arc length
+    along the torso's heading (``path_distance``) misses when it turns on the spot with sideways steps;
+    averaged over the starts it does not depend on the gait phase at which the window opens, where the
+    chord between cycle starts cut at one phase does (the torso sways toward and away from the centre of
+    its circle within each cycle; docs/robustness.md, "The path figure")."""
     p = np.asarray(position, dtype=float)
     per = max(int(round(gait_period / dt)), 1)
-    if p.shape[0] <= per:
+    starts = p.shape[0] - per
+    if starts <= 0:
         return 0.0
-    return float(np.mean(np.linalg.norm(p[per:, :2] - p[:-per, :2], axis=-1)))
+    if starts >= per:
+        starts -= starts % per
+    return float(np.mean(np.linalg.norm(p[per:per + starts, :2] - p[:starts, :2], axis=-1)))

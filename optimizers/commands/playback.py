@@ -52,6 +52,7 @@ def execute(args: argparse.Namespace) -> dict:
     import numpy as np
 
     from nao_cpg_env.cpg import DEFAULT_DT
+    from nao_cpg_env.envs.walking import cycle_chord_per_cycle
     from nao_cpg_env.joints import LEG_JOINTS
     from nao_cpg_env.reference import load_reference
     from nao_cpg_env.reference.playback import play
@@ -70,8 +71,6 @@ def execute(args: argparse.Namespace) -> dict:
         callback = FrameGrabber(frames)
 
     result = play(cycle, DEFAULT_DT, args.cycles, frame_callback=callback)
-    from nao_cpg_env.envs.walking import cycle_chord_per_cycle
-
     out = {"gait": args.gait, "kind": args.kind if args.csv is None else str(args.csv), **result.to_json_dict(),
            "cycle_chord_per_cycle": cycle_chord_per_cycle(result.torso_xy, result.timestep, len(cycle) * DEFAULT_DT)}
     path = args.json or Path("results") / f"playback_{args.gait}_{args.kind}.json"

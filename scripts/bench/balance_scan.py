@@ -9,8 +9,8 @@ neutral, is always the first row) walks
 the chosen conditions closed loop, all candidates in one batched run of the robustness benchmark, on
 the feedback tuning's training seeds (from 16000, so a scan never chooses on the benchmark's own
 seeds, 15000 on). Prints and writes, per candidate and condition, walked of runs with the Wilson 95 %
-interval and the medians of forward distance per cycle, yaw per step, lateral drift per metre, the path between
-cycle starts, the feet's contact time, each stance foot's pivot, each foot's lowest swing clearance and its slip per cycle.
+interval and the medians of forward distance per cycle, yaw per step, lateral drift per metre, the path made
+good per cycle (`cycle_chord_per_cycle`), the feet's contact time, each stance foot's pivot, each foot's lowest swing clearance and its slip per cycle.
 """
 
 from __future__ import annotations

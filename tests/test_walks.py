@@ -426,11 +426,25 @@ def test_cycle_chord_of_a_known_arc():
     assert walking.cycle_chord_per_cycle(pos[:100], dt) == 0.0
 
 
-def test_channel_swap_names_an_unknown_channel():
+def test_channel_swap_blends_on_the_cpgs_clock_and_names_bad_input():
     from nao_cpg_env.bench.channel_swap import SwappedChannelsEvaluator, swap_sets
 
     with pytest.raises(ValueError, match="LHipYaw"):
         SwappedChannelsEvaluator("circular", ["LHipYaw"], n_cycles=1)
+    with pytest.raises(ValueError, match="weight"):
+        SwappedChannelsEvaluator("circular", ["LHipRoll"], weight=1.5, n_cycles=1)
+    from nao_cpg_env.controller_file import read_controller
+    from nao_cpg_env.paths import asset_path
+
+    genome = read_controller(asset_path("genomes", "circular.json")).genome
+    ends = [SwappedChannelsEvaluator("circular", CPG_JOINTS, weight=w, n_cycles=1) for w in (0.0, 0.5, 1.0)]
+    y = ends[0].net.simulate(genome[None], duration=20.0, dt=ends[0].cpg_dt)
+    none, half, full = (ev.swapped(y) for ev in ends)
+    np.testing.assert_array_equal(none, y)  # weight 0: the CPG's own angles
+    np.testing.assert_allclose(half, 0.5 * (none + full), rtol=0, atol=1e-12)  # a blend on one clock
+    ref = ends[2].reference_at_phase(y)
+    np.testing.assert_array_equal(full, ref)  # weight 1: the reference at the CPG's phase
+    assert np.all(np.abs(ref) <= np.abs(ends[2].reference.cycle).max(axis=0) + 1e-12)
     sets = swap_sets()
     assert len(sets) == 2 + 2 * len(CPG_JOINTS) and all(len(v) == 7 for k, v in sets.items() if k.startswith("all but"))
 

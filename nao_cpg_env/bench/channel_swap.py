@@ -6,7 +6,10 @@
 Walks the open-loop genome's nominal walk (the evaluator's, no start noise) with chosen CPG channels
 replaced by the reference cycle's angle at the CPG's own gait phase (the phase estimator's, so the swapped
 channels keep the CPG's clock; the rule's HipYawPitch and ankle rolls follow the swapped angles): none, all
-eight, each alone, and all but each. Prints per walk the turn, the path figure, the stance pivots and the
+eight, each alone, and all but each; then all eight blended part of the way from the CPG's angles to the
+reference's (:data:`BLEND_WEIGHTS`), which cuts the CPG's deviation from the reference by that share. Each
+walk's shape error is its angles' distance from the reference at their own phase (the fit error on the
+CPG's clock). Prints per walk the turn, the path figure, the stance pivots and the
 feet's contact time, with the genome's fit error per channel, and writes JSON.
 """
 
@@ -23,6 +26,7 @@ from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
 from nao_cpg_env.envs.gaits import cpg_phase
 from nao_cpg_env.fit import load_periodic_reference
 from nao_cpg_env.joints import CPG_JOINTS
+from nao_cpg_env.metrics import relative_error
 from nao_cpg_env.reference import load_reference
 
 FIGURES: tuple[str, ...] = ("yaw_per_step", "cycle_chord_per_cycle", "stance_pivot_left", "stance_pivot_right",
@@ -31,25 +35,44 @@ FIGURES: tuple[str, ...] = ("yaw_per_step", "cycle_chord_per_cycle", "stance_piv
 
 class SwappedChannelsEvaluator(GenomeWalkEvaluator):
     """:class:`GenomeWalkEvaluator` whose CPG outputs ``channels`` (CPG_JOINTS names) are the reference cycle's
-    angles at the CPG's gait phase."""
+    angles at the CPG's gait phase (``weight`` < 1: that much of the way from the CPG's angles to them)."""
 
-    def __init__(self, gait: str, channels: Sequence[str], **kwargs: Any):
+    def __init__(self, gait: str, channels: Sequence[str], weight: float = 1.0, **kwargs: Any):
         unknown = [c for c in channels if c not in CPG_JOINTS]
         if unknown:
             raise ValueError(f"unknown CPG channel(s) {unknown}; the channels are {list(CPG_JOINTS)}")
+        if not 0.0 <= weight <= 1.0:
+            raise ValueError(f"weight must be in [0, 1] (0: the CPG's angles, 1: the reference's), got {weight!r}")
         super().__init__(gait, **kwargs)
         self.columns = [CPG_JOINTS.index(c) for c in channels]
+        self.weight = float(weight)
         self.reference = load_periodic_reference(self.gait)
         self.phase_zero_time = load_reference(self.gait).phase_zero_time  # the recording's time at gait phase 0
 
-    def _controls(self, outputs: NDArray[np.float64]):
+    def reference_at_phase(self, outputs: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The reference cycle's angles ``(P, T, 8)`` at the gait phase of CPG outputs ``(P, T, 8)``."""
+        phase = cpg_phase(self.rule, outputs, self.cpg_dt)
+        times = self.phase_zero_time + phase.reshape(-1) * self.reference.period
+        return self.reference.at(times).reshape(phase.shape + (len(CPG_JOINTS),))
+
+    def swapped(self, outputs: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The CPG outputs ``(P, T, 8)`` with the chosen channels swapped (a copy)."""
+        outputs = np.array(outputs, dtype=float)
         if self.columns:
-            outputs = outputs.copy()
-            phase = cpg_phase(self.rule, outputs, self.cpg_dt)
-            times = self.phase_zero_time + phase.reshape(-1) * self.reference.period
-            angles = self.reference.at(times).reshape(phase.shape + (len(CPG_JOINTS),))
-            outputs[..., self.columns] = angles[..., self.columns]
-        return super()._controls(outputs)
+            angles, w = self.reference_at_phase(outputs), self.weight
+            outputs[..., self.columns] = w * angles[..., self.columns] + (1.0 - w) * outputs[..., self.columns]
+        return outputs
+
+    def shape_error(self, genome: NDArray[np.float64]) -> float:
+        """How far the walked (swapped) angles of ``genome`` are from the reference at their own gait phase:
+        :func:`~nao_cpg_env.metrics.relative_error` over the walk's CPG samples, mean over the 8 joints (the
+        fit error on the CPG's own clock, so a period unlike the reference's does not count)."""
+        outputs = self.swapped(self.net.simulate(genome[None], duration=self.cpg_duration, dt=self.cpg_dt))
+        walk = slice(int(round(self.cpg_warmup / self.cpg_dt)), None)
+        return float(np.mean(relative_error(outputs[0, walk], self.reference_at_phase(outputs)[0, walk])))
+
+    def _controls(self, outputs: NDArray[np.float64]):
+        return super()._controls(self.swapped(outputs))
 
 
 def swap_sets() -> dict[str, tuple[str, ...]]:
@@ -60,12 +83,22 @@ def swap_sets() -> dict[str, tuple[str, ...]]:
     return sets
 
 
+#: Weights of the blends of all eight channels: the CPG's deviation from the reference cut to 1 - weight.
+BLEND_WEIGHTS: tuple[float, ...] = (0.25, 0.5, 0.75, 0.9)
+
+
+def _walk(genome: NDArray[np.float64], gait: str, n_cycles: int, channels: Sequence[str], weight: float) -> dict[str, Any]:
+    ev = SwappedChannelsEvaluator(gait, channels, weight, n_cycles=n_cycles)
+    info = ev.evaluate(genome[None])[0]
+    return {"channels": list(channels), "weight": weight, "shape_error": ev.shape_error(genome),
+            "fell": bool(info["fell"]), **{k: float(info[k]) for k in FIGURES}}
+
+
 def swapped_walks(genome: NDArray[np.float64], gait: str, n_cycles: int) -> dict[str, dict[str, Any]]:
-    """Each :func:`swap_sets` walk's :data:`FIGURES` and whether it fell."""
-    out = {}
-    for name, channels in swap_sets().items():
-        info = SwappedChannelsEvaluator(gait, channels, n_cycles=n_cycles).evaluate(genome[None])[0]
-        out[name] = {"channels": list(channels), "fell": bool(info["fell"]), **{k: float(info[k]) for k in FIGURES}}
+    """Each :func:`swap_sets` walk's :data:`FIGURES` and whether it fell, then the :data:`BLEND_WEIGHTS`
+    blends of all eight channels."""
+    out = {name: _walk(genome, gait, n_cycles, channels, 1.0) for name, channels in swap_sets().items()}
+    out.update({f"all eight, weight {w:g}": _walk(genome, gait, n_cycles, CPG_JOINTS, w) for w in BLEND_WEIGHTS})
     return out
 
 
@@ -87,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{path} ({spec.gait}): fit error per channel " + ", ".join(f"{k} {v:.3f}" for k, v in fit.items()))
     walks = swapped_walks(spec.genome, spec.gait, args.cycles)
     for name, w in walks.items():
-        print(f"{name:>18}: {'FELL ' if w['fell'] else ''}yaw/step {w['yaw_per_step']:+.3f}, path {w['cycle_chord_per_cycle']:.4f} m, "
+        print(f"{name:>25}: {'FELL ' if w['fell'] else ''}shape error {w['shape_error']:.3f}, yaw/step {w['yaw_per_step']:+.3f}, path {w['cycle_chord_per_cycle']:.4f} m, "
               f"pivot L/R {w['stance_pivot_left']:.3f}/{w['stance_pivot_right']:.3f} rad, feet touching {w['foot_contact_time']:.2f} s")
     write_json(args.out, {"genome": str(path), "gait": spec.gait, "n_cycles": args.cycles, "fit_error_per_joint": fit,
                           "walks": walks})

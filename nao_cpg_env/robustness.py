@@ -829,14 +829,14 @@ def run_robustness(genome: ArrayLike, gait: str, *, conditions: Sequence[str | C
 
 
 # ---------------------------------------------------------------- walker targets
-#: What a shipped walker must reach (issue 15, "walkers chosen on what matters"): per gait,
-#: ``figure: (low, high)`` on the nominal condition's medians, plus the success share over the set.
-#: The circular path target is +-30 % of :data:`REFERENCE_CYCLE_CHORD`.
 #: The circular reference walk's :func:`~nao_cpg_env.envs.walking.cycle_chord_per_cycle`, m per cycle
 #: (``nao-cpg playback --gait circular --cycles 30`` prints it; tested). Issue 15 quoted the chord between the
 #: reference's own cycle starts, one phase's cut, near the largest any phase gives (docs/robustness.md, "The
 #: path figure").
 REFERENCE_CYCLE_CHORD: float = 0.039
+#: What a shipped walker must reach (issue 15, "walkers chosen on what matters"): per gait,
+#: ``figure: (low, high)`` on the nominal condition's medians, plus the success share over the set.
+#: The circular path target is +-30 % of :data:`REFERENCE_CYCLE_CHORD`.
 WALKER_TARGETS: dict[str, dict[str, tuple[float, float]]] = {
     "straight": {
         "forward_per_cycle": (0.75 * FORWARD_PER_CYCLE, 1.25 * FORWARD_PER_CYCLE),

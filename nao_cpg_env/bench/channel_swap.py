@@ -90,8 +90,11 @@ BLEND_WEIGHTS: tuple[float, ...] = (0.25, 0.5, 0.75, 0.9)
 def _walk(genome: NDArray[np.float64], gait: str, n_cycles: int, channels: Sequence[str], weight: float) -> dict[str, Any]:
     ev = SwappedChannelsEvaluator(gait, channels, weight, n_cycles=n_cycles)
     info = ev.evaluate(genome[None])[0]
-    return {"channels": list(channels), "weight": weight, "shape_error": ev.shape_error(genome),
-            "fell": bool(info["fell"]), **{k: float(info[k]) for k in FIGURES}}
+    out = {"channels": list(channels), "weight": weight, "shape_error": ev.shape_error(genome),
+           "fell": bool(info["fell"]), **{k: float(info[k]) for k in FIGURES}}
+    if not channels:  # the genome's own walk: its fit error too (the paper's window figure)
+        out["fit_error_per_joint"] = info["fit_error_per_joint"]
+    return out
 
 
 def swapped_walks(genome: NDArray[np.float64], gait: str, n_cycles: int) -> dict[str, dict[str, Any]]:
@@ -116,9 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     spec = read_controller(path)
     if spec.closed_loop:
         raise ValueError(f"{path} is a feedback controller; give an open-loop genome file")
-    fit = GenomeWalkEvaluator(spec.gait, n_cycles=1).evaluate(spec.genome[None])[0]["fit_error_per_joint"]
-    print(f"{path} ({spec.gait}): fit error per channel " + ", ".join(f"{k} {v:.3f}" for k, v in fit.items()))
     walks = swapped_walks(spec.genome, spec.gait, args.cycles)
+    fit = walks["none (the genome)"].pop("fit_error_per_joint")
+    print(f"{path} ({spec.gait}): fit error per channel " + ", ".join(f"{k} {v:.3f}" for k, v in fit.items()))
     for name, w in walks.items():
         print(f"{name:>25}: {'FELL ' if w['fell'] else ''}shape error {w['shape_error']:.3f}, yaw/step {w['yaw_per_step']:+.3f}, path {w['cycle_chord_per_cycle']:.4f} m, "
               f"pivot L/R {w['stance_pivot_left']:.3f}/{w['stance_pivot_right']:.3f} rad, feet touching {w['foot_contact_time']:.2f} s")

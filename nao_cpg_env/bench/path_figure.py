@@ -94,6 +94,8 @@ def genome_path(genome: NDArray[np.float64], gait: str, cycles: int, cuts: int) 
     phase = cpg_phase(ev.rule, outputs, ev.cpg_dt)[0][ev.control_schedule()["cpg_index"]][start:]
     phases = np.arange(cuts) / cuts
     zero = phase_crossings(phase, 0.0)
+    if zero.size < 2:
+        raise RuntimeError(f"the genome's gait phase passes 0 only {zero.size} time(s) in {cycles} cycles")
     own = float(np.mean(np.diff(zero))) * ev.dt  # the walker's own cycle, from its phase estimator
     return {"cycle_chord_per_cycle": cycle_chord_per_cycle(path, ev.dt, GAIT_PERIOD),
             "own_period": own, "cycle_chord_per_own_cycle": cycle_chord_per_cycle(path, ev.dt, own),
@@ -130,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
         figures = payload["conditions"][0]["figures"]
         entry["nominal_median"] = {k: figures.get(k) for k in ("cycle_chord_per_cycle", "yaw_per_step",
                                                                 "stance_pivot_left", "stance_pivot_right")}
-        entry["targets"] = {k: v for k, v in rb.check_walker_targets(payload).items()}
+        entry["targets"] = payload["walker_targets"]
         report["controllers"][str(path)] = entry
         line = f"{path}: nominal median cycle_chord_per_cycle {figures.get('cycle_chord_per_cycle'):.4f} m"
         if "by_phase" in entry:

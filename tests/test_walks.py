@@ -433,6 +433,8 @@ def test_channel_swap_blends_on_the_cpgs_clock_and_names_bad_input():
         SwappedChannelsEvaluator("circular", ["LHipYaw"], n_cycles=1)
     with pytest.raises(ValueError, match="weight"):
         SwappedChannelsEvaluator("circular", ["LHipRoll"], weight=1.5, n_cycles=1)
+    with pytest.raises(ValueError, match="harmonics"):
+        SwappedChannelsEvaluator("circular", ["LHipRoll"], harmonics=0, n_cycles=1)
     from nao_cpg_env.controller_file import read_controller
     from nao_cpg_env.paths import asset_path
 
@@ -444,6 +446,10 @@ def test_channel_swap_blends_on_the_cpgs_clock_and_names_bad_input():
     np.testing.assert_allclose(half, 0.5 * (none + full), rtol=0, atol=1e-12)  # a blend on one clock
     ref = ends[2].reference_at_phase(y)
     np.testing.assert_array_equal(full, ref)  # weight 1: the reference at the CPG's phase
+    one = SwappedChannelsEvaluator("circular", CPG_JOINTS, harmonics=1, n_cycles=1).swapped(y)
+    cycle = one[0, -300:] - one[0, -300:].mean(axis=0)  # the last 3 s: one sine per joint, mean removed
+    spectrum = np.abs(np.fft.rfft(cycle, axis=0))
+    assert np.all(spectrum[2:].max(axis=0) < 0.05 * spectrum[1])  # nothing above the first harmonic
     assert np.all(np.abs(ref) <= np.abs(ends[2].reference.cycle).max(axis=0) + 1e-12)
     sets = swap_sets()
     assert len(sets) == 2 + 2 * len(CPG_JOINTS) and all(len(v) == 7 for k, v in sets.items() if k.startswith("all but"))

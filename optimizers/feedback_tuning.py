@@ -231,7 +231,10 @@ def tune_feedback(out_dir: str | Path, genome_file: str | Path, gait: str, optim
     settings = registry.settings_from(optimizer, evaluations_per_stage=evaluations, overrides=overrides)
     config = TuneConfig(gait, str(genome_file), file_sha256(genome_file), kinds, optimizer, asdict(settings), int(seed),
                         asdict(training))
-    cfg = as_data(asdict(config))
+    from nao_cpg_env.robustness import ROBUSTNESS_VERSION
+
+    # the benchmark's version fixes the walking figures the objective scores (a resume across it would mix them)
+    cfg = as_data({**asdict(config), "benchmark_version": ROBUSTNESS_VERSION})
     ck_path = out / TUNING_CHECKPOINT
     rng = np.random.Generator(np.random.PCG64(int(seed)))
     start = time.perf_counter()

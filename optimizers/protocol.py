@@ -608,8 +608,12 @@ def optimize_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, ad
                                subset_conditions=subset_conditions)
     settings = walk_settings(cfg, optimizer) if settings is None else settings
     rng = np.random.Generator(np.random.PCG64([cfg.seed, 6]))
+    from nao_cpg_env.robustness import ROBUSTNESS_VERSION
+
+    # the benchmark's version fixes the walking figures every objective scores (a resume across it would mix them)
     identity = {"fit_genome_sha": array_digest(genome), "optimizer": optimizer, "settings": settings.to_dict(),
-                "fitness": cfg.fitness, "n_cycles": objective.n_cycles, "gait": cfg.gait}
+                "fitness": cfg.fitness, "n_cycles": objective.n_cycles, "gait": cfg.gait,
+                "benchmark_version": ROBUSTNESS_VERSION}
     if objective_name != "nominal":
         identity.update(objective=objective_name, conditions=list(objective.conditions), seeds=objective.seeds,
                         base_seed=objective.base_seed)
@@ -624,8 +628,8 @@ def optimize_walk(cfg: RunConfig, net, genome, frozen, backend: str, workers, ad
     if resume and checkpoint_path is not None and Path(checkpoint_path).is_file():
         ck = load_checkpoint(checkpoint_path)
         if ck.get("config") != identity:
-            raise ValueError(f"walk checkpoint {checkpoint_path} was made for another fit genome or settings; "
-                             "start afresh without --resume")
+            raise ValueError(f"walk checkpoint {checkpoint_path} was made for another fit genome, settings or "
+                             "benchmark version; start afresh without --resume")
         rng.bit_generator.state = ck["rng"]
         state, spent = ck["state"], float(ck["seconds"])
     start_cost = float(objective(genome[genes][None, :])[0])

@@ -44,6 +44,11 @@ def test_tuning_resumes_to_the_uninterrupted_result_and_writes_a_loadable_contro
     with pytest.raises(ValueError, match="other settings"):
         ft.tune_feedback(tmp_path / "cut", asset_path("genomes", "straight.json"), "straight", "cmaes", kinds=("load",),
                          evaluations=6, overrides={"population": 2}, training=TINY, resume=True)
+    from nao_cpg_env import robustness
+
+    monkeypatch.setattr(robustness, "ROBUSTNESS_VERSION", robustness.ROBUSTNESS_VERSION + "-next")
+    with pytest.raises(ValueError, match="benchmark_version"):  # its walking figures may mean another thing
+        _tune(tmp_path / "cut", resume=True)
 
 
 def test_the_search_starts_from_no_feedback():

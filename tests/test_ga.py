@@ -520,6 +520,11 @@ def test_physics_stage_resumed_from_its_checkpoint_equals_an_uninterrupted_run(n
     other[0] += 1e-6
     with pytest.raises(ValueError, match="another fit genome"):
         optimize_walk(cfg, net, other, frozen, "serial", 1, None, False, checkpoint_path=ck, resume=True)
+    from nao_cpg_env import robustness
+
+    monkeypatch.setattr(robustness, "ROBUSTNESS_VERSION", robustness.ROBUSTNESS_VERSION + "-next")
+    with pytest.raises(ValueError, match="benchmark version"):  # its walking figures may mean another thing
+        optimize_walk(cfg, net, genome, frozen, "serial", 1, None, False, checkpoint_path=ck, resume=True)
 
 
 def test_gray_code_neighbouring_levels_differ_in_one_bit_and_round_trip():

@@ -35,8 +35,10 @@ from .checkpoint import checkpoint_state
 
 #: Restart strategies after pycma stops on its own termination criteria.
 RESTART_STRATEGIES: tuple[str, ...] = ("none", "ipop", "bipop")
-#: Initial means: uniformly random in the box (each restart anew), or its centre.
-X0_MODES: tuple[str, ...] = ("random", "center")
+#: Initial means: uniformly random in the box (each restart anew), its centre, or ``"base"``: the genes the
+#: objective's current genome has (``objective.base_genome[objective.genes]``, e.g. the kept genome of a
+#: stage being refined), every restart there too.
+X0_MODES: tuple[str, ...] = ("random", "center", "base")
 #: What pycma is told for a non-finite objective (errors of working genomes are O(1)).
 DIVERGED_PENALTY: float = 1e10
 
@@ -231,7 +233,13 @@ class CMAESStageOptimizer(AskTellOptimizer):
 
     def bind(self, objective) -> None:
         super().bind(objective)
-        self.start_unit = None if self.seed_values is None else to_unit(self.seed_values, self.lower, self.upper)
+        start = self.seed_values
+        if start is None and self.settings.x0 == "base":
+            base, genes = getattr(objective, "base_genome", None), getattr(objective, "genes", None)
+            if base is None or genes is None:
+                raise ValueError("x0='base' needs an objective with a base genome and free genes (a fit stage's)")
+            start = np.clip(np.asarray(base, dtype=float)[np.asarray(genes)], self.lower, self.upper)
+        self.start_unit = None if start is None else to_unit(start, self.lower, self.upper)
 
     def context(self):
         return _single_threaded_blas()

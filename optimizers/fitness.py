@@ -190,15 +190,16 @@ class CPGObjective:
         y, _ = sim(stage_vals, return_status=True)
         return np.asarray(y, dtype=float)
 
-    def integration_difference(self, values: ArrayLike) -> NDArray[np.float64]:
+    def integration_difference(self, values: ArrayLike, simulated: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
         """Largest per-joint relative difference ``(P,)`` of the simulated joints over the scored window
         between each genome's integration and the converged one (:data:`INTEGRATION_CHECK_SUBSTEPS`
         substeps, at least twice its own); ``inf`` where only one of the two diverges, ``nan`` where both
-        do (the check's measure)."""
+        do (the check's measure). ``simulated``: the genomes' own outputs (``_simulated``'s), if already
+        integrated."""
         vals = np.atleast_2d(np.asarray(values, dtype=float))
         full = self.full_genomes(vals)
         counts = self.net.substeps(full, self.window.dt, self.substeps, check_bounds=False)
-        y = self._simulated(vals)[:, self.window.rows]
+        y = (self._simulated(vals) if simulated is None else simulated)[:, self.window.rows]
         out = np.empty(vals.shape[0])
         for count in np.unique(counts):
             rows = np.flatnonzero(counts == count)
@@ -212,15 +213,17 @@ class CPGObjective:
             out[rows] = np.where(bad_a & bad_b, np.nan, np.where(bad_a | bad_b, np.inf, diff))
         return out
 
-    def _checked(self, vals: NDArray[np.float64], err: NDArray[np.float64]) -> NDArray[np.float64]:
-        """``err`` with the integration check applied (see the class docstring)."""
+    def _checked(self, vals: NDArray[np.float64], err: NDArray[np.float64],
+                 simulated: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``err`` with the integration check applied (see the class docstring); ``simulated``: the
+        genomes' own outputs, which the check compares with the converged ones."""
         if not self.check_integration:
             return err
         err = np.array(err, dtype=float)
         for i in np.argsort(err, kind="stable"):
             if not np.isfinite(err[i]):
                 break
-            if self.integration_difference(vals[i : i + 1])[0] <= INTEGRATION_CHECK_TOLERANCE:
+            if self.integration_difference(vals[i : i + 1], simulated[i : i + 1])[0] <= INTEGRATION_CHECK_TOLERANCE:
                 break
             err[i] = DIVERGED_ERROR
         return err
@@ -245,12 +248,16 @@ class CPGObjective:
     def _window_outputs(self, values: ArrayLike) -> NDArray[np.float64]:
         """Simulated-joint outputs over the window ``(P, T_window, n_simulated)`` (retimed where
         :attr:`retimes`); NaN rows where the CPG diverged."""
+        return self._simulated_and_window(values)[1]
+
+    def _simulated_and_window(self, values: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(:meth:`_simulated`'s outputs, :meth:`_window_outputs`' from them)."""
         vals = np.atleast_2d(np.asarray(values, dtype=float))
         y = self._simulated(vals)
         if not self.retimes:
-            return y[:, self.window.rows]
+            return y, y[:, self.window.rows]
         k = self.time_factors(vals, self._own_periods(y))
-        return time_stretched(y, self.window.dt, k, self.window.times)
+        return y, time_stretched(y, self.window.dt, k, self.window.times)
 
     def retime_values(self, values: ArrayLike, iterations: int = RETIME_ITERATIONS) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """``(values with their time constants scaled, factor (P,))``: :func:`nao_cpg_env.fit.retime`
@@ -306,14 +313,14 @@ class CPGObjective:
         if not self.search_shift:
             raise ValueError("this objective was built without search_shift=True")
         vals = np.atleast_2d(np.asarray(values, dtype=float))
-        ys = self._window_outputs(vals)
+        y, ys = self._simulated_and_window(vals)
         best, per_joint = self._search.best(ys[:, :, self._columns])
-        return self.shifts[best], self._checked(vals, overall(per_joint) + self.period_terms(ys) + self.amplitude_terms(ys))
+        return self.shifts[best], self._checked(vals, overall(per_joint) + self.period_terms(ys) + self.amplitude_terms(ys), y)
 
     def __call__(self, values: ArrayLike) -> NDArray[np.float64]:
         if self.search_shift:
             return self.best_shifts(values)[1]
         vals = np.atleast_2d(np.asarray(values, dtype=float))
-        ys = self._window_outputs(vals)
+        y, ys = self._simulated_and_window(vals)
         err = overall(window_errors(ys[:, :, self._columns], self._target)) + self.period_terms(ys) + self.amplitude_terms(ys)
-        return self._checked(vals, np.asarray(err, dtype=float).reshape(-1))
+        return self._checked(vals, np.asarray(err, dtype=float).reshape(-1), y)

@@ -255,6 +255,28 @@ def test_cmaes_started_at_a_genome_samples_its_first_generation_around_it():
         run_cmaes(f, LOWER, UPPER, CMAESSettings(evaluations=8), np.random.default_rng(0), start=start[:3])
 
 
+def test_x0_base_starts_every_restart_at_the_objectives_current_genes():
+    """``x0="base"``: a stage being refined starts at the genes its objective's genome has (clipped into the
+    box), every restart too; an objective without a genome is refused by name."""
+    from optimizers.backends import SerialBackend
+
+    class Refined(BoxSphere):
+        base_genome = np.array([9.0, 4.0, 0.5, 1.5, -1.5, 7.0])  # genes 1..4 are free; 0.5 lies below its box
+        genes = np.array([1, 2, 3, 4])
+
+    f = Refined(np.zeros(4))
+    opt = CMAESStageOptimizer(CMAESSettings(evaluations=3000, x0="base", restarts="ipop", sigma0=0.3), SerialBackend(),
+                              progress=False)
+    opt.bind(f)
+    state = opt.run(np.random.default_rng(1))
+    start = np.clip(Refined.base_genome[Refined.genes], LOWER, UPPER)
+    assert len(state.runs) >= 2
+    for run in state.runs:
+        np.testing.assert_allclose(run["x0"], to_unit(start, LOWER, UPPER))
+    with pytest.raises(ValueError, match="base genome"):
+        CMAESStageOptimizer(CMAESSettings(x0="base"), SerialBackend(), progress=False).bind(BoxSphere(np.zeros(4)))
+
+
 def test_random_search_around_a_start_stays_near_it_and_in_bounds():
     start = np.array([4.9, 0.1, 1.5, -1.5])
     f = Sphere(start)

@@ -455,6 +455,63 @@ def test_channel_swap_blends_on_the_cpgs_clock_and_names_bad_input():
     assert len(sets) == 2 + 2 * len(CPG_JOINTS) and all(len(v) == 7 for k, v in sets.items() if k.startswith("all but"))
 
 
+def test_pivot_breakdown_splits_a_known_turn_by_support_and_load_share():
+    """Per 3 s cycle the left foot turns 0.1 rad in double support carrying 20 % of the load, 0.04 rad in
+    double support carrying 60 %, and 0.3 rad in the air (not a pivot); the right foot turns 0.05 rad alone on
+    the floor. The split must give exactly those, and the pivots the walking metrics' own."""
+    from nao_cpg_env.bench.pivot_breakdown import SHARE_BANDS, pivot_breakdown
+    from nao_cpg_env.envs.walking import gait_figures
+
+    dt, per, n_cycles = 0.01, 300, 4
+    force, rate = np.zeros((per, 2)), np.zeros((per, 2))
+    force[0:100] = (12.0, 48.0)  # double support, left share 0.2
+    rate[0:100, 0] = 0.1 / 100
+    force[100:150] = (30.0, 20.0)  # double support, left share 0.6
+    rate[100:150, 0] = 0.04 / 50
+    force[150:220] = (0.0, 50.0)  # left swing: turns in the air
+    rate[150:220, 0] = 0.3 / 70
+    rate[150:220, 1] = 0.05 / 70  # the right foot turns alone on the floor
+    force[220:] = (25.0, 25.0)
+    force, rate = np.tile(force, (n_cycles, 1)), np.tile(rate, (n_cycles, 1))
+    yaw = np.vstack([np.zeros((1, 2)), np.cumsum(rate, axis=0)])[:-1]
+    yaw = np.angle(np.exp(1j * yaw))  # wrapped, as sensors give it
+    b = pivot_breakdown(yaw, force, dt)
+    left, right = b["left"], b["right"]
+    assert left["double_support"] == pytest.approx(0.14, abs=2e-3) and left["single_support"] == pytest.approx(0.0, abs=1e-9)
+    share = dict(zip(SHARE_BANDS, left["by_share"]))
+    assert share[0.25] == pytest.approx(0.1, abs=2e-3) and share[0.75] == pytest.approx(0.04, abs=2e-3)
+    assert share[0.5] == pytest.approx(0.0, abs=1e-9) and share[1.0] == pytest.approx(0.0, abs=1e-9)
+    assert right["single_support"] == pytest.approx(0.05, abs=2e-3) and right["double_support"] == pytest.approx(0.0, abs=1e-9)
+    assert sum(left["by_share"]) == pytest.approx(left["loaded_turn"], abs=1e-12)
+    figures = gait_figures(np.zeros((yaw.shape[0], 2)), np.zeros((yaw.shape[0], 2, 2)), yaw, force,
+                           np.zeros(yaw.shape[0]), dt)
+    assert (left["stance_pivot"], right["stance_pivot"]) == pytest.approx(figures.stance_pivot, abs=1e-12)
+    hip_rate = np.zeros(per)
+    hip_rate[0:100], hip_rate[150:220] = 0.2 / 100, -0.5 / 70  # in double support, in the left swing
+    hip = np.cumsum(np.r_[0.0, np.tile(hip_rate, n_cycles)])[:-1]
+    motion = pivot_breakdown(yaw, force, dt, hip_yaw=hip)["hip_yaw_motion"]
+    assert motion == pytest.approx({"double_support": 0.2, "single_support": 0.5}, abs=1e-9)
+    with pytest.raises(ValueError, match="foot_yaw"):
+        pivot_breakdown(yaw[:, :1], force, dt)
+    with pytest.raises(ValueError, match="hip_yaw"):
+        pivot_breakdown(yaw, force, dt, hip_yaw=hip[:-1])
+
+
+def test_pivot_breakdown_walk_is_the_evaluators_walk():
+    """The bench's plain mj_step loop, nothing held, gives the stance pivots the evaluator's batched rollout gives."""
+    from nao_cpg_env.bench.pivot_breakdown import held_yaw_walk, pivot_breakdown
+    from nao_cpg_env.controller_file import read_controller
+    from nao_cpg_env.envs.evaluation import GenomeWalkEvaluator
+    from nao_cpg_env.paths import asset_path
+
+    genome = read_controller(asset_path("genomes", "circular.json")).genome
+    walk = held_yaw_walk(genome, "circular", 2, hold=False)
+    b = pivot_breakdown(walk["foot_yaw"], walk["foot_force"], walk["dt"])
+    info = GenomeWalkEvaluator("circular", n_cycles=2).evaluate(genome[None])[0]
+    assert b["left"]["stance_pivot"] == pytest.approx(info["stance_pivot_left"], abs=1e-9)
+    assert b["right"]["stance_pivot"] == pytest.approx(info["stance_pivot_right"], abs=1e-9)
+
+
 def test_cycle_chord_does_not_depend_on_where_the_window_opens():
     """A torso on a circle whose distance from the centre sways once a cycle, R0 + a cos(2 pi t / T): the chord cut
     at phase phi is 2 (R0 + a cos 2 pi phi) sin(dpsi / 2); averaged over every start it is 2 R0 sin(dpsi / 2), for a

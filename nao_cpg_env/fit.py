@@ -693,3 +693,87 @@ def retime(net, genome: ArrayLike, reference: PeriodicReference, dt: float = DEF
             "window_shift", "orbit_shift")
     return g, {"factor": factor, "reference_period": float(reference.period),
                "before": {k: before.get(k) for k in keys}, "after": {k: record.get(k) for k in keys}}
+
+
+# ---------------------------------------------------------------------------- the neurons' scale
+#: The output-scale symmetry's genes: the Matsuoka equations are positively homogeneous, so scaling
+#: the tonic input ``r`` of a group of oscillators that listens to no other one by ``s`` scales
+#: every neuron state of the group by ``s`` (from a start scaled alike), and dividing the output
+#: gains ``c1``, ``c2`` by ``s`` gives the same joint outputs. The joints' shape does not see the
+#: neurons' scale; the oscillators they drive (through ``W`` in fixed bounds) do.
+TONIC_GENES: tuple[str, ...] = (".r",)
+OUTPUT_GAIN_GENES: tuple[str, ...] = (".c1", ".c2")
+
+
+def neuron_outputs(net, genome: ArrayLike, duration: float, dt: float = DEFAULT_DT) -> NDArray[np.float64]:
+    """Every neuron's output ``max(x, 0)`` of one genome after each output step to ``duration``,
+    ``(T, n_neurons)`` at :meth:`~nao_cpg_env.cpg.CPGNetwork.times` (the drive one oscillator gets
+    from another; the joints' outputs are ``c1 y_e - c2 y_f``). Stepped by the online form."""
+    params = net.decode(np.asarray(genome, dtype=float)[None, :], check_bounds=False)
+    step = net.online_step(params, dt)
+    state = net.initial_state(1)
+    n = len(net.times(duration, dt))
+    out = np.empty((n, len(net.neuron_names)))
+    for k in range(n):
+        state, _, diverged = step(state)
+        if diverged[0]:
+            raise ValueError(f"the genome's CPG diverges at t = {(k + 1) * dt:.2f} s")
+        out[k] = np.maximum(state.x[0], 0.0)
+    return out
+
+
+def output_scaled(net, genome: ArrayLike, factor: float, genes: ArrayLike) -> NDArray[np.float64]:
+    """``genome`` with the tonic inputs among ``genes`` multiplied by ``factor`` and the output gains among
+    them divided by it (:data:`TONIC_GENES`, :data:`OUTPUT_GAIN_GENES`); ``ValueError`` naming a gene the
+    factor would take outside its bounds."""
+    if not (np.isfinite(factor) and factor > 0):
+        raise ValueError(f"the output-scale factor must be a positive number, got {factor!r}")
+    g = np.array(genome, dtype=float)
+    genes = np.asarray(genes, dtype=np.intp)
+    tonic = [int(i) for i in genes if net.gene_names[i].endswith(TONIC_GENES)]
+    gains = [int(i) for i in genes if net.gene_names[i].endswith(OUTPUT_GAIN_GENES)]
+    if not tonic or not gains:
+        raise ValueError("the output-scale symmetry needs the tonic input (r) and output gains (c1, c2) of the "
+                         f"oscillators scaled among the genes, got {[net.gene_names[i] for i in genes]}")
+    g[tonic] *= float(factor)
+    g[gains] /= float(factor)
+    out = [f"{net.gene_names[i]} = {g[i]:.4g} (bounds {net.lower[i]}..{net.upper[i]})" for i in tonic + gains
+           if not (net.lower[i] <= g[i] <= net.upper[i])]
+    if out:
+        raise ValueError(f"output scale x{factor:.4g} takes {'; '.join(out)}")
+    return g
+
+
+def rescale_neurons(net, genome: ArrayLike, genes: ArrayLike, oscillators: ArrayLike, peak: float,
+                    reference: PeriodicReference, dt: float = DEFAULT_DT) -> tuple[NDArray[np.float64], dict]:
+    """``genome`` output-scaled (:func:`output_scaled` on ``genes``) so that the largest output of the
+    ``oscillators``' neurons over the orbit window is ``peak``, the factor clipped to what the genes'
+    bounds allow. The group must listen to no other oscillator (stage 1's hip pitches in the paper's
+    network); its joints' settled orbit keeps its shape (its phase may move: the start is not scaled).
+    Returns the genome and a record (factor, peak before and after, whether the bounds clipped it)."""
+    if not (np.isfinite(peak) and peak > 0):
+        raise ValueError(f"the neurons' peak output must be a positive number, got {peak!r}")
+    g = np.array(genome, dtype=float)
+    genes = np.asarray(genes, dtype=np.intp)
+    neurons = np.sort(np.concatenate([2 * np.asarray(oscillators), 2 * np.asarray(oscillators) + 1]))
+    start, end = orbit_window_span(reference, dt)
+    rows = net.times(end, dt) >= start - 1e-9
+
+    def peak_of(genome_):
+        return float(neuron_outputs(net, genome_, end, dt)[rows][:, neurons].max())
+
+    before = peak_of(g)
+    if not before > 0:
+        raise ValueError("the oscillators' neurons are silent on the settled orbit: there is no scale to set")
+    wanted = peak / before
+    low, high = 0.0, np.inf  # the factors the bounds allow
+    for i in genes:
+        name, value, hi = net.gene_names[i], g[i], net.upper[i]
+        if value > 0 and name.endswith(TONIC_GENES):
+            high = min(high, hi / value)
+        elif value > 0 and name.endswith(OUTPUT_GAIN_GENES):
+            low = max(low, value / hi)
+    factor = float(np.clip(wanted, low, high))
+    scaled = output_scaled(net, g, factor, genes)
+    return scaled, {"target_peak": float(peak), "factor": factor, "peak_before": before, "peak_after": peak_of(scaled),
+                    "clipped": bool(factor != wanted)}

@@ -82,6 +82,9 @@ class RunConfig:
     #: The integration check (optimizers.fitness.CPGObjective): each batch's best candidate must integrate
     #: the same at twice its substeps, or it scores as diverged (``--no-integration-check``: off).
     integration_check: bool = True
+    #: After stage 1, output-scale the hip pitches' neurons to this peak output on the settled orbit
+    #: (``--neuron-peak``; :attr:`optimizers.staging.StagedRun.neuron_peak`, docs/fit.md); None: as found.
+    neuron_peak: float | None = None
 
     def __post_init__(self) -> None:
         if self.gait not in GAITS:
@@ -103,6 +106,12 @@ class RunConfig:
             raise ValueError("period_fit 'retime' (--period-fit retime) needs the cycle objective (--objective cycle)")
         if not (self.substeps == "auto" or (isinstance(self.substeps, int) and self.substeps >= 1)):
             raise ValueError(f"substeps must be 'auto' or an int >= 1, got {self.substeps!r}")
+        if self.neuron_peak is not None:
+            if not (isinstance(self.neuron_peak, (int, float)) and np.isfinite(self.neuron_peak) and self.neuron_peak > 0):
+                raise ValueError(f"neuron_peak (--neuron-peak) must be a positive number, got {self.neuron_peak!r}")
+            if self.plan != "staged":
+                raise ValueError("neuron_peak (--neuron-peak) scales stage 1's neurons: it needs the staged plan")
+            self.neuron_peak = float(self.neuron_peak)
         if len(self.window) != 2 or not 0.0 <= self.window[0] < self.window[1]:
             raise ValueError(f"fit window must be (start, end) seconds with 0 <= start < end, got {self.window}")
 
@@ -192,6 +201,8 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
                 "base_genome_sha": array_digest(genome0)}
     if cfg.period_fit == "term":  # the default: checkpoints made before the option resume
         identity.pop("period_fit")
+    if cfg.neuron_peak is None:  # likewise
+        identity.pop("neuron_peak")
     if cfg.objective == "cycle":  # a cycle run checkpointed under another definition does not resume
         identity["cycle_objective_version"] = CYCLE_OBJECTIVE_VERSION
     t0 = time.perf_counter()
@@ -202,7 +213,8 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
             stage_optimizer = registry.create(registry.name_of(cfg.settings), cfg.settings, pool, progress=progress)
         run = StagedRun(net, window, genome0, plans, stage_optimizer, cfg.seed, out_dir / CHECKPOINT_NAME,
                         phase_search=cfg.phase == "free", config=identity, fit_objective=cfg.objective,
-                        substeps=cfg.substeps, period_fit=cfg.period_fit, integration_check=cfg.integration_check)
+                        substeps=cfg.substeps, period_fit=cfg.period_fit, integration_check=cfg.integration_check,
+                        neuron_peak=cfg.neuron_peak)
         genome, stage_results = run.run(resume=resume)
     retime_record = None
     shift = stage_results[0].shift if stage_results else 0.0
@@ -222,25 +234,12 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
                                            checkpoint_path=out_dir / WALK_CHECKPOINT_NAME, resume=resume,
                                            objective=cfg.walk_objective)
     seconds = time.perf_counter() - t0
-    _, y, target = out.full_fit(net, window, genome, shift)
-    from nao_cpg_env.metrics import range_normalised_rmse, relative_error
-
-    per_joint_full = relative_error(y, target)
-    rmse_range = range_normalised_rmse(y, target)
     result = {
         "gait": cfg.gait, "plan": cfg.plan, "seed": cfg.seed, "optimizer": getattr(stage_optimizer, "label", type(stage_optimizer).__name__),
         "stages": [r.to_dict() for r in stage_results],
-        "relative_error_full_network": {n: float(e) for n, e in zip(net.joint_names, per_joint_full)},
-        "relative_error_mean": float(overall(per_joint_full)),
-        # the stricter figure (RMSE / reference range): a flat output the relative error calls ~10 % shows here
-        "range_normalised_rmse_full_network": {n: float(e) for n, e in zip(net.joint_names, rmse_range)},
-        # the fit window holds under two cycles: what the fitted CPG does when left running
-        "limit_cycle": out.limit_cycle(net, window, genome, shift),
+        **network_figures(net, window, genome, shift, ref, cfg.dt, cfg.substeps, cfg.window),
         "paper_stage_errors": list(paper.STAGE_ERRORS),
-        # both objectives, one definition each (nao_cpg_env.fit; each at the genome's own best shift)
         "objective": cfg.objective,
-        "fit": fit_record(net, genome, ref, cfg.dt, cfg.substeps, cfg.window),
-        "integration": integration_record(net, genome, cfg.dt, cfg.substeps),
         "reference": {"source": cfg.reference or cfg.gait, "period": ref.period, "shift": shift,
                       "cycle_sha1": identity["reference_cycle_sha"]},
         "walk_stage": walk_stage,
@@ -261,6 +260,28 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
         labels = [("joint" if r.stage is None else f"stage {r.stage}", r.history) for r in stage_results]
         out.plot_stage_histories(out_dir / "convergence.png", labels, title)
     return result
+
+
+def network_figures(net, window, genome: NDArray[np.float64], shift: float, ref: PeriodicReference, dt: float,
+                    substeps: Any, fit_window: tuple[float, float]) -> dict[str, Any]:
+    """The whole-network figures a ``result.json`` carries for ``genome`` at reference ``shift`` on the
+    run's objective ``window`` (``fit_window``: the paper's window the ``fit`` record scores)."""
+    from nao_cpg_env.metrics import range_normalised_rmse, relative_error
+
+    _, y, target = out.full_fit(net, window, genome, shift)
+    per_joint_full = relative_error(y, target)
+    rmse_range = range_normalised_rmse(y, target)
+    return {
+        "relative_error_full_network": {n: float(e) for n, e in zip(net.joint_names, per_joint_full)},
+        "relative_error_mean": float(overall(per_joint_full)),
+        # the stricter figure (RMSE / reference range): a flat output the relative error calls ~10 % shows here
+        "range_normalised_rmse_full_network": {n: float(e) for n, e in zip(net.joint_names, rmse_range)},
+        # the fit window holds under two cycles: what the fitted CPG does when left running
+        "limit_cycle": out.limit_cycle(net, window, genome, shift),
+        # both objectives, one definition each (nao_cpg_env.fit; each at the genome's own best shift)
+        "fit": fit_record(net, genome, ref, dt, substeps, fit_window),
+        "integration": integration_record(net, genome, dt, substeps),
+    }
 
 
 def physics_available() -> None:

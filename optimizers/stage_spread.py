@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import json
 import time
-from dataclasses import fields
 from pathlib import Path
 
 import numpy as np
@@ -100,16 +99,13 @@ def stage_optimizer(text: str, pool):
     return registry.create(name, settings, pool, progress=False), settings.to_dict()
 
 
-def stage_spread(result: Path, stages: list[int], seeds: list[int], variants: list[str] | None = None,
-                 json_path: Path | None = None) -> dict:
-    """Rerun ``stages`` of the finished straight run ``result`` alone, per seed and variant; the
-    report (also written to ``json_path`` after every variant)."""
-    from nao_cpg_env import paper
-    from nao_cpg_env.networks import paper_network
-    from optimizers.backends import make_backend
+def finished_run(result: Path, stages: list[int]):
+    """(run record, network, genome, the run's objective window) of the finished straight run at
+    ``result``; clear errors for a missing file, another kind of run or a stage outside 1-5."""
     from nao_cpg_env.genomes import read_genome
-    from optimizers.results import result_window, write_json
-    from optimizers.staging import StagedRun, stage_plans
+    from nao_cpg_env.networks import paper_network
+    from optimizers.fitness import window_for
+    from optimizers.results import result_window
 
     result = Path(result)
     if not result.is_file():
@@ -120,18 +116,43 @@ def stage_spread(result: Path, stages: list[int], seeds: list[int], variants: li
     for stage in stages:
         if stage not in range(1, 6):
             raise ValueError(f"stage {stage}: the stages are 1 to 5")
-    variants = variants or ["binary"]
-    for text in variants:
-        variant_settings(text)  # fail before any stage runs
     net = paper_network("straight")
     genome = read_genome(result, net)
-    shift = float(run["stages"][0]["shift"])
     window = result_window(net, run)  # the run's own
     objective, settings = run.get("objective", "window"), run["settings"]
     if objective != "window":  # the run's objective scores its own window (the settled orbit's)
-        from optimizers.fitness import window_for
-
         window = window_for(objective, net, window.reference, settings["dt"], tuple(settings["window"]))
+    return run, net, genome, window
+
+
+def rerun(run: dict, net, window, genome, plan, optimizer, seed: int, checkpoint: Path | None = None,
+          config: dict | None = None):
+    """A :class:`~optimizers.staging.StagedRun` of ``plan`` alone from ``genome`` with the finished run's
+    reference shift, objective, integration and period fit (stage 1 searches its shift afresh)."""
+    from optimizers.staging import StagedRun
+
+    settings = run["settings"]
+    return StagedRun(net, window, genome, [plan], optimizer, seed, checkpoint, phase_search=plan.stage == 1,
+                     shift=float(run["stages"][0]["shift"]), config=config or {},
+                     fit_objective=run.get("objective", "window"), substeps=settings.get("substeps", "auto"),
+                     period_fit=settings.get("period_fit", "term"),
+                     integration_check=settings.get("integration_check", True),
+                     neuron_peak=settings.get("neuron_peak"))
+
+
+def stage_spread(result: Path, stages: list[int], seeds: list[int], variants: list[str] | None = None,
+                 json_path: Path | None = None) -> dict:
+    """Rerun ``stages`` of the finished straight run ``result`` alone, per seed and variant; the
+    report (also written to ``json_path`` after every variant)."""
+    from nao_cpg_env import paper
+    from optimizers.backends import make_backend
+    from optimizers.results import write_json
+    from optimizers.staging import stage_plans
+
+    variants = variants or ["binary"]
+    for text in variants:
+        variant_settings(text)  # fail before any stage runs
+    run, net, genome, window = finished_run(result, stages)
     report = {"result": str(result), "seeds": list(seeds), "stages": {}}
     plans = stage_plans(net)
     with make_backend("serial") as pool:
@@ -144,10 +165,7 @@ def stage_spread(result: Path, stages: list[int], seeds: list[int], variants: li
                 optimizer, settings = stage_optimizer(text, pool)
                 errors, histories, t0 = [], [], time.perf_counter()
                 for seed in seeds:
-                    staged = StagedRun(net, window, genome, [plan], optimizer, seed, None,
-                                       phase_search=stage == 1, shift=shift, fit_objective=objective,
-                                       substeps=settings.get("substeps", "auto"),
-                                       period_fit=settings.get("period_fit", "term"))
+                    staged = rerun(run, net, window, genome, plan, optimizer, seed)
                     try:
                         _, res = staged.run()
                     except ValueError as exc:  # e.g. a variant whose best genome diverges: a failed run, not a lost sweep
@@ -174,3 +192,72 @@ def stage_spread(result: Path, stages: list[int], seeds: list[int], variants: li
     if json_path:
         print(f"wrote {json_path}")
     return report
+
+
+#: The variant :func:`refine` runs unless told another: CMA-ES with IPOP restarts, each restart from a
+#: random mean (a stage in a poor basin needs to leave it, which a search about its genes does not).
+REFINE_VARIANT: str = "cmaes-ipop"
+
+
+def refine(result: Path, stages: list[int], out_dir: Path, variant: str = REFINE_VARIANT, seed: int = 0,
+           command: str | None = None) -> dict:
+    """Rerun ``stages`` (2-5) of the finished straight run ``result`` alone with ``variant`` (seed ``seed``)
+    and keep, per stage, the rerun's genes where their error is below the run's; writes
+    ``out_dir/result.json`` (the run's record with those stages replaced, the whole-network and
+    left-running figures measured again, ``refine`` saying what was kept) and returns it.
+
+    Valid because stages 2-5 hang on the hip pitches alone (one-way coupling): a stage's genes move
+    no other stage's outputs. Stage 1 is refused for that reason (every later stage would need
+    rerunning). Each rerun checkpoints in ``out_dir/stage_K/`` and is resumed by the same call."""
+    from nao_cpg_env.fit import load_periodic_reference
+    from optimizers import results as out
+    from optimizers.backends import make_backend
+    from optimizers.checkpoint import CHECKPOINT_NAME
+    from optimizers.protocol import array_digest, network_figures
+    from optimizers.rhythm import left_running
+    from optimizers.staging import stage_plans
+
+    if 1 in stages:
+        raise ValueError("stage 1 cannot be refined alone: stages 2-5 are fitted to its hip pitches (rerun the whole run)")
+    if len(set(stages)) != len(stages):
+        raise ValueError(f"--stage {stages}: a stage named twice")
+    _, settings = variant_settings(variant)  # fails before anything runs
+    run, net, genome, window = finished_run(result, stages)
+    out_dir = Path(out_dir)
+    source = array_digest(genome)
+    plans, refined = stage_plans(net), genome.copy()
+    record = {"source": str(result), "source_genome_sha": source, "variant": variant, "settings": settings.to_dict(),
+              "seed": int(seed), "stages": {}}
+    stage_rows = [dict(s) for s in run["stages"]]
+    with make_backend("serial") as pool:
+        for stage in sorted(stages):
+            plan = plans[stage - 1]
+            optimizer, _ = stage_optimizer(variant, pool)
+            checkpoint = out_dir / f"stage_{stage}" / CHECKPOINT_NAME
+            checkpoint.parent.mkdir(parents=True, exist_ok=True)
+            config = {"refine_of": source, "stage": stage, "variant": settings.to_dict(), "seed": int(seed)}
+            new_genome, (res,) = rerun(run, net, window, genome, plan, optimizer, seed, checkpoint, config).run(
+                resume=checkpoint.is_file())
+            before = float(run["stages"][stage - 1]["relative_error"])
+            kept = "rerun" if res.relative_error < before else "run"
+            if kept == "rerun":
+                refined[plan.genes] = new_genome[plan.genes]
+                stage_rows[stage - 1] = res.to_dict()
+            record["stages"][str(stage)] = {"run": before, "rerun": float(res.relative_error), "kept": kept,
+                                            "evaluations": int(res.evaluations), "seconds": float(res.seconds)}
+            print(f"stage {stage}: run {100 * before:.2f} %, rerun {100 * res.relative_error:.2f} % -> {kept}'s kept "
+                  f"({res.evaluations} evaluations, {res.seconds:.0f} s)", flush=True)
+    ref = load_periodic_reference(run["reference"]["source"], period=run["settings"]["period"],
+                                  allow_out_of_range=bool(run["settings"].get("allow_out_of_range", False)))
+    shift = float(run["reference"]["shift"])
+    s = run["settings"]
+    refined_run = {**run, "stages": stage_rows, "genome": [float(v) for v in refined],
+                   **network_figures(net, window, refined, shift, ref, s["dt"], s.get("substeps", "auto"), tuple(s["window"])),
+                   "evaluations": int(run["evaluations"]) + sum(r["evaluations"] for r in record["stages"].values()),
+                   "refine": record, "command": command, "versions": out.package_versions()}
+    refined_run["left_running"] = left_running(refined_run)
+    out.write_json(out_dir / "result.json", refined_run)
+    out.write_tables(out_dir, net, refined, f"straight gait, {run.get('optimizer')} seed {run.get('seed')}, "
+                     f"stages {', '.join(map(str, sorted(stages)))} refined", fit=refined_run["fit"])
+    print(f"wrote {out_dir / 'result.json'}", flush=True)
+    return refined_run

@@ -72,6 +72,9 @@ class StageResult:
     #: What the stage optimizer reported beyond its best genome (a portfolio: each member's best
     #: objective and which was chosen); None for most optimizers.
     report: dict | None = None
+    #: ``neuron_peak``: how stage 1's neurons were output-scaled (:func:`nao_cpg_env.fit.rescale_neurons`'s
+    #: record: factor, peak before and after); None where they were not.
+    neuron_scale: dict | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -112,6 +115,11 @@ class StagedRun:
     period_fit: str = "term"
     #: The integration check of every stage's objective (:class:`optimizers.fitness.CPGObjective`).
     integration_check: bool = True
+    #: After stage 1 (the hip pitches, which listen to no other oscillator), output-scale its neurons so
+    #: that their largest output on the settled orbit is this (:func:`nao_cpg_env.fit.rescale_neurons`):
+    #: the hip pitches' shape is unchanged, and the drive the later stages get is on that scale.
+    #: None: as found (the paper's).
+    neuron_peak: float | None = None
 
     def objective(self, plan: StagePlan, genome: NDArray[np.float64], shift: float, search: bool,
                   period_fit: str | None = None) -> CPGObjective:
@@ -119,6 +127,20 @@ class StagedRun:
                             shift=shift, search_shift=search, objective=self.fit_objective, substeps=self.substeps,
                             period_fit=self.period_fit if period_fit is None else period_fit,
                             check_integration=self.integration_check)
+
+    def _rescaled(self, objective: CPGObjective, values: NDArray[np.float64]) -> tuple[NDArray[np.float64], dict]:
+        """Stage 1's best ``values`` with its neurons output-scaled to :attr:`neuron_peak`, and the record."""
+        from nao_cpg_env.fit import OUTPUT_GAIN_GENES, TONIC_GENES, rescale_neurons
+
+        genes = np.asarray(self.net.stage_genes(1), dtype=np.intp)
+        scaled = [int(i) for i in genes if self.net.gene_names[i].endswith(TONIC_GENES + OUTPUT_GAIN_GENES)]
+        frozen = [self.net.gene_names[i] for i in scaled if i not in set(objective.genes.tolist())]
+        if frozen:
+            raise ValueError(f"neuron_peak scales stage 1's tonic inputs and output gains, but {frozen} are frozen")
+        full = objective.full_genomes(values[None, :])[0]
+        genome, record = rescale_neurons(self.net, full, scaled, self.net.stage_joints(1), self.neuron_peak,
+                                         self.window.reference, self.window.dt)
+        return genome[objective.genes], record
 
     def run(self, resume: bool = False) -> tuple[NDArray[np.float64], list[StageResult]]:
         """Optimize every stage; returns (final genome, stage results). With ``resume`` it
@@ -165,6 +187,9 @@ class StagedRun:
                 if objective.retimes:  # deterministic: the rng and a resumed run are untouched
                     retimed, k = objective.retime_values(values[None, :])
                     values, factor = retimed[0], float(k[0])
+                scale = None
+                if self.neuron_peak is not None and plan.stage == 1:  # deterministic, like the retime
+                    values, scale = self._rescaled(objective, values)
                 if search:  # the stage's figures are the objective proper's, not the retimed search's
                     shifts, _ = self.objective(plan, genome, shift, True, "term").best_shifts(values[None, :])
                     shift = float(shifts[0])
@@ -182,7 +207,7 @@ class StagedRun:
                     {name: float(e) for name, e in zip(scored.joint_names, per_joint)},
                     int(evaluations), float(spent + time.perf_counter() - start), shift, [float(h) for h in history],
                     self.fit_objective, term, period if np.isfinite(period) else None, factor,
-                    getattr(self.optimizer, "last_report", None)))
+                    getattr(self.optimizer, "last_report", None), scale))
             if self.checkpoint_path is not None:
                 save_checkpoint(self.checkpoint_path, {
                     "config": self.config, "rng": rng.bit_generator.state, "genome": genome, "shift": shift,

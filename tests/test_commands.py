@@ -29,7 +29,7 @@ def _env() -> dict[str, str]:
 def test_every_user_job_has_a_subcommand():
     assert {"reproduce", "fit", "compare", "sweep", "walk", "playback", "render", "train-residual",
             "evaluate-residual", "train-genome-rl", "compare-reward", "walking-table", "stage-spread",
-            "demo-cpg"} <= set(NAMES)
+            "refine", "demo-cpg"} <= set(NAMES)
     assert len(NAMES) == len(set(NAMES))
 
 
@@ -78,6 +78,7 @@ def test_python_dash_m_optimizers_runs_the_same_fit(tmp_path):
     (["walk", "--genome", "missing.json"], "no genome file at missing.json"),
     (["sweep", "--config", "missing.yaml"], "no sweep config at missing.yaml"),
     (["stage-spread", "--result", "missing.json", "--stage", "1"], "no file at missing.json"),
+    (["refine", "--result", "missing.json", "--stage", "2", "--out", "o"], "no file at missing.json"),
     (["playback", "--csv", "missing.csv"], "missing.csv"),
 ])
 def test_a_user_error_is_one_line_and_exit_status_2(argv, message, tmp_path, monkeypatch, capsys):

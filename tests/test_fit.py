@@ -546,3 +546,75 @@ def test_the_check_flags_a_stage_whose_stability_is_an_integration_error():
     plain = CPGObjective(net, window, genes, genome, stage=2, objective="cycle", check_integration=False)(values)
     checked = CPGObjective(net, window, genes, genome, stage=2, objective="cycle")(values)
     assert np.isfinite(plain[0]) and np.isinf(checked[0])
+
+
+def test_neuron_outputs_give_the_joint_outputs(straight):
+    net, genome, _ = straight
+    y = net.simulate(genome[None], 6.0)[0]
+    n = fit.neuron_outputs(net, genome, 6.0)
+    p = net.decode(genome[None])
+    # the output equation: each joint is c1 y_extensor - c2 y_flexor of its oscillator
+    joint = p.c1[0] * n[:, 0::2] - p.c2[0] * n[:, 1::2]
+    np.testing.assert_allclose(joint, y, atol=1e-9)
+
+
+def test_the_output_scale_symmetry_is_exact_for_the_hip_pitches_from_a_start_scaled_alike(straight):
+    from nao_cpg_env.cpg import CPGState
+
+    net, genome, _ = straight
+    s = 1.5  # within the genes' bounds for this genome (r up, c1 and c2 down)
+    scaled = fit.output_scaled(net, genome, s, net.stage_genes(1))
+    start = net.initial_state(1)
+    hips = list(net.stage_joints(1))
+    y0 = net.simulate(genome[None], 30.0)[0][:, hips]
+    y1 = net.simulate(scaled[None], 30.0, initial_state=CPGState(s * start.x, s * start.v))[0][:, hips]
+    np.testing.assert_allclose(y1, y0, atol=1e-9)  # the Matsuoka equations are positively homogeneous
+    # the neurons the later stages listen to are s times as large
+    neurons = [2 * j + k for j in hips for k in (0, 1)]
+    peak0 = fit.neuron_outputs(net, genome, 30.0)[2000:, neurons].max()
+    peak1 = fit.neuron_outputs(net, scaled, 30.0)[2000:, neurons].max()
+    assert peak1 == pytest.approx(s * peak0, rel=1e-3)  # the start is not scaled here: the orbit's, not exact
+
+
+def test_rescale_neurons_reaches_the_peak_or_stops_at_the_bounds(straight):
+    net, genome, ref = straight
+    genes, hips = net.stage_genes(1), net.stage_joints(1)
+    scaled, record = fit.rescale_neurons(net, genome, genes, hips, 0.05, ref)
+    assert record["peak_after"] == pytest.approx(0.05, rel=0.01) and not record["clipped"]
+    others = np.setdiff1d(np.arange(net.n_genes), genes)
+    assert np.array_equal(scaled[others], genome[others])
+    huge, record = fit.rescale_neurons(net, genome, genes, hips, 1e6, ref)
+    assert record["clipped"] and np.all(huge <= net.upper) and np.all(huge >= net.lower)
+    r = net.gene_index("lhp/rhp.r")
+    assert huge[r] == pytest.approx(net.upper[r])  # the tonic input's bound is what stopped it
+    with pytest.raises(ValueError, match="lhp/rhp.c1 = .* \\(bounds"):
+        fit.output_scaled(net, genome, 1e-6, genes)
+
+
+def test_a_fit_with_a_neuron_peak_scales_stage_one_and_keeps_its_shape(tmp_path):
+    from optimizers.ga import GASettings
+    from optimizers.protocol import RunConfig, run_protocol
+
+    settings = GASettings(population=16, generations=3)
+    plain = run_protocol(RunConfig(seed=1, objective="cycle", settings=settings), tmp_path / "plain",
+                         progress=False, figures=False)
+    peaked = run_protocol(RunConfig(seed=1, objective="cycle", settings=settings, neuron_peak=0.05),
+                          tmp_path / "peak", progress=False, figures=False)
+    record = peaked["stages"][0]["neuron_scale"]
+    assert plain["stages"][0]["neuron_scale"] is None
+    assert record["peak_after"] == pytest.approx(record["factor"] * record["peak_before"], rel=0.02)
+    if record["clipped"]:  # this small budget's genome: a scaled gene stops at its bound on the way
+        net = paper_network("straight")
+        genome = np.array(peaked["genome"])
+        scaled = [i for i in net.stage_genes(1) if net.gene_names[i].endswith(fit.TONIC_GENES + fit.OUTPUT_GAIN_GENES)]
+        assert np.any(np.isclose(genome[scaled], net.upper[scaled]))
+    else:
+        assert record["peak_after"] == pytest.approx(0.05, rel=0.02)
+    # the same stage-1 search; only the neurons' scale (and the kept phase) differ
+    assert peaked["stages"][0]["relative_error"] == pytest.approx(plain["stages"][0]["relative_error"], abs=5e-3)
+    assert peaked["settings"]["neuron_peak"] == 0.05
+    for bad, message in ((0.0, "positive number"), (float("nan"), "positive number")):
+        with pytest.raises(ValueError, match=message):
+            RunConfig(neuron_peak=bad)
+    with pytest.raises(ValueError, match="staged plan"):
+        RunConfig(neuron_peak=0.05, plan="joint")

@@ -624,3 +624,63 @@ def test_stage_spread_of_a_cycle_run_scores_its_stages_on_the_settled_orbit(tmp_
     assert np.isfinite(report["stages"]["2"]["variants"]["population=8,generations=1"]["errors"][0])
     # the run's cycle objective on its orbit window (which starts at the settled time, not at 10 s)
     assert seen and all(objective == "cycle" and start > 15.0 for objective, start in seen)
+
+
+def test_stage_spread_reruns_stage_one_of_a_retimed_run_with_its_period_fit(tmp_path, monkeypatch):
+    from optimizers import staging
+    from optimizers.commands import stage_spread as module
+
+    assert _fit_command().main(["--population", "12", "--generations", "1", "--objective", "cycle", "--period-fit",
+                                "retime", "--out", str(tmp_path / "run"), "--no-progress", "--no-figures"]) == 0
+    seen = []
+    real = staging.StagedRun.run
+
+    def spy(self, *args, **kwargs):
+        seen.append(self.period_fit)
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(staging.StagedRun, "run", spy)
+    module.main(["--result", str(tmp_path / "run" / "result.json"), "--stage", "1", "--seeds", "0",
+                 "--variant", "population=8,generations=1"])
+    assert seen == ["retime"]  # the run's, not the variant's settings' default
+
+
+def test_refine_keeps_the_better_genes_of_a_stage_and_leaves_every_other_joint_alone(tmp_path):
+    from nao_cpg_env.networks import paper_network
+    from optimizers.commands import main
+    from optimizers.commands import refine as module
+    from optimizers.staging import stage_plans
+
+    assert _fit_command().main(["--population", "12", "--generations", "1", "--objective", "cycle", "--out",
+                                str(tmp_path / "run"), "--no-progress", "--no-figures"]) == 0
+    source = json.loads((tmp_path / "run" / "result.json").read_text())
+    argv = ["--result", str(tmp_path / "run" / "result.json"), "--stage", "3", "--out", str(tmp_path / "refined"),
+            "--variant", "population=12,generations=3", "--seed", "1"]
+    refined = module.main(argv)
+    net = paper_network("straight")
+    plan = stage_plans(net)[2]
+    before, after = np.array(source["genome"]), np.array(refined["genome"])
+    others = np.setdiff1d(np.arange(net.n_genes), plan.genes)
+    assert np.array_equal(before[others], after[others])
+    row = refined["refine"]["stages"]["3"]
+    assert refined["stages"][2]["relative_error"] == min(row["run"], row["rerun"])
+    assert row["run"] == source["stages"][2]["relative_error"]
+    assert np.array_equal(before[plan.genes], after[plan.genes]) == (row["kept"] == "run")
+    # one-way coupling: the other joints' outputs are the source genome's, bit for bit
+    y0 = net.simulate(before[None], 20.0)[0]
+    y1 = net.simulate(after[None], 20.0)[0]
+    moved = np.setdiff1d(np.arange(len(net.joint_names)), plan.joints)
+    assert np.array_equal(y0[:, moved], y1[:, moved])
+    assert refined["evaluations"] == source["evaluations"] + row["evaluations"]
+    assert refined["left_running"]["late_window"] == [100.0, 120.0]
+    on_disk = json.loads((tmp_path / "refined" / "result.json").read_text())
+    assert on_disk["genome"] == refined["genome"]
+    # the same call again resumes the finished rerun from its checkpoint: the same genes
+    assert module.main(argv)["genome"] == refined["genome"]
+    # stage 1 is refused, with the reason
+    assert main(["refine", "--result", str(tmp_path / "run" / "result.json"), "--stage", "2", "2",
+                 "--out", str(tmp_path / "x")]) == 2
+    with pytest.raises(ValueError, match="stages 2-5 are fitted to its hip pitches"):
+        from optimizers.stage_spread import refine
+
+        refine(tmp_path / "run" / "result.json", [1], tmp_path / "x")

@@ -15,7 +15,6 @@ Prints the figures and writes them as JSON.
 from __future__ import annotations
 
 import argparse
-import sys
 import json
 import os
 import tempfile

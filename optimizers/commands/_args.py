@@ -67,6 +67,7 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
     ap.add_argument("--fit-window", type=finite_float(0.0), nargs=2, metavar=("START", "END"), default=None,
                     help="seconds of CPG simulation the fitness (and every reported error) covers; default 10 15 (Fig. 5)")
     add_objective_arguments(ap)
+    add_neuron_peak_argument(ap)
     ap.add_argument("--retime", action="store_true",
                     help="after the fit stages, scale every time constant so that the settled period is the "
                          "reference's (the orbit's shape kept; docs/fit.md)")
@@ -96,6 +97,14 @@ def add_objective_arguments(ap: argparse.ArgumentParser, default: str = "window"
                     help="cycle objective: term scores the orbit as it runs (a period error through the period term); "
                          "retime scores each genome retimed to the reference period and retimes each stage's best "
                          "(docs/fit.md)")
+
+
+def add_neuron_peak_argument(ap: argparse.ArgumentParser) -> None:
+    """``--neuron-peak``: after stage 1, the hip pitches' neurons output-scaled to this peak (docs/fit.md)."""
+    ap.add_argument("--neuron-peak", type=finite_float(0.0, min_open=True), default=None, metavar="Y",
+                    help="after stage 1, scale the hip pitches' tonic input and divide their output gains so that "
+                         "their neurons' largest output on the settled orbit is Y (their joints' shape unchanged; the "
+                         "drive the later stages get on that scale; default: as found, the paper's; docs/fit.md)")
 
 
 def period_type():
@@ -134,7 +143,8 @@ def run_config(args: argparse.Namespace, settings):
                      objective=getattr(args, "objective", "window"), substeps=substeps,
                      walk_objective=getattr(args, "walk_objective", "nominal"), retime=getattr(args, "retime", False),
                      period_fit=getattr(args, "period_fit", "term"),
-                     integration_check=not getattr(args, "no_integration_check", False))
+                     integration_check=not getattr(args, "no_integration_check", False),
+                     neuron_peak=getattr(args, "neuron_peak", None))
 
 
 def run_protocol_cli(cfg, args: argparse.Namespace, command: str,

@@ -722,6 +722,23 @@ def neuron_outputs(net, genome: ArrayLike, duration: float, dt: float = DEFAULT_
     return out
 
 
+def output_scale_genes(net, genes: ArrayLike) -> tuple[list[int], list[int]]:
+    """(tonic-input genes, output-gain genes) among ``genes``: what the output-scale symmetry scales."""
+    genes = np.asarray(genes, dtype=np.intp)
+    return ([int(i) for i in genes if net.gene_names[i].endswith(TONIC_GENES)],
+            [int(i) for i in genes if net.gene_names[i].endswith(OUTPUT_GAIN_GENES)])
+
+
+def neuron_peak(net, genome: ArrayLike, oscillators: ArrayLike, reference: PeriodicReference,
+                dt: float = DEFAULT_DT) -> float:
+    """The largest output of the ``oscillators``' neurons (:func:`neuron_outputs`) over the orbit window."""
+    oscillators = np.asarray(oscillators, dtype=np.intp)
+    neurons = np.sort(np.concatenate([2 * oscillators, 2 * oscillators + 1]))
+    start, end = orbit_window_span(reference, dt)
+    rows = net.times(end, dt) >= start - 1e-9
+    return float(neuron_outputs(net, genome, end, dt)[rows][:, neurons].max())
+
+
 def output_scaled(net, genome: ArrayLike, factor: float, genes: ArrayLike) -> NDArray[np.float64]:
     """``genome`` with the tonic inputs among ``genes`` multiplied by ``factor`` and the output gains among
     them divided by it (:data:`TONIC_GENES`, :data:`OUTPUT_GAIN_GENES`); ``ValueError`` naming a gene the
@@ -729,12 +746,10 @@ def output_scaled(net, genome: ArrayLike, factor: float, genes: ArrayLike) -> ND
     if not (np.isfinite(factor) and factor > 0):
         raise ValueError(f"the output-scale factor must be a positive number, got {factor!r}")
     g = np.array(genome, dtype=float)
-    genes = np.asarray(genes, dtype=np.intp)
-    tonic = [int(i) for i in genes if net.gene_names[i].endswith(TONIC_GENES)]
-    gains = [int(i) for i in genes if net.gene_names[i].endswith(OUTPUT_GAIN_GENES)]
+    tonic, gains = output_scale_genes(net, genes)
     if not tonic or not gains:
         raise ValueError("the output-scale symmetry needs the tonic input (r) and output gains (c1, c2) of the "
-                         f"oscillators scaled among the genes, got {[net.gene_names[i] for i in genes]}")
+                         f"oscillators scaled among the genes, got {[net.gene_names[i] for i in np.asarray(genes)]}")
     g[tonic] *= float(factor)
     g[gains] /= float(factor)
     out = [f"{net.gene_names[i]} = {g[i]:.4g} (bounds {net.lower[i]}..{net.upper[i]})" for i in tonic + gains
@@ -754,26 +769,14 @@ def rescale_neurons(net, genome: ArrayLike, genes: ArrayLike, oscillators: Array
     if not (np.isfinite(peak) and peak > 0):
         raise ValueError(f"the neurons' peak output must be a positive number, got {peak!r}")
     g = np.array(genome, dtype=float)
-    genes = np.asarray(genes, dtype=np.intp)
-    neurons = np.sort(np.concatenate([2 * np.asarray(oscillators), 2 * np.asarray(oscillators) + 1]))
-    start, end = orbit_window_span(reference, dt)
-    rows = net.times(end, dt) >= start - 1e-9
-
-    def peak_of(genome_):
-        return float(neuron_outputs(net, genome_, end, dt)[rows][:, neurons].max())
-
-    before = peak_of(g)
+    before = neuron_peak(net, g, oscillators, reference, dt)
     if not before > 0:
         raise ValueError("the oscillators' neurons are silent on the settled orbit: there is no scale to set")
     wanted = peak / before
-    low, high = 0.0, np.inf  # the factors the bounds allow
-    for i in genes:
-        name, value, hi = net.gene_names[i], g[i], net.upper[i]
-        if value > 0 and name.endswith(TONIC_GENES):
-            high = min(high, hi / value)
-        elif value > 0 and name.endswith(OUTPUT_GAIN_GENES):
-            low = max(low, value / hi)
+    tonic, gains = output_scale_genes(net, genes)  # the factors the bounds allow: r up to its bound, c down to theirs
+    high = min([net.upper[i] / g[i] for i in tonic if g[i] > 0], default=np.inf)
+    low = max([g[i] / net.upper[i] for i in gains if g[i] > 0], default=0.0)
     factor = float(np.clip(wanted, low, high))
     scaled = output_scaled(net, g, factor, genes)
-    return scaled, {"target_peak": float(peak), "factor": factor, "peak_before": before, "peak_after": peak_of(scaled),
-                    "clipped": bool(factor != wanted)}
+    return scaled, {"target_peak": float(peak), "factor": factor, "peak_before": before,
+                    "peak_after": neuron_peak(net, scaled, oscillators, reference, dt), "clipped": bool(factor != wanted)}

@@ -209,7 +209,6 @@ def refine(result: Path, stages: list[int], out_dir: Path, variant: str = REFINE
     Valid because stages 2-5 hang on the hip pitches alone (one-way coupling): a stage's genes move
     no other stage's outputs. Stage 1 is refused for that reason (every later stage would need
     rerunning). Each rerun checkpoints in ``out_dir/stage_K/`` and is resumed by the same call."""
-    from nao_cpg_env.fit import load_periodic_reference
     from optimizers import results as out
     from optimizers.backends import make_backend
     from optimizers.checkpoint import CHECKPOINT_NAME
@@ -247,12 +246,11 @@ def refine(result: Path, stages: list[int], out_dir: Path, variant: str = REFINE
                                             "evaluations": int(res.evaluations), "seconds": float(res.seconds)}
             print(f"stage {stage}: run {100 * before:.2f} %, rerun {100 * res.relative_error:.2f} % -> {kept}'s kept "
                   f"({res.evaluations} evaluations, {res.seconds:.0f} s)", flush=True)
-    ref = load_periodic_reference(run["reference"]["source"], period=run["settings"]["period"],
-                                  allow_out_of_range=bool(run["settings"].get("allow_out_of_range", False)))
     shift = float(run["reference"]["shift"])
     s = run["settings"]
     refined_run = {**run, "stages": stage_rows, "genome": [float(v) for v in refined],
-                   **network_figures(net, window, refined, shift, ref, s["dt"], s.get("substeps", "auto"), tuple(s["window"])),
+                   **network_figures(net, window, refined, shift, window.reference, s["dt"], s.get("substeps", "auto"),
+                                     tuple(s["window"])),
                    "evaluations": int(run["evaluations"]) + sum(r["evaluations"] for r in record["stages"].values()),
                    "refine": record, "command": command, "versions": out.package_versions()}
     refined_run["left_running"] = left_running(refined_run)

@@ -130,10 +130,10 @@ class StagedRun:
 
     def _rescaled(self, objective: CPGObjective, values: NDArray[np.float64]) -> tuple[NDArray[np.float64], dict]:
         """Stage 1's best ``values`` with its neurons output-scaled to :attr:`neuron_peak`, and the record."""
-        from nao_cpg_env.fit import OUTPUT_GAIN_GENES, TONIC_GENES, rescale_neurons
+        from nao_cpg_env.fit import output_scale_genes, rescale_neurons
 
-        genes = np.asarray(self.net.stage_genes(1), dtype=np.intp)
-        scaled = [int(i) for i in genes if self.net.gene_names[i].endswith(TONIC_GENES + OUTPUT_GAIN_GENES)]
+        tonic, gains = output_scale_genes(self.net, self.net.stage_genes(1))
+        scaled = tonic + gains
         frozen = [self.net.gene_names[i] for i in scaled if i not in set(objective.genes.tolist())]
         if frozen:
             raise ValueError(f"neuron_peak scales stage 1's tonic inputs and output gains, but {frozen} are frozen")

@@ -28,7 +28,7 @@ from nao_cpg_env.jsonio import write_json
 def main(argv=None) -> int:
     from optimizers.backends import make_backend
     from optimizers.stage_spread import finished_run, rerun, stage_optimizer
-    from optimizers.staging import StagedRun, stage_plans
+    from optimizers.staging import stage_plans
 
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--result", type=Path, required=True, help="result.json of a finished staged straight run")
@@ -49,16 +49,13 @@ def main(argv=None) -> int:
         if peaks[-1] is not None and not (np.isfinite(peaks[-1]) and peaks[-1] > 0):
             raise SystemExit(f"--peaks: {text} is not a positive number")
     run, net, genome, window = finished_run(args.result, [] if args.stage is None else [args.stage])
+    hips = net.stage_joints(1)
     if args.stage is None:
-        end = float(window.times[-1])
-        rows = net.times(end, window.dt) >= window.times[0] - 1e-9
-        hips = [2 * j + k for j in net.stage_joints(1) for k in (0, 1)]
-        gains = {n: float(genome[i]) for i, n in enumerate(net.gene_names) if i in set(net.stage_genes(1))
-                 and n.endswith(fit.TONIC_GENES + fit.OUTPUT_GAIN_GENES)}
-        found = {"result": str(args.result), "neuron_peak": float(fit.neuron_outputs(net, genome, end, window.dt)[rows][:, hips].max()),
-                 "genes": gains}
+        tonic, gains = fit.output_scale_genes(net, net.stage_genes(1))
+        found = {"result": str(args.result), "neuron_peak": fit.neuron_peak(net, genome, hips, window.reference, window.dt),
+                 "genes": {net.gene_names[i]: float(genome[i]) for i in tonic + gains}}
         print(f"{args.result}: hip-pitch neuron peak {found['neuron_peak']:.4g}, "
-              + ", ".join(f"{n} {v:.4g}" for n, v in gains.items()))
+              + ", ".join(f"{n} {v:.4g}" for n, v in found["genes"].items()))
         write_json(args.out, found)
         return 0
     plans = stage_plans(net)
@@ -70,22 +67,18 @@ def main(argv=None) -> int:
             if peak is not None:
                 g, record = fit.rescale_neurons(net, genome, net.stage_genes(1), net.stage_joints(1), peak,
                                                 window.reference, window.dt)
-            first = StagedRun(net, window, g, plans[:1], None, 0, fit_objective=run.get("objective", "window"),
-                              substeps=run["settings"].get("substeps", "auto"))
-            search = first.objective(plans[0], g, 0.0, True, "term")
+            search = rerun(run, net, window, g, plans[0], None, 0).objective(plans[0], g, 0.0, True, "term")
             values = g[plans[0].genes][None]
             shifts, _ = search.best_shifts(values)
             shift = float(shifts[0])
             stage1 = float(np.mean(search.per_joint(values, shift)))
-            found = fit.neuron_outputs(net, g, window.times[-1], window.dt)
-            rows = net.times(window.times[-1], window.dt) >= window.times[0] - 1e-9
-            hips = [2 * j + k for j in net.stage_joints(1) for k in (0, 1)]
+            found = fit.neuron_peak(net, g, hips, window.reference, window.dt)
             for seed in args.seeds:
                 optimizer, _ = stage_optimizer(args.variant, pool)
                 t0 = time.perf_counter()
                 _, (res,) = rerun({**run, "stages": [{**run["stages"][0], "shift": shift}]}, net, window, g,
                                   plans[args.stage - 1], optimizer, seed).run()
-                row = {"peak": peak, "seed": seed, "neuron_peak": float(found[rows][:, hips].max()), "scale": record,
+                row = {"peak": peak, "seed": seed, "neuron_peak": found, "scale": record,
                        "stage1_shape_error": stage1, "shift": shift, "stage_error": float(res.relative_error),
                        "stage_error_per_joint": res.relative_error_per_joint, "evaluations": int(res.evaluations),
                        "seconds": time.perf_counter() - t0}

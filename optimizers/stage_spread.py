@@ -199,6 +199,14 @@ def stage_spread(result: Path, stages: list[int], seeds: list[int], variants: li
 REFINE_VARIANT: str = "cmaes-ipop"
 
 
+def stages_above_paper(result: Path) -> list[int]:
+    """Stages 2-5 of the finished run ``result`` whose stage error is above the paper's figure."""
+    from nao_cpg_env import paper
+
+    rows = finished_run(result, [])[0]["stages"]
+    return [k for k in range(2, len(rows) + 1) if float(rows[k - 1]["relative_error"]) > paper.STAGE_ERRORS[k - 1]]
+
+
 def refine(result: Path, stages: list[int], out_dir: Path, variant: str = REFINE_VARIANT, seed: int = 0,
            command: str | None = None) -> dict:
     """Rerun ``stages`` (2-5) of the finished straight run ``result`` alone with ``variant`` (seed ``seed``)

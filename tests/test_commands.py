@@ -79,6 +79,7 @@ def test_python_dash_m_optimizers_runs_the_same_fit(tmp_path):
     (["sweep", "--config", "missing.yaml"], "no sweep config at missing.yaml"),
     (["stage-spread", "--result", "missing.json", "--stage", "1"], "no file at missing.json"),
     (["refine", "--result", "missing.json", "--stage", "2", "--out", "o"], "no file at missing.json"),
+    (["refine", "--result", "missing.json", "--stage", "above-paper", "2", "--out", "o"], "give it alone"),
     (["playback", "--csv", "missing.csv"], "missing.csv"),
 ])
 def test_a_user_error_is_one_line_and_exit_status_2(argv, message, tmp_path, monkeypatch, capsys):
@@ -101,6 +102,12 @@ def test_an_argparse_error_exits_2_naming_the_flag(capsys):
     with pytest.raises(SystemExit) as stop:
         main(["fit", "--optimizer", "pso"])
     assert stop.value.code == 2 and "--optimizer" in capsys.readouterr().err
+
+
+def test_refine_refuses_stage_1_by_its_reason(capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(["refine", "--result", "r.json", "--stage", "1", "--out", "o"])
+    assert stop.value.code == 2 and "stage 1 cannot be refined alone" in capsys.readouterr().err
 
 
 def test_ctrl_c_ends_a_checkpointing_command_once_with_its_resume_command(monkeypatch, capsys):

@@ -7,7 +7,6 @@ import pytest
 
 from nao_cpg_env import fit
 from nao_cpg_env.networks import paper_network
-from nao_cpg_env.joints import CPG_JOINTS
 from optimizers import fitness
 from optimizers.fitness import CPGObjective
 from nao_cpg_env.genomes import default_genome, read_genome

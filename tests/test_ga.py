@@ -684,3 +684,10 @@ def test_refine_keeps_the_better_genes_of_a_stage_and_leaves_every_other_joint_a
         from optimizers.stage_spread import refine
 
         refine(tmp_path / "run" / "result.json", [1], tmp_path / "x")
+    # --stage above-paper: the stages 2-5 above the paper's figures (7.5 / 4.4 / 6.7 / 4.5 / 5.2 %)
+    from optimizers.stage_spread import stages_above_paper
+
+    crafted = dict(source, stages=[dict(row, relative_error=e) for row, e in
+                                   zip(source["stages"], [0.50, 0.045, 0.066, 0.0451, 0.052])])
+    (tmp_path / "crafted.json").write_text(json.dumps(crafted))
+    assert stages_above_paper(tmp_path / "crafted.json") == [2, 4]

@@ -10,7 +10,6 @@ import numpy as np
 from gymnasium import spaces, utils
 from numpy.typing import NDArray
 
-from nao_cpg_env import robot
 from nao_cpg_env._checks import real_array
 from nao_cpg_env.envs import evaluation as ev
 from nao_cpg_env.envs.walking import MAX_TORSO_TILT, MIN_TORSO_HEIGHT

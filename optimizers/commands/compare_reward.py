@@ -19,7 +19,7 @@ import os
 from pathlib import Path
 
 from optimizers.commands import UserError, _args
-from optimizers.commands._types import positive_int, seed
+from optimizers.commands._types import positive_int, seed as seed_arg
 from nao_cpg_env.paper import GAITS
 
 
@@ -39,7 +39,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--gait", choices=GAITS, default="straight")
     p.add_argument("--evaluations", type=positive_int, default=1024, help="walks per run (every optimizer the same)")
-    p.add_argument("--seeds", type=seed, nargs="+", default=[0, 1, 2])
+    p.add_argument("--seeds", type=seed_arg, nargs="+", default=[0, 1, 2])
     p.add_argument("--optimizers", nargs="+", choices=reward_optimizers(), default=list(reward_optimizers()))
     p.add_argument("--starts", nargs="+", choices=STARTS, default=["fit"])
     p.add_argument("--start-genome", type=Path, default=None, help="genome JSON a 'fit' start searches around (default: the shipped one)")

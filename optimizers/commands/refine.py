@@ -4,7 +4,8 @@ the better of the run's genes and the rerun's; the refined run is a ``result.jso
     nao-cpg refine --result results/rhythm/cycle_retime/straight_portfolio_s0/result.json --stage 4 \\
         --out results/refined_s0
 
-Stages 2-5 only: they hang on the hip pitches alone (one-way coupling), so one stage's genes move
+``--stage above-paper`` takes the stages 2-5 whose error is above the paper's figure (none: the
+run is rewritten as it is, its figures measured again). Stages 2-5 only: they hang on the hip pitches alone (one-way coupling), so one stage's genes move
 no other stage's outputs; stage 1 would need every later stage rerun. The default variant is
 CMA-ES with IPOP restarts at the paper's evaluations per stage; ``--variant`` takes any
 ``stage-spread`` variant (e.g. ``"cmaes,restarts=ipop,x0=base,sigma0=0.05"``, a search about the
@@ -31,10 +32,19 @@ def configure(ap: argparse.ArgumentParser) -> None:
     from optimizers.stage_spread import REFINE_VARIANT
 
     ap.add_argument("--result", type=Path, required=True, help="result.json of a finished staged straight run")
-    ap.add_argument("--stage", type=int, nargs="+", choices=range(2, 6), required=True)
+    ap.add_argument("--stage", type=_stage, nargs="+", required=True, metavar="{2,3,4,5,above-paper}",
+                    help="stages to rerun, or above-paper: those above the paper's figure")
     ap.add_argument("--out", type=Path, required=True, help="folder for the refined result.json and the checkpoints")
     ap.add_argument("--variant", default=REFINE_VARIANT, help=f"a stage-spread variant (default {REFINE_VARIANT!r})")
     ap.add_argument("--seed", type=seed, default=0)
+
+
+def _stage(text: str) -> int | str:
+    if text == "above-paper":
+        return text
+    if text in ("2", "3", "4", "5"):
+        return int(text)
+    raise argparse.ArgumentTypeError(f"{text!r}: a stage 2-5 or above-paper (stage 1 cannot be refined alone)")
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -43,9 +53,15 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 def execute(args: argparse.Namespace) -> dict:
-    from optimizers.stage_spread import refine
+    from optimizers.stage_spread import refine, stages_above_paper
 
-    return refine(args.result, args.stage, args.out, args.variant, args.seed,
+    stages = args.stage
+    if "above-paper" in stages:
+        if len(stages) > 1:
+            raise ValueError("--stage above-paper: give it alone, not with stage numbers")
+        stages = stages_above_paper(args.result)
+        print(f"stages above the paper's figure: {', '.join(map(str, stages)) or 'none'}", flush=True)
+    return refine(args.result, stages, args.out, args.variant, args.seed,
                   command=getattr(args, "command_line", None))
 
 

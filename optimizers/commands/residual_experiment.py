@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from optimizers.commands import _args
-from optimizers.commands._types import finite_float, positive_int, probability, seed
+from optimizers.commands._types import finite_float, positive_int, probability, seed as seed_arg
 
 
 
@@ -41,7 +41,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     from optimizers.walking_table import DEFAULT_SEED, TABLE_CYCLES, TABLE_PUSH_MAGNITUDE
 
     p.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
-    p.add_argument("--seeds", type=seed, nargs="+", default=[0, 1, 2])
+    p.add_argument("--seeds", type=seed_arg, nargs="+", default=[0, 1, 2])
     p.add_argument("--timesteps", type=positive_int, default=None, help="env steps per training run (default: the YAML's)")
     p.add_argument("--n-envs", type=positive_int, default=None)
     p.add_argument("--train-push", action="store_true", help="train under random pushes")
@@ -51,7 +51,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episodes", type=positive_int, default=10, help="walks per condition and controller")
     p.add_argument("--n-cycles", type=positive_int, default=TABLE_CYCLES)
     p.add_argument("--push-magnitude", type=finite_float(0.0), default=TABLE_PUSH_MAGNITUDE)
-    p.add_argument("--eval-seed", type=seed, default=DEFAULT_SEED)
+    p.add_argument("--eval-seed", type=seed_arg, default=DEFAULT_SEED)
     p.add_argument("--reuse", action="store_true", help="evaluate existing runs instead of retraining them")
     p.add_argument("--out", type=Path, default=Path("results") / "residual_experiment")
 

@@ -199,17 +199,22 @@ def stage_spread(result: Path, stages: list[int], seeds: list[int], variants: li
 REFINE_VARIANT: str = "cmaes-ipop"
 
 
-def stages_above_paper(result: Path) -> list[int]:
-    """Stages 2-5 of the finished run ``result`` whose stage error is above the paper's figure."""
+#: ``refine``'s stages argument for "the stages 2-5 above the paper's figure" (``--stage above-paper``).
+ABOVE_PAPER: str = "above-paper"
+
+
+def stages_above_paper(run: dict) -> list[int]:
+    """Stages 2-5 of the finished run record ``run`` whose stage error is above the paper's figure."""
     from nao_cpg_env import paper
 
-    rows = finished_run(result, [])[0]["stages"]
-    return [k for k in range(2, len(rows) + 1) if float(rows[k - 1]["relative_error"]) > paper.STAGE_ERRORS[k - 1]]
+    return [k for k in range(2, len(paper.STAGE_ERRORS) + 1)
+            if float(run["stages"][k - 1]["relative_error"]) > paper.STAGE_ERRORS[k - 1]]
 
 
-def refine(result: Path, stages: list[int], out_dir: Path, variant: str = REFINE_VARIANT, seed: int = 0,
+def refine(result: Path, stages: list[int] | str, out_dir: Path, variant: str = REFINE_VARIANT, seed: int = 0,
            command: str | None = None) -> dict:
-    """Rerun ``stages`` (2-5) of the finished straight run ``result`` alone with ``variant`` (seed ``seed``)
+    """Rerun ``stages`` (2-5, or :data:`ABOVE_PAPER`: those above the paper's figure) of the finished
+    straight run ``result`` alone with ``variant`` (seed ``seed``)
     and keep, per stage, the rerun's genes where their error is below the run's; writes
     ``out_dir/result.json`` (the run's record with those stages replaced, the whole-network and
     left-running figures measured again, ``refine`` saying what was kept) and returns it.
@@ -224,12 +229,17 @@ def refine(result: Path, stages: list[int], out_dir: Path, variant: str = REFINE
     from optimizers.rhythm import left_running
     from optimizers.staging import stage_plans
 
-    if 1 in stages:
-        raise ValueError("stage 1 cannot be refined alone: stages 2-5 are fitted to its hip pitches (rerun the whole run)")
-    if len(set(stages)) != len(stages):
-        raise ValueError(f"--stage {stages}: a stage named twice")
+    above_paper = stages == ABOVE_PAPER
+    if not above_paper:
+        if 1 in stages:
+            raise ValueError("stage 1 cannot be refined alone: stages 2-5 are fitted to its hip pitches (rerun the whole run)")
+        if len(set(stages)) != len(stages):
+            raise ValueError(f"--stage {stages}: a stage named twice")
     _, settings = variant_settings(variant)  # fails before anything runs
-    run, net, genome, window = finished_run(result, stages)
+    run, net, genome, window = finished_run(result, [] if above_paper else stages)
+    if above_paper:
+        stages = stages_above_paper(run)
+        print(f"stages above the paper's figure: {', '.join(map(str, stages)) or 'none'}", flush=True)
     out_dir = Path(out_dir)
     source = array_digest(genome)
     plans, refined = stage_plans(net), genome.copy()

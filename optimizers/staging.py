@@ -134,7 +134,8 @@ class StagedRun:
 
         tonic, gains = output_scale_genes(self.net, self.net.stage_genes(1))
         scaled = tonic + gains
-        frozen = [self.net.gene_names[i] for i in scaled if i not in set(objective.genes.tolist())]
+        free = set(objective.genes.tolist())
+        frozen = [self.net.gene_names[i] for i in scaled if i not in free]
         if frozen:
             raise ValueError(f"neuron_peak scales stage 1's tonic inputs and output gains, but {frozen} are frozen")
         full = objective.full_genomes(values[None, :])[0]

@@ -689,5 +689,8 @@ def test_refine_keeps_the_better_genes_of_a_stage_and_leaves_every_other_joint_a
 
     crafted = dict(source, stages=[dict(row, relative_error=e) for row, e in
                                    zip(source["stages"], [0.50, 0.045, 0.066, 0.0451, 0.052])])
+    assert stages_above_paper(crafted) == [2, 4]
     (tmp_path / "crafted.json").write_text(json.dumps(crafted))
-    assert stages_above_paper(tmp_path / "crafted.json") == [2, 4]
+    picked = module.main(["--result", str(tmp_path / "crafted.json"), "--stage", "above-paper", "--out",
+                          str(tmp_path / "picked"), "--variant", "population=12,generations=1"])
+    assert sorted(picked["refine"]["stages"]) == ["2", "4"]

@@ -40,11 +40,13 @@ def configure(ap: argparse.ArgumentParser) -> None:
 
 
 def _stage(text: str) -> int | str:
-    if text == "above-paper":
+    from optimizers.stage_spread import ABOVE_PAPER
+
+    if text == ABOVE_PAPER:
         return text
     if text in ("2", "3", "4", "5"):
         return int(text)
-    raise argparse.ArgumentTypeError(f"{text!r}: a stage 2-5 or above-paper (stage 1 cannot be refined alone)")
+    raise argparse.ArgumentTypeError(f"{text!r}: a stage 2-5 or {ABOVE_PAPER} (stage 1 cannot be refined alone)")
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -53,14 +55,13 @@ def main(argv: list[str] | None = None) -> dict:
 
 
 def execute(args: argparse.Namespace) -> dict:
-    from optimizers.stage_spread import refine, stages_above_paper
+    from optimizers.stage_spread import ABOVE_PAPER, refine
 
     stages = args.stage
-    if "above-paper" in stages:
+    if ABOVE_PAPER in stages:
         if len(stages) > 1:
-            raise ValueError("--stage above-paper: give it alone, not with stage numbers")
-        stages = stages_above_paper(args.result)
-        print(f"stages above the paper's figure: {', '.join(map(str, stages)) or 'none'}", flush=True)
+            raise ValueError(f"--stage {ABOVE_PAPER}: give it alone, not with stage numbers")
+        stages = ABOVE_PAPER
     return refine(args.result, stages, args.out, args.variant, args.seed,
                   command=getattr(args, "command_line", None))
 

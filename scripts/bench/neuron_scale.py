@@ -72,7 +72,7 @@ def main(argv=None) -> int:
             shifts, _ = search.best_shifts(values)
             shift = float(shifts[0])
             stage1 = float(np.mean(search.per_joint(values, shift)))
-            found = fit.neuron_peak(net, g, hips, window.reference, window.dt)
+            found = record["peak_after"] if record else fit.neuron_peak(net, g, hips, window.reference, window.dt)
             for seed in args.seeds:
                 optimizer, _ = stage_optimizer(args.variant, pool)
                 t0 = time.perf_counter()

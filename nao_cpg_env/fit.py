@@ -36,7 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 from nao_cpg_env import paper
 from nao_cpg_env.cpg import DEFAULT_DT
 from nao_cpg_env.joints import CPG_JOINTS
-from nao_cpg_env.metrics import relative_error
+from nao_cpg_env.metrics import relative_error, relative_error_shifted
 
 #: The objectives a fit can use (docs/fit.md).
 OBJECTIVES: tuple[str, ...] = ("window", "cycle")
@@ -759,13 +759,47 @@ def output_scaled(net, genome: ArrayLike, factor: float, genes: ArrayLike) -> ND
     return g
 
 
+#: How far (largest per-joint relative error at the best phase on the output grid, over the orbit
+#: window) an output-scaled genome's joints may be from the unscaled genome's settled orbit. The
+#: symmetry is exact only from a start scaled alike; from the network's fixed start a scaled genome
+#: of a multistable network can settle on another orbit, or none.
+ORBIT_KEPT_TOLERANCE: float = 0.01
+#: Factors :func:`rescale_neurons` tries, from the wanted one geometrically back towards 1, before it
+#: keeps the genome unscaled.
+RESCALE_TRIES: int = 8
+
+
+def orbit_difference(net, genome: ArrayLike, other: ArrayLike, oscillators: ArrayLike, reference: PeriodicReference,
+                     dt: float = DEFAULT_DT) -> float:
+    """Largest per-oscillator relative error (:func:`nao_cpg_env.metrics.relative_error`) of ``other``'s
+    outputs against ``genome``'s over the orbit window, at the delay of ``other`` (on the ``dt`` grid,
+    within one reference period) that makes it least; ``inf`` where either genome's CPG diverges. Both
+    start from the network's own initial state: the figure says whether they settle on one orbit."""
+    oscillators = np.asarray(oscillators, dtype=np.intp)
+    start, end = orbit_window_span(reference, dt)
+    first, n = int(round(start / dt)) - 1, int(round((end - start) / dt))  # times are dt, 2 dt, ...
+    lag = int(round(reference.period / dt))
+    y, diverged = net.simulate(np.stack([np.asarray(genome, dtype=float), np.asarray(other, dtype=float)]),
+                               (first + n + lag + 1) * dt, dt, return_status=True, check_bounds=False)
+    if np.any(diverged):
+        return float("inf")
+    ys = y[:, :, oscillators]
+    delayed = np.lib.stride_tricks.sliding_window_view(ys[1, first:first + n + lag - 1], n, axis=0)  # (lag, J, n)
+    errors = relative_error_shifted(ys[0, first:first + n], np.moveaxis(delayed, -1, 1))  # (lag, J)
+    return float(np.min(np.max(errors, axis=1)))
+
+
 def rescale_neurons(net, genome: ArrayLike, genes: ArrayLike, oscillators: ArrayLike, peak: float,
                     reference: PeriodicReference, dt: float = DEFAULT_DT) -> tuple[NDArray[np.float64], dict]:
     """``genome`` output-scaled (:func:`output_scaled` on ``genes``) so that the largest output of the
     ``oscillators``' neurons over the orbit window is ``peak``, the factor clipped to what the genes'
     bounds allow. The group must listen to no other oscillator (stage 1's hip pitches in the paper's
-    network); its joints' settled orbit keeps its shape (its phase may move: the start is not scaled).
-    Returns the genome and a record (factor, peak before and after, whether the bounds clipped it)."""
+    network); its joints' settled orbit keeps its shape (its phase may move: the start is not scaled),
+    which is checked: where the scaled genome settles elsewhere (:func:`orbit_difference` above
+    :data:`ORBIT_KEPT_TOLERANCE`), factors from the wanted one back towards 1 are tried
+    (:data:`RESCALE_TRIES`), and if none keeps the orbit the genome is returned unscaled.
+    Returns the genome and a record (factor, peak before and after, whether the bounds clipped it,
+    the orbit difference, whether the orbit was kept, the factors tried)."""
     if not (np.isfinite(peak) and peak > 0):
         raise ValueError(f"the neurons' peak output must be a positive number, got {peak!r}")
     g = np.array(genome, dtype=float)
@@ -776,7 +810,19 @@ def rescale_neurons(net, genome: ArrayLike, genes: ArrayLike, oscillators: Array
     tonic, gains = output_scale_genes(net, genes)  # the factors the bounds allow: r up to its bound, c down to theirs
     high = min([net.upper[i] / g[i] for i in tonic if g[i] > 0], default=np.inf)
     low = max([g[i] / net.upper[i] for i in gains if g[i] > 0], default=0.0)
-    factor = float(np.clip(wanted, low, high))
-    scaled = output_scaled(net, g, factor, genes)
+    bounded = float(np.clip(wanted, low, high))
+    tried: list[dict[str, float]] = []
+    for i in range(RESCALE_TRIES):
+        factor = bounded if i == 0 else float(bounded ** (1.0 - i / RESCALE_TRIES))
+        scaled = output_scaled(net, g, factor, genes)
+        difference = orbit_difference(net, g, scaled, oscillators, reference, dt)
+        tried.append({"factor": factor, "orbit_difference": difference if np.isfinite(difference) else None})
+        if difference <= ORBIT_KEPT_TOLERANCE:
+            kept = True
+            break
+    else:
+        kept, factor, scaled, difference = False, 1.0, g, 0.0
     return scaled, {"target_peak": float(peak), "factor": factor, "peak_before": before,
-                    "peak_after": neuron_peak(net, scaled, oscillators, reference, dt), "clipped": bool(factor != wanted)}
+                    "peak_after": neuron_peak(net, scaled, oscillators, reference, dt),
+                    "clipped": bool(bounded != wanted), "orbit_difference": difference if np.isfinite(difference) else None,
+                    "orbit_kept": kept, "tried": tried}

@@ -590,6 +590,46 @@ def test_rescale_neurons_reaches_the_peak_or_stops_at_the_bounds(straight):
         fit.output_scaled(net, genome, 1e-6, genes)
 
 
+def test_rescale_neurons_keeps_the_orbit_of_a_multistable_genome():
+    from pathlib import Path
+
+    from nao_cpg_env.cpg import DEFAULT_DT, CPGState
+
+    net = paper_network("straight")
+    # a portfolio stage-1 fit whose hip pitches, output-scaled by the factor that sets their neurons'
+    # peak to 0.05, settle from the network's fixed start on another orbit
+    genome = read_genome(Path(__file__).parent / "data" / "straight_stage1_multistable_scale.json", net)
+    ref = fit.load_periodic_reference("straight")
+    genes, hips = net.stage_genes(1), net.stage_joints(1)
+    assert fit.orbit_difference(net, genome, genome, hips, ref) == 0.0
+    wanted = 0.05 / fit.neuron_peak(net, genome, hips, ref)
+    naive = fit.output_scaled(net, genome, wanted, genes)
+    assert fit.orbit_difference(net, genome, naive, hips, ref) > 0.1
+    # the other orbit is the unscaled genome's own from a start scaled by 1 / factor (the symmetry is
+    # exact from a start scaled alike): the network is multistable, the scaling did not break it
+    start = net.initial_state(1)
+    y_other = net.simulate(genome[None], 32.0, initial_state=CPGState(start.x / wanted, start.v / wanted))[0][:, hips]
+    y_naive = net.simulate(naive[None], 32.0)[0][:, hips]
+    np.testing.assert_allclose(y_naive, y_other, atol=1e-8)
+
+    scaled, record = fit.rescale_neurons(net, genome, genes, hips, 0.05, ref)
+    assert record["orbit_kept"] and record["tried"][0]["factor"] == pytest.approx(wanted)
+    assert record["tried"][0]["orbit_difference"] > fit.ORBIT_KEPT_TOLERANCE
+    assert wanted < record["factor"] < 1.0 and record["orbit_difference"] <= fit.ORBIT_KEPT_TOLERANCE
+    # independently of the check's own measure: the hip pitch keeps its period and its swing
+    y0, y1 = (net.simulate(g[None], fit.orbit_window_span(ref, DEFAULT_DT)[1])[0][-1200:, hips] for g in (genome, scaled))
+    np.testing.assert_allclose(np.ptp(y1, axis=0), np.ptp(y0, axis=0), rtol=0.01)
+    np.testing.assert_allclose(y1.mean(axis=0), y0.mean(axis=0), rtol=0.01)
+
+
+def test_rescale_neurons_keeps_the_genome_unscaled_when_no_factor_keeps_the_orbit(straight, monkeypatch):
+    net, genome, ref = straight
+    monkeypatch.setattr(fit, "ORBIT_KEPT_TOLERANCE", -1.0)  # no orbit passes
+    kept, record = fit.rescale_neurons(net, genome, net.stage_genes(1), net.stage_joints(1), 0.05, ref)
+    assert np.array_equal(kept, genome) and record["factor"] == 1.0 and not record["orbit_kept"]
+    assert len(record["tried"]) == fit.RESCALE_TRIES
+
+
 def test_a_fit_with_a_neuron_peak_scales_stage_one_and_keeps_its_shape(tmp_path):
     from optimizers.ga import GASettings
     from optimizers.protocol import RunConfig, run_protocol

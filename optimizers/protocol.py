@@ -43,6 +43,10 @@ WALK_OBJECTIVES: tuple[str, ...] = ("nominal", "robust", "improve")
 #: the straight fit shipped as the walker until the improving walker search replaced it, kept so
 #: that every documented circular fit stays reproducible (docs/robustness.md).
 CIRCULAR_INHIBITION_GENOME: str = "straight_v1.json"
+#: Where a circular fit's inhibition genes come from (``--circular-inhibition``): "straight" (the
+#: paper's: "inhibition kept from straight walking", frozen from a straight genome) or "fit" (fitted
+#: with the circular gait, each stage its own connections; docs/fit.md).
+CIRCULAR_INHIBITIONS: tuple[str, ...] = ("straight", "fit")
 
 
 @dataclass
@@ -66,6 +70,8 @@ class RunConfig:
     substeps: str | int = "auto"
     #: Circular gait: the genome whose inhibition genes stay frozen (default: CIRCULAR_INHIBITION_GENOME).
     straight_genome: str | None = None
+    #: Circular gait: one of CIRCULAR_INHIBITIONS ("straight": frozen from ``straight_genome``, the paper's).
+    circular_inhibition: str = "straight"
     #: The optimizer's settings (any registered optimizer's settings type; default the paper's GA).
     settings: Any = field(default_factory=GASettings)
     #: Accept reference angles outside the NAO joint ranges (``--allow-out-of-range``).
@@ -112,6 +118,14 @@ class RunConfig:
             if self.plan != "staged":
                 raise ValueError("neuron_peak (--neuron-peak) scales stage 1's neurons: it needs the staged plan")
             self.neuron_peak = float(self.neuron_peak)
+        if self.circular_inhibition not in CIRCULAR_INHIBITIONS:
+            raise ValueError(f"circular_inhibition (--circular-inhibition) must be one of {CIRCULAR_INHIBITIONS}, "
+                             f"got {self.circular_inhibition!r}")
+        if self.circular_inhibition != "straight" and self.gait != "circular":
+            raise ValueError("circular_inhibition (--circular-inhibition) applies to the circular gait only")
+        if self.circular_inhibition == "fit" and self.straight_genome is not None:
+            raise ValueError("--straight-genome names the inhibition a circular fit freezes; "
+                             "with --circular-inhibition fit none is frozen")
         if len(self.window) != 2 or not 0.0 <= self.window[0] < self.window[1]:
             raise ValueError(f"fit window must be (start, end) seconds with 0 <= start < end, got {self.window}")
 
@@ -132,11 +146,11 @@ def base_genome(cfg: RunConfig, net) -> tuple[NDArray[np.float64], NDArray[np.in
 
     Straight: the paper's genome (its values only matter for genes not yet optimized, which
     a stage never simulates). Circular: the paper's circular genome with every inhibition gene
-    taken from the straight genome and frozen."""
+    taken from the straight genome and frozen (``circular_inhibition="fit"``: none frozen)."""
     from nao_cpg_env.networks import paper_genome, paper_network
 
     genome = np.clip(paper_genome(cfg.gait), net.lower, net.upper)
-    if cfg.gait == "straight":
+    if cfg.gait == "straight" or cfg.circular_inhibition == "fit":
         return genome, np.zeros(0, dtype=np.intp), None
     source = cfg.straight_genome
     if source is None:
@@ -203,6 +217,8 @@ def _run_protocol(cfg: RunConfig, out_dir: Path, *, resume: bool, backend: str, 
         identity.pop("period_fit")
     if cfg.neuron_peak is None:  # likewise
         identity.pop("neuron_peak")
+    if cfg.circular_inhibition == "straight":  # likewise
+        identity.pop("circular_inhibition")
     if cfg.objective == "cycle":  # a cycle run checkpointed under another definition does not resume
         identity["cycle_objective_version"] = CYCLE_OBJECTIVE_VERSION
     t0 = time.perf_counter()

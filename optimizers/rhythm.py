@@ -85,26 +85,32 @@ def left_running(result: dict[str, Any], late: tuple[float, float] = LATE_WINDOW
     }
 
 
-def run_label(objective: str, period_fit: str = "term", neuron_peak: float | None = None) -> str:
+def run_label(objective: str, period_fit: str = "term", neuron_peak: float | None = None,
+              circular_inhibition: str = "straight") -> str:
     """The folder and summary name of :func:`rhythm_experiment`'s runs: the objective, with
-    ``_<period_fit>`` where it is not the default ("cycle_retime") and ``_peak<Y>`` with a neuron peak."""
+    ``_<period_fit>`` where it is not the default ("cycle_retime"), ``_peak<Y>`` with a neuron peak
+    and ``_inhibition<how>`` where the circular inhibition is not the paper's."""
     label = objective if period_fit == "term" else f"{objective}_{period_fit}"
-    return label if neuron_peak is None else f"{label}_peak{neuron_peak:g}"
+    label = label if neuron_peak is None else f"{label}_peak{neuron_peak:g}"
+    return label if circular_inhibition == "straight" else f"{label}_inhibition{circular_inhibition}"
 
 
 def rhythm_experiment(out_dir: str | Path, gaits=GAITS, optimizers=OPTIMIZERS, seeds=range(5),
                       objective: str = "cycle", generations: int | None = None, progress: bool = False,
                       overrides: dict[str, dict[str, Any]] | None = None, retime: bool = False,
-                      period_fit: str = "term", neuron_peak: float | None = None) -> dict[str, Any]:
+                      period_fit: str = "term", neuron_peak: float | None = None,
+                      circular_inhibition: str = "straight") -> dict[str, Any]:
     """Run every (gait, optimizer, seed) into ``out_dir/<label>/<gait>_<optimizer>_s<seed>`` (resuming a
     run whose checkpoint is there), then :func:`left_running`; writes ``out_dir/rhythm_<label>.json``
     after every run and returns it (``label``: the objective, ``cycle_retime`` for ``period_fit="retime"``).
     ``overrides``: per optimizer name, settings to change (``--set OPT.KEY=VALUE``).
     ``retime``: also the run's genome time-scaled to the reference period (:func:`retimed`), left running.
-    ``neuron_peak``: the hip pitches' neurons output-scaled after stage 1 (``RunConfig.neuron_peak``)."""
+    ``neuron_peak``: the hip pitches' neurons output-scaled after stage 1 (``RunConfig.neuron_peak``).
+    ``circular_inhibition``: the circular runs' (``RunConfig.circular_inhibition``)."""
     out_dir = Path(out_dir)
-    label = run_label(objective, period_fit, neuron_peak)
+    label = run_label(objective, period_fit, neuron_peak, circular_inhibition)
     summary: dict[str, Any] = {"objective": objective, "period_fit": period_fit, "neuron_peak": neuron_peak,
+                               "circular_inhibition": circular_inhibition,
                                "generations": generations,
                                "late_window": list(LATE_WINDOW), "period_tolerance": PERIOD_TOLERANCE,
                                "hold_factor": HOLD_FACTOR, "amplitude_tolerance": AMPLITUDE_TOLERANCE, "retime": retime,
@@ -114,15 +120,17 @@ def rhythm_experiment(out_dir: str | Path, gaits=GAITS, optimizers=OPTIMIZERS, s
         for optimizer in optimizers:
             for seed in seeds:
                 settings = settings_for(optimizer, generations, (overrides or {}).get(optimizer))
+                inhibition = circular_inhibition if gait == "circular" else "straight"
                 cfg = RunConfig(gait=gait, seed=int(seed), objective=objective, settings=settings, period_fit=period_fit,
-                                neuron_peak=neuron_peak)
+                                neuron_peak=neuron_peak, circular_inhibition=inhibition)
                 run_dir = out_dir / label / f"{gait}_{optimizer}_s{seed}"
                 resume = (run_dir / CHECKPOINT_NAME).is_file()
                 t0 = time.perf_counter()
                 result = run_protocol(cfg, run_dir, resume=resume, progress=progress, figures=False,
                                       command=f"nao-cpg rhythm --gaits {gait} --optimizers {optimizer} --seeds {seed} "
                                               f"--objective {objective} --period-fit {period_fit}"
-                                              + ("" if neuron_peak is None else f" --neuron-peak {neuron_peak:g}"))
+                                              + ("" if neuron_peak is None else f" --neuron-peak {neuron_peak:g}")
+                                              + ("" if inhibition == "straight" else f" --circular-inhibition {inhibition}"))
                 row = {"gait": gait, "optimizer": optimizer, "seed": int(seed), "seconds": time.perf_counter() - t0,
                        "stages": [{"stage": s["stage"], "error": s["relative_error"],
                                    "period_term": s.get("period_term", 0.0), "period": s.get("period"),

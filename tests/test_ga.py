@@ -323,6 +323,33 @@ def test_circular_plan_freezes_inhibition_at_the_straight_genome():
     assert joint.stage is None and joint.genes.size == 48 and joint.joints.size == 8
 
 
+def test_circular_inhibition_fit_frees_each_stage_s_own_connections():
+    from optimizers.protocol import RunConfig, base_genome
+
+    circ = paper_network("circular")
+    genome, frozen, source = base_genome(RunConfig(gait="circular", circular_inhibition="fit"), circ)
+    assert frozen.size == 0 and source is None
+    plans = stage_plans(circ, frozen)
+    free = np.concatenate([p.genes for p in plans])
+    assert free.size == circ.n_genes == 105 and np.unique(free).size == 105  # every gene in exactly one stage
+    inhibition = {i for i, k in enumerate(circ.gene_kinds) if k == "inhibition"}
+    for plan in plans:  # a stage's connections are those into its own oscillators (one-way coupling kept)
+        targets = {circ.gene_names[i].split("[")[1].split("_")[0] for i in plan.genes if i in inhibition}
+        assert targets and targets <= {circ.oscillator_names[j] for j in plan.joints}
+    for bad, message in ((dict(gait="straight", circular_inhibition="fit"), "circular gait only"),
+                         (dict(gait="circular", circular_inhibition="free"), "must be one of"),
+                         (dict(gait="circular", circular_inhibition="fit", straight_genome="x.json"), "none is frozen")):
+        with pytest.raises(ValueError, match=message):
+            RunConfig(**bad)
+
+
+def test_rhythm_run_labels_keep_the_paper_s_folders_and_name_each_option():
+    from optimizers.rhythm import run_label
+
+    assert run_label("cycle") == "cycle" and run_label("cycle", "retime") == "cycle_retime"
+    assert run_label("cycle", "retime", 0.05, "fit") == "cycle_retime_peak0.05_inhibitionfit"
+
+
 # ---------------------------------------------------------------- backends
 def test_process_backend_equals_serial(net, synthetic):
     genome, ref = synthetic

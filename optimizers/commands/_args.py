@@ -78,6 +78,7 @@ def add_run_arguments(ap: argparse.ArgumentParser, default_out: Path) -> None:
                          "keeps a rhythm of the integration error out of the results; docs/fit.md)")
     ap.add_argument("--straight-genome", default=None,
                     help="circular gait: result.json or genome JSON whose inhibition genes stay frozen (default: assets/genomes/straight_v1.json)")
+    add_circular_inhibition_argument(ap)
     ap.add_argument("--workers", type=positive_int, default=None)
     ap.add_argument("--backend", choices=BACKENDS, default="serial")
     ap.add_argument("--address", default=None, help="Ray cluster address (backend ray)")
@@ -105,6 +106,15 @@ def add_neuron_peak_argument(ap: argparse.ArgumentParser) -> None:
                     help="after stage 1, scale the hip pitches' tonic input and divide their output gains so that "
                          "their neurons' largest output on the settled orbit is Y (their joints' shape unchanged; the "
                          "drive the later stages get on that scale; default: as found, the paper's; docs/fit.md)")
+
+
+def add_circular_inhibition_argument(ap: argparse.ArgumentParser) -> None:
+    """``--circular-inhibition``: a circular fit's inhibition frozen from a straight genome or fitted (docs/fit.md)."""
+    from optimizers.protocol import CIRCULAR_INHIBITIONS
+
+    ap.add_argument("--circular-inhibition", choices=CIRCULAR_INHIBITIONS, default="straight",
+                    help="circular gait: straight keeps the straight genome's inhibition frozen (the paper's); fit "
+                         "fits it with the circular gait, each stage its own connections (docs/fit.md)")
 
 
 def period_type():
@@ -144,7 +154,8 @@ def run_config(args: argparse.Namespace, settings):
                      walk_objective=getattr(args, "walk_objective", "nominal"), retime=getattr(args, "retime", False),
                      period_fit=getattr(args, "period_fit", "term"),
                      integration_check=not getattr(args, "no_integration_check", False),
-                     neuron_peak=getattr(args, "neuron_peak", None))
+                     neuron_peak=getattr(args, "neuron_peak", None),
+                     circular_inhibition=getattr(args, "circular_inhibition", "straight"))
 
 
 def run_protocol_cli(cfg, args: argparse.Namespace, command: str,

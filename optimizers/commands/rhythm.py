@@ -32,6 +32,7 @@ def configure(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--out", type=Path, required=True)
     _args.add_objective_arguments(ap, default="cycle")
     _args.add_neuron_peak_argument(ap)
+    _args.add_circular_inhibition_argument(ap)
     ap.add_argument("--gaits", nargs="+", default=list(GAITS), choices=GAITS)
     ap.add_argument("--optimizers", nargs="+", default=["ga", "cmaes"])
     ap.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2, 3, 4])
@@ -64,7 +65,8 @@ def run(args: argparse.Namespace) -> int:
         rhythm.settings_for(name, args.generations, fields)  # a bad setting fails now, not after the first runs
     summary = rhythm.rhythm_experiment(args.out, args.gaits, args.optimizers, args.seeds, args.objective,
                                        args.generations, overrides=overrides, retime=args.retime,
-                                       period_fit=args.period_fit, neuron_peak=args.neuron_peak)
+                                       period_fit=args.period_fit, neuron_peak=args.neuron_peak,
+                                       circular_inhibition=args.circular_inhibition)
     for row in summary["runs"]:
         lr = row["left_running"]
         stages = " ".join(f"{100 * s['error']:.1f}" for s in row["stages"])

@@ -49,7 +49,7 @@ def stage_orbit_errors(net, genome, reference) -> tuple[list[float], dict]:
 def rows_of(path: Path) -> list[dict]:
     summary = json.loads(path.read_text())
     period_fit = summary.get("period_fit", "term")
-    label = run_label(summary["objective"], period_fit, summary.get("neuron_peak"))
+    label = run_label(summary["objective"], period_fit, summary.get("neuron_peak"), summary.get("circular_inhibition", "straight"))
     objective = summary["objective"] if period_fit == "term" else f"{summary['objective']} ({period_fit})"
     rows = []
     for run in summary["runs"]:

@@ -811,7 +811,7 @@ def rescale_neurons(net, genome: ArrayLike, genes: ArrayLike, oscillators: Array
     high = min([net.upper[i] / g[i] for i in tonic if g[i] > 0], default=np.inf)
     low = max([g[i] / net.upper[i] for i in gains if g[i] > 0], default=0.0)
     bounded = float(np.clip(wanted, low, high))
-    tried: list[dict[str, float]] = []
+    tried: list[dict[str, float | None]] = []
     for i in range(RESCALE_TRIES):
         factor = bounded if i == 0 else float(bounded ** (1.0 - i / RESCALE_TRIES))
         scaled = output_scaled(net, g, factor, genes)

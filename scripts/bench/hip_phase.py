@@ -57,11 +57,10 @@ def genome_entry(path: Path) -> dict:
     dt = fit.DEFAULT_DT
     window = fit.window_for("cycle", net, ref, dt)
     y = net.simulate(genome[None], window.duration, dt)[0]
-    first, per = int(round(fit.orbit_window_span(ref, dt)[0] / dt)) - 1, int(round(ref.period / dt))
+    first, per = window.rows.start, int(round(ref.period / dt))  # one period from the orbit window's start
     hips = np.array([LEFT, RIGHT])
     search = fit.ShiftSearch(window, hips)
-    rows = window.rows
-    best, per_joint = search.best(y[None, rows][:, :, hips])
+    best, per_joint = search.best(y[None, window.rows][:, :, hips])
     return {"source": str(path), "gait": gait, **hip_figures(y[first:first + per]),
             "stage1_error_per_joint": {"LHipPitch": float(per_joint[0][0]), "RHipPitch": float(per_joint[0][1])},
             "best_shift_s": float(search.shifts[best[0]])}
